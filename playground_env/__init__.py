@@ -1,0 +1,21 @@
+"""The Playground: the language-goal environment of IMAGINE, on gymnasium and pymunk.
+
+``import playground_env`` registers ``Playground-v1``::
+
+    import gymnasium as gym
+    import playground_env
+
+    env = gym.make("Playground-v1")
+"""
+
+from gymnasium.envs.registration import register, registry
+
+from playground_env.env import PlaygroundEnv
+from playground_env.grammar import EXTRA_DESCRIPTIONS, TEST_GOALS, TRAIN_GOALS, VOCABULARY
+
+__version__ = "0.1.0"
+
+if "Playground-v1" not in registry:
+    register(id="Playground-v1", entry_point="playground_env.env:PlaygroundEnv", max_episode_steps=50)
+
+__all__ = ["EXTRA_DESCRIPTIONS", "TEST_GOALS", "TRAIN_GOALS", "VOCABULARY", "PlaygroundEnv"]

@@ -260,6 +260,40 @@ def holds_index(states: np.ndarray, index: np.ndarray) -> np.ndarray:
     return np.where(predicate[:, 0] == _GO, facts.zones[rows, _ZONES[index]], object_true)
 
 
+def holds_one(state: np.ndarray, index: int) -> bool:
+    """Whether sentence ``ALL_SENTENCES[index]`` is true of one 240-value state: the env's per-step test.
+
+    Same semantics as :func:`holds_index` (and the same float32 comparisons, since NumPy compares a
+    float32 scalar with a Python float in float32), without the fixed cost of the batched path.
+    """
+    predicate = _PREDICATES[index]
+    if predicate == _NEVER:
+        return False
+    if predicate == _ATTEMPTED:  # needs pairwise contacts: use the batched path
+        return bool(holds_index(np.asarray(state)[None], np.array([index]))[0])
+    x, y = state[0], state[1]
+    if predicate == _GO:
+        zone = ZONES[_ZONES[index]]
+        return {
+            "left": x < -0.05,
+            "right": x > 0.05,
+            "top": y > 0.05,
+            "bottom": y < -0.05,
+            "top left": x < -0.25 and y > 0.25,
+            "top right": x > 0.25 and y > 0.25,
+            "bottom left": x < -0.25 and y < -0.25,
+            "bottom right": x > 0.25 and y < -0.25,
+            "center": abs(x) < 0.25 and abs(y) < 0.25,
+        }[zone]
+    colour = _COLOURS[index]
+    for start in range(BODY_FEATURES, OBS_FEATURES, OBJECT_FEATURES):
+        obj = state[start : start + OBJECT_FEATURES]
+        flag = obj[HELD_INDEX] > 0 if predicate == _GRASP else state[OBS_FEATURES + start + SIZE_INDEX] > GROWN_THRESHOLD
+        if flag and _TYPES[index, np.argmax(obj[TYPE_SLICE])] and (colour < 0 or np.argmax(obj[RGB_SLICE]) == colour):
+            return True
+    return False
+
+
 def holds(states: np.ndarray, sentences: list[str] | tuple[str, ...]) -> np.ndarray:
     """Whether ``sentences[i]`` is true of ``states[i]``: (batch, 240) and (batch,) -> (batch,) bool.
 
@@ -272,9 +306,9 @@ def holds(states: np.ndarray, sentences: list[str] | tuple[str, ...]) -> np.ndar
 def true_sentences(state: np.ndarray) -> list[str]:
     """Every sentence of train, test and extra that holds in one 240-value state, sorted."""
     facts = scene_facts(np.asarray(state)[None])
-    true = {f"go {zone}" for zone, inside in zip(ZONES, facts.zones[0]) if inside}
+    true = {f"go {zone}" for zone, inside in zip(ZONES, facts.zones[0], strict=True) if inside}
     for predicate, flags in (("grasp", facts.held[0]), ("grow", facts.grown[0]), ("attempted grow", facts.attempted[0])):
-        for type_id, colour_id, flag in zip(facts.types[0], facts.colours[0], flags):
+        for type_id, colour_id, flag in zip(facts.types[0], facts.colours[0], flags, strict=True):
             if flag:
                 colour = COLOURS[colour_id]
                 for name in names_of(OBJECT_TYPES[type_id]):

@@ -38,12 +38,14 @@ SHADE_BOXES: dict[str, tuple[tuple[tuple[float, float, float], tuple[float, floa
 }
 
 
+_EXCLUSIVE_CATEGORY = {t: c for c in ("animal", "plant", "furniture", "supply") for t in CATEGORIES[c]}
+
+
 def category_of(object_type: str) -> str:
     """The exclusive category of a type: ``animal``, ``plant``, ``furniture`` or ``supply``."""
-    for category in ("animal", "plant", "furniture", "supply"):
-        if object_type in CATEGORIES[category]:
-            return category
-    raise ValueError(f"unknown object type {object_type!r}; known types: {', '.join(OBJECT_TYPES)}")
+    if object_type not in _EXCLUSIVE_CATEGORY:
+        raise ValueError(f"unknown object type {object_type!r}; known types: {', '.join(OBJECT_TYPES)}")
+    return _EXCLUSIVE_CATEGORY[object_type]
 
 
 def names_of(object_type: str) -> tuple[str, ...]:

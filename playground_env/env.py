@@ -1,0 +1,283 @@
+"""The Playground as a gymnasium environment."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from playground_env.grammar import (
+    EXTRA_DESCRIPTIONS,
+    MAX_SENTENCE_LENGTH,
+    NEVER_TRUE,
+    TEST_GOALS,
+    TRAIN_GOALS,
+    VOCABULARY,
+    VOCABULARY_SIZE,
+    encode_goal,
+    goal_ids_index,
+    holds_index,
+    holds_one,
+    sentence_index,
+    true_sentences,
+    validate_goal,
+)
+from playground_env.objects import EPISODE_LENGTH, OBS_FEATURES, STATE_FEATURES, SceneObject
+from playground_env.physics import PlaygroundWorld
+from playground_env.social_partner import SP_MODES, SocialPartner, check_presence
+
+
+class PlaygroundEnv(gym.Env):
+    """
+    ## Description
+    The Playground of IMAGINE (Karch, Lair, Colas et al., 2020, "Language-Goal Imagination to
+    Foster Creative Exploration in Deep RL", supplementary section 7): a continuous 2D world
+    where an agent moves, grasps objects and makes animals and plants grow by bringing them food or
+    water. Each episode the agent chooses a goal sentence; a hard-coded social partner (SP) sets up a
+    scene where the goal is achievable (the goal's object, and a supply for ``grow`` goals, among
+    random objects), and at the end of the episode describes in words what the agent did.
+
+    ## Mission Space
+    Goals are sentences of at most 4 words (``living_thing`` is one word):
+    - ``go <zone>``, zone in left, right, top, bottom, top left, top right, bottom left, bottom right, center;
+    - ``grasp <colour|any> <type|category>`` and ``grasp any <colour> thing``;
+    - ``grow <colour|any> <animal or plant type|living_thing|animal|plant>`` and ``grow any <colour> thing``.
+    Colours are red, blue and green; there are 32 types in 4 categories (animal, plant, furniture,
+    supply) plus ``living_thing`` = animal or plant. The 255 achievable sentences split into 191
+    train sentences (the only ones the SP utters) and 64 test sentences (``TEST_GOALS``). Extra
+    sentences ``attempted grow ...`` (furniture touched by a supply) are never goals, only tracked.
+
+    ## Action Space
+    ``Box(-1, 1, (3,), float32)``: a[0:2] moves the agent by 0.15 a[0:2]; a[2] > 0 closes the
+    gripper, otherwise it opens. Actions are clipped; NaN or a wrong shape raises ``ValueError``.
+
+    ## Observation Space
+    A ``Dict`` in the goal-env convention:
+    - ``observation``: Box(240,) float32, s_t = [o_t, o_t - o_0], where o_t (120) is the body (x, y,
+      gripper +1 closed / -1 open) and 3 objects of 39 features each (type one-hot in
+      ``OBJECT_TYPES`` order, x, y, size, r, g, b, held +1 / -1); see ``playground_env.objects`` for
+      the layout constants.
+    - ``achieved_goal``: the same 240 values, what a reward function reads.
+    - ``desired_goal``: MultiDiscrete([51] * 4), the goal's word ids in ``VOCABULARY``, padded with 0.
+
+    ## Rewards
+    The oracle's: 0.0 when the desired goal holds in the new state, else -1.0; ``compute_reward`` is
+    the same test, vectorised. An IMAGINE agent never learns from it (it learns its own reward from
+    the SP's descriptions); it is there for baselines and evaluation.
+
+    ## Starting State
+    The agent at (0, 0) with the gripper open; 3 objects of diameter U[0.2, 0.3] at positions drawn
+    uniformly in [-1, 1]^2, pairwise at least 0.3 apart. The goal comes from ``options["goal"]`` or
+    from the goal pool (``set_goal_pool``, by default the 191 train sentences, uniformly).
+
+    ## Episode End
+    Never terminated; truncated after 50 steps. The last step's ``info`` carries the SP's feedback:
+    ``descriptions`` (true train sentences, sorted), ``sp_present``, ``negative_descriptions``
+    (``one_pos_one_neg`` mode only) and ``oracle_descriptions`` (every true sentence of train, test
+    and extra, for evaluation only). Every step's ``info`` has ``goal`` and ``is_success``.
+
+    ## Arguments
+    ```python
+    import gymnasium as gym
+    import playground_env
+
+    env = gym.make("Playground-v1", render_mode="rgb_array", sp_presence=1.0, sp_mode="exhaustive")
+    obs, info = env.reset(seed=0, options={"goal": "grasp red cat"})
+    ```
+    - ``render_mode``: None, ``"rgb_array"`` or ``"human"`` (needs ``pip install "sb3-imagine[render]"``).
+    - ``sp_presence``: probability that the SP speaks in an episode (paper section 10); ``set_sp_presence`` changes it.
+    - ``sp_mode``: ``"exhaustive"`` (default) or ``"one_pos_one_neg"``.
+    - ``shuffle_objects``: shuffle the scene order (default False: goal object, its supply, then random objects).
+
+    ## Version History
+    - v1: the reference Playground of 2020 on gymnasium 1.x, with pymunk contacts.
+    """
+
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 10}  # noqa: RUF012 (gymnasium's convention)
+
+    def __init__(
+        self,
+        render_mode: str | None = None,
+        sp_presence: float = 1.0,
+        sp_mode: str = "exhaustive",
+        shuffle_objects: bool = False,
+    ) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"unknown render_mode {render_mode!r}; choose None or one of {self.metadata['render_modes']}")
+        if sp_mode not in SP_MODES:
+            raise ValueError(f"unknown sp_mode {sp_mode!r}; choose one of {SP_MODES}")
+        self.render_mode = render_mode
+        self.social_partner = SocialPartner(presence=sp_presence, mode=sp_mode, shuffle_objects=shuffle_objects)
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
+        state_space = spaces.Box(-np.inf, np.inf, shape=(STATE_FEATURES,), dtype=np.float32)
+        self.observation_space = spaces.Dict(
+            {
+                "observation": state_space,
+                "achieved_goal": state_space,
+                "desired_goal": spaces.MultiDiscrete([VOCABULARY_SIZE] * MAX_SENTENCE_LENGTH),
+            }
+        )
+        # What an agent may know about the language: the words, never the split.
+        self.vocabulary = VOCABULARY
+        self.world = PlaygroundWorld()
+        self._goal_pool: tuple[str, ...] = TRAIN_GOALS
+        self._goal_weights: np.ndarray | None = None
+        self.goal = ""
+        self._goal_ids = encode_goal("")
+        self._goal_index = NEVER_TRUE
+        self._initial = np.zeros(OBS_FEATURES)
+        self._n_steps = 0
+        self._descriptions: list[str] | None = None
+        self._renderer: Any = None
+
+    # ------------------------------------------------------------------------------------------------
+    # Gymnasium API
+    # ------------------------------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[dict[str, np.ndarray], dict]:
+        super().reset(seed=seed)
+        options = options or {}
+        unknown = set(options) - {"goal"}
+        if unknown:
+            raise ValueError(f"unknown reset options {sorted(unknown)}; the only option is 'goal'")
+        self.goal = validate_goal(options["goal"]) if "goal" in options else self._draw_goal()
+        self._goal_ids = encode_goal(self.goal)
+        self._goal_index = int(sentence_index([self.goal])[0])
+        self.world.reset(self.social_partner.organise_scene(self.goal, self.np_random))
+        self._initial = self._body_and_objects()
+        self._n_steps = 0
+        self._descriptions = None
+        obs = self._get_obs()
+        if self.render_mode == "human":
+            self.render()
+        return obs, self._get_info(obs)
+
+    def step(self, action: np.ndarray) -> tuple[dict[str, np.ndarray], float, bool, bool, dict]:
+        self.world.step(_check_action(action))
+        self._n_steps += 1
+        obs = self._get_obs()
+        info = self._get_info(obs)
+        truncated = self._n_steps >= EPISODE_LENGTH
+        if truncated:
+            info.update(self._end_of_episode_info(obs["achieved_goal"]))
+        if self.render_mode == "human":
+            self.render()
+        return obs, 0.0 if info["is_success"] else -1.0, False, truncated, info
+
+    def compute_reward(self, achieved_goal: np.ndarray, desired_goal: np.ndarray, info: Any = None) -> np.ndarray:
+        """The oracle's reward, 0.0 if the goal (word ids) holds in the state, else -1.0; batched over a leading axis."""
+        states, goals = np.asarray(achieved_goal), np.asarray(desired_goal)
+        single = states.ndim == 1
+        true = holds_index(np.atleast_2d(states), goal_ids_index(np.atleast_2d(goals)))
+        rewards = np.where(true, 0.0, -1.0)
+        return rewards[0] if single else rewards
+
+    def render(self) -> np.ndarray | None:
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human' to the env")
+            return None
+        from playground_env.render import Renderer, draw_scene
+
+        frame = draw_scene(
+            self.world.objects, self.world.agent_position, self.world.gripper_closed, self.goal, self._descriptions
+        )
+        if self.render_mode == "rgb_array":
+            return frame
+        if self._renderer is None:
+            self._renderer = Renderer(fps=self.metadata["render_fps"])
+        self._renderer.show(frame)
+        return None
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    # ------------------------------------------------------------------------------------------------
+    # Goals and the social partner
+    # ------------------------------------------------------------------------------------------------
+    def set_goal_pool(self, goals: Sequence[str], weights: Sequence[float] | None = None) -> None:
+        """Goals (and optional sampling weights) for resets without a goal option; an empty pool means the empty goal.
+
+        This is how an agent in another process steers auto-reset episodes: ``vec_env.env_method("set_goal_pool", goals)``.
+        """
+        goals = tuple(validate_goal(g) for g in goals)
+        if weights is None:
+            self._goal_weights = None
+        else:
+            w = np.asarray(weights, dtype=np.float64)
+            if w.shape != (len(goals),) or not np.all(np.isfinite(w)) or np.any(w < 0) or (len(goals) and w.sum() <= 0):
+                raise ValueError(
+                    f"weights must be {len(goals)} finite non-negative numbers with a positive sum, got {weights!r}"
+                )
+            self._goal_weights = w / w.sum() if len(goals) else None
+        self._goal_pool = goals
+
+    @property
+    def goal_pool(self) -> tuple[str, ...]:
+        return self._goal_pool
+
+    def set_sp_presence(self, presence: float) -> None:
+        """Change the probability that the SP speaks (e.g. feedback only in the first episodes, paper section 10)."""
+        self.social_partner.presence = check_presence(presence)
+
+    @property
+    def train_goals(self) -> tuple[str, ...]:
+        return TRAIN_GOALS
+
+    @property
+    def test_goals(self) -> tuple[str, ...]:
+        return TEST_GOALS
+
+    @property
+    def extra_descriptions(self) -> tuple[str, ...]:
+        return EXTRA_DESCRIPTIONS
+
+    @property
+    def objects(self) -> list[SceneObject]:
+        return self.world.objects
+
+    def _draw_goal(self) -> str:
+        if not self._goal_pool:
+            return ""
+        return self._goal_pool[int(self.np_random.choice(len(self._goal_pool), p=self._goal_weights))]
+
+    def _end_of_episode_info(self, final_state: np.ndarray) -> dict[str, Any]:
+        feedback = self.social_partner.describe(final_state, self.np_random)
+        self._descriptions = feedback.descriptions
+        info: dict[str, Any] = {
+            "descriptions": feedback.descriptions,
+            "sp_present": feedback.present,
+            "oracle_descriptions": true_sentences(final_state),
+        }
+        if self.social_partner.mode == "one_pos_one_neg":
+            info["negative_descriptions"] = feedback.negatives
+        return info
+
+    # ------------------------------------------------------------------------------------------------
+    # Observations
+    # ------------------------------------------------------------------------------------------------
+    def _body_and_objects(self) -> np.ndarray:
+        """o_t, shape (120,): body (x, y, gripper) then each object's 39 features."""
+        body = [*self.world.agent_position, 1.0 if self.world.gripper_closed else -1.0]
+        return np.concatenate([body, *(obj.features() for obj in self.world.objects)])
+
+    def _get_obs(self) -> dict[str, np.ndarray]:
+        current = self._body_and_objects()
+        state = np.concatenate([current, current - self._initial]).astype(np.float32)
+        return {"observation": state, "achieved_goal": state.copy(), "desired_goal": self._goal_ids.copy()}
+
+    def _get_info(self, obs: dict[str, np.ndarray]) -> dict[str, Any]:
+        success = holds_one(obs["achieved_goal"], self._goal_index)
+        return {"goal": self.goal, "is_success": success}
+
+
+def _check_action(action: Any) -> np.ndarray:
+    action = np.asarray(action, dtype=np.float64)
+    if action.shape != (3,):
+        raise ValueError(f"an action must have shape (3,) (dx, dy, gripper), got shape {action.shape}")
+    if not np.all(np.isfinite(action)):
+        raise ValueError(f"an action must be finite, got {action.tolist()}")
+    return action
