@@ -19,13 +19,14 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from gymnasium.error import DependencyNotInstalled
 
-from playground_env.objects import AGENT_BOUND, AGENT_SIZE, OBJECT_BOUND, SceneObject
+from playground_env.objects import AGENT_BOUND, OBJECT_BOUND, SceneObject
 
 if TYPE_CHECKING:
     import pygame
 
 Colour = tuple[int, int, int]
 
+WALL_COLOUR: Colour = (170, 170, 166)  # a margin around the arena, where nothing can be
 ARENA_COLOUR: Colour = (214, 214, 210)  # where only the agent can go, [-1.2, 1.2]^2 outside [-1, 1]^2
 OBJECT_AREA_COLOUR: Colour = (250, 250, 246)  # [-1, 1]^2, where objects live
 GUIDE_COLOUR: Colour = (226, 226, 222)  # the x = 0 and y = 0 lines that the go-zones are read from
@@ -59,14 +60,13 @@ def _import_pygame() -> Any:
 
 
 class _Layout:
-    """Pixel geometry of a frame whose arena is ``size`` x ``size`` pixels.
+    """Pixel geometry of a frame whose arena (with its wall) is ``size`` x ``size`` pixels.
 
     :param size: width of the frame and side of the square arena, in pixels
     """
 
     def __init__(self, size: int) -> None:
         self.size = size
-        self.scale = size / (2 * AGENT_BOUND)  # pixels per world unit
         self.label_px = max(10, round(size * 0.036))
         self.caption_px = max(10, round(size * 0.04))
         self.sp_px = max(9, round(size * 0.03))
@@ -76,19 +76,33 @@ class _Layout:
         self.height = size + self.panel_height
         self.outline = max(1, round(size / 300))
         self.held_outline = max(3, round(size / 120))
-        # The agent is 0.05 wide (12 px at 600): drawn at least twice that so its gripper reads.
-        self.agent_radius = max(round(AGENT_SIZE / 2 * self.scale), round(size * 0.018), 4)
+        # The agent is 0.05 wide (6 px at 600): drawn about twice that, so that its gripper reads.
+        self.agent_radius = max(4, round(size * 0.018))
         self.jaw_width = max(2, round(size / 200))
+        # A wall as thick as the drawn agent, so that an agent on the arena's edge is seen whole.
+        self.wall = self.agent_radius + 3 * self.jaw_width
+        self.scale = (size - 2 * self.wall) / (2 * AGENT_BOUND)  # pixels per world unit
 
     def to_pixels(self, position: Sequence[float] | np.ndarray) -> tuple[int, int]:
         """World (x, y) to pixel (column, row); the row grows downwards, so world y is negated."""
         x, y = float(position[0]), float(position[1])
-        return round((x + AGENT_BOUND) * self.scale), round((AGENT_BOUND - y) * self.scale)
+        return self.wall + round((x + AGENT_BOUND) * self.scale), self.wall + round((AGENT_BOUND - y) * self.scale)
 
 
 @functools.lru_cache(maxsize=8)
 def _layout(size: int) -> _Layout:
     return _Layout(size)
+
+
+def world_to_pixel(position: Sequence[float] | np.ndarray, size: int = 600) -> tuple[int, int]:
+    """Where a world point lands in a frame of :func:`draw_scene`, to overlay drawings on it.
+
+    :param position: world (x, y)
+    :param size: the ``size`` the frame was drawn with
+    :return: (row, column) of the pixel, the order in which the frame is indexed
+    """
+    column, row = _layout(size).to_pixels(position)
+    return row, column
 
 
 @functools.lru_cache(maxsize=16)
@@ -127,7 +141,8 @@ def _background(size: int) -> pygame.Surface:
     layout = _layout(size)
     surface = pygame.Surface((size, layout.height))
     surface.fill(PANEL_COLOUR)
-    surface.fill(ARENA_COLOUR, pygame.Rect(0, 0, size, size))
+    surface.fill(WALL_COLOUR, pygame.Rect(0, 0, size, size))
+    surface.fill(ARENA_COLOUR, pygame.Rect(layout.wall, layout.wall, size - 2 * layout.wall, size - 2 * layout.wall))
     left, top = layout.to_pixels((-OBJECT_BOUND, OBJECT_BOUND))
     right, bottom = layout.to_pixels((OBJECT_BOUND, -OBJECT_BOUND))
     object_area = pygame.Rect(left, top, right - left, bottom - top)
@@ -136,7 +151,6 @@ def _background(size: int) -> pygame.Surface:
     pygame.draw.line(surface, GUIDE_COLOUR, (centre_x, top), (centre_x, bottom), layout.outline)
     pygame.draw.line(surface, GUIDE_COLOUR, (left, centre_y), (right, centre_y), layout.outline)
     pygame.draw.rect(surface, BORDER_COLOUR, object_area, layout.outline)
-    pygame.draw.line(surface, BORDER_COLOUR, (0, size), (size, size), layout.outline)
     return surface
 
 
@@ -162,17 +176,18 @@ def _draw_object(surface: pygame.Surface, obj: SceneObject, layout: _Layout) -> 
 
 def _draw_label(surface: pygame.Surface, obj: SceneObject, layout: _Layout) -> None:
     """The type name centred on the disc, light ink on dark shades and dark ink on light ones, haloed."""
+    column, row = layout.to_pixels(obj.position)
+    if obj.held:
+        # The agent sits on a held object's centre: name it just under its ring, on the floor.
+        label = _text(obj.object_type, layout.label_px, INK, PAPER)
+        radius = round(obj.size / 2 * layout.scale) + layout.held_outline
+        surface.blit(label, label.get_rect(midtop=(column, row + radius)))
+        return
     r, g, b = (float(c) for c in obj.rgb)
     dark_shade = 0.299 * r + 0.587 * g + 0.114 * b < 0.5  # perceived luminance (ITU-R BT.601)
     ink, halo = (PAPER, INK) if dark_shade else (INK, PAPER)
     label = _text(obj.object_type, layout.label_px, ink, halo)
-    column, row = layout.to_pixels(obj.position)
-    if obj.held:
-        # The agent sits on a held object's centre: name it just under its ring instead.
-        radius = round(obj.size / 2 * layout.scale) + layout.held_outline
-        surface.blit(_text(obj.object_type, layout.label_px, INK, PAPER), label.get_rect(midtop=(column, row + radius)))
-    else:
-        surface.blit(label, label.get_rect(center=(column, row)))
+    surface.blit(label, label.get_rect(center=(column, row)))
 
 
 def _draw_agent(
@@ -190,8 +205,8 @@ def _draw_agent(
         pygame.draw.circle(surface, INK, (column, row), radius, max(2, layout.held_outline - 1))
         jaw_offset = radius + 2 * layout.jaw_width
     jaw_height = round(radius * 1.6)
-    for side in (-1, 1):
-        jaw_column = column + side * jaw_offset + (0 if side > 0 else -layout.jaw_width)
+    # Two jaws outside the disc, left and right of it.
+    for jaw_column in (column - jaw_offset - layout.jaw_width, column + jaw_offset):
         jaw = pygame.Rect(jaw_column, row - jaw_height // 2, layout.jaw_width, jaw_height)
         pygame.draw.rect(surface, INK, jaw)
 
@@ -248,12 +263,12 @@ def draw_scene(
 ) -> np.ndarray:
     """Draw one frame of the Playground.
 
-    The arena [-1.2, 1.2]^2 fills a ``size`` x ``size`` square (world y up is image up), with the object
-    area [-1, 1]^2 lighter. Each object is a disc of its true diameter in its RGB colour, labelled with
-    its type; the held object has a thick dark ring. The agent is drawn larger than its true 0.05 so
-    that its gripper shows: a hollow ring with jaws apart when open, a filled disc with jaws shut when
-    closed. Under the arena, a panel of fixed height shows the goal and, when ``descriptions`` is given
-    (the end of an episode), the social partner's words.
+    The arena [-1.2, 1.2]^2 fills a ``size`` x ``size`` square inside a thin wall (world y up is image
+    up, see :func:`world_to_pixel`), with the object area [-1, 1]^2 lighter. Each object is a disc of its
+    true diameter in its RGB colour, labelled with its type; the held object has a thick dark ring. The
+    agent is drawn larger than its true 0.05 so that its gripper shows: a hollow ring with jaws apart
+    when open, a filled disc with jaws shut when closed. Under the arena, a panel of fixed height shows
+    the goal and, when ``descriptions`` is given (the end of an episode), the social partner's words.
 
     :param objects: the scene, drawn in order (the held object last, so it lies on top)
     :param agent_position: the agent's (x, y), in [-1.2, 1.2]^2

@@ -13,10 +13,10 @@ import pytest
 from gymnasium.error import DependencyNotInstalled
 
 from playground_env.objects import AGENT_BOUND, SceneObject
-from playground_env.render import SP_LINES, Renderer, _font, _wrap, draw_scene
+from playground_env.render import SP_LINES, Renderer, _font, _wrap, draw_scene, world_to_pixel
 
 SIZE = 600
-SCALE = SIZE / (2 * AGENT_BOUND)  # pixels per world unit
+SCALE = world_to_pixel((1.0, 0.0), SIZE)[1] - world_to_pixel((0.0, 0.0), SIZE)[1]  # pixels per world unit
 DARK_BLUE = (0.1, 0.1, 0.85)
 LIGHT_RED = (0.95, 0.5, 0.52)
 LIGHT_GREEN = (0.5, 0.9, 0.45)
@@ -29,7 +29,7 @@ def make_object(object_type: str, rgb: tuple[float, float, float], x: float, y: 
 
 def pixel_of(x: float, y: float) -> tuple[int, int]:
     """(row, column) of a world point."""
-    return round((AGENT_BOUND - y) * SCALE), round((x + AGENT_BOUND) * SCALE)
+    return world_to_pixel((x, y), SIZE)
 
 
 def scene(held: bool = False) -> list[SceneObject]:
@@ -171,3 +171,22 @@ def test_human_renderer_shows_frames_and_closes():
 def test_renderer_rejects_a_bad_frame_rate():
     with pytest.raises(ValueError, match="fps"):
         Renderer(fps=0)
+
+
+def test_world_to_pixel_maps_the_arena_into_the_square():
+    top_left, bottom_right = (
+        world_to_pixel((-AGENT_BOUND, AGENT_BOUND), SIZE),
+        world_to_pixel((AGENT_BOUND, -AGENT_BOUND), SIZE),
+    )
+    assert 0 < top_left[0] == top_left[1] < 0.05 * SIZE
+    assert 0.95 * SIZE < bottom_right[0] == bottom_right[1] < SIZE
+    assert world_to_pixel((0.0, 0.0), SIZE) == (SIZE // 2, SIZE // 2)
+
+
+def test_agent_on_the_edge_is_drawn_whole():
+    image = frame(agent=(AGENT_BOUND, AGENT_BOUND), closed=True)
+    row, column = pixel_of(AGENT_BOUND, AGENT_BOUND)
+    radius = round(0.018 * SIZE)
+    # The filled disc is dark on all four sides, wall included.
+    for dr, dc in ((-radius + 2, 0), (radius - 2, 0), (0, -radius + 2), (0, radius - 2)):
+        assert image[row + dr, column + dc].max() < 80
