@@ -1,0 +1,232 @@
+"""Sentences <-> word ids <-> one-hot word tensors: what the language encoder reads (imagine.md section 2).
+
+The library learns its words from the environment it is given, never from the environment's code: a
+:class:`Vocabulary` is built from a sequence of words whose index is the word id and whose entry 0 is
+the padding token (the Playground exposes exactly this as ``env.vocabulary``). A sentence is words
+separated by single spaces; it is encoded as ``max_length`` ids padded with :data:`PAD_ID` at the end,
+and the empty string is the empty goal (all padding).
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Sequence
+
+import numpy as np
+import torch as th
+import torch.nn.functional as F
+
+PAD_ID = 0
+
+
+def split_words(sentence: object) -> list[str]:
+    """The words of a sentence, after checking that it is one.
+
+    :param sentence: words separated by single spaces, with no leading or trailing space;
+        ``""`` is the empty goal
+    :return: its words, an empty list for the empty goal
+    """
+    if not isinstance(sentence, str):
+        raise ValueError(f"a goal must be a string, got {sentence!r} ({type(sentence).__name__})")
+    words = sentence.split()
+    if " ".join(words) != sentence:
+        raise ValueError(
+            f"goal {sentence!r} must be words separated by single spaces (no leading, trailing or repeated whitespace)"
+        )
+    return words
+
+
+def _as_int_array(ids: object, what: str) -> np.ndarray:
+    """``ids`` (a NumPy array, a torch tensor or nested lists) as int64, refusing non-integral values."""
+    array = ids.detach().cpu().numpy() if isinstance(ids, th.Tensor) else np.asarray(ids)
+    if array.dtype.kind == "f":
+        # SB3 hands observations over as floats: accept them when they hold whole numbers.
+        if not np.all(np.isfinite(array) & (array == np.round(array))):
+            raise ValueError(f"{what} must be whole numbers, got {array.tolist()}")
+    elif array.dtype.kind not in "iu":
+        raise ValueError(f"{what} must be integers, got an array of dtype {array.dtype}")
+    return array.astype(np.int64)
+
+
+def _check_vocab_size(vocab_size: object) -> int:
+    if isinstance(vocab_size, bool) or not isinstance(vocab_size, (int, np.integer)) or vocab_size < 2:
+        raise ValueError(f"vocab_size must be an integer >= 2 (padding plus at least one word), got {vocab_size!r}")
+    return int(vocab_size)
+
+
+def _check_range(ids: np.ndarray, vocab_size: int, what: str) -> None:
+    if ids.size and (ids.min() < 0 or ids.max() >= vocab_size):
+        bad = sorted({int(i) for i in ids.ravel() if not 0 <= i < vocab_size})
+        raise ValueError(f"{what} {bad} are outside the vocabulary's ids [0, {vocab_size})")
+
+
+class Vocabulary:
+    """The words an agent can read, and the conversion of sentences to word ids and back.
+
+    Equal vocabularies (same words in the same order, same ``max_length``) encode alike; instances pickle.
+
+    :param words: the word of each id; entry 0 is the padding token, which is never a word of a sentence
+        (for the Playground: ``env.vocabulary``, 51 entries)
+    :param max_length: ids per encoded sentence; shorter sentences are padded with :data:`PAD_ID` at the end
+    """
+
+    def __init__(self, words: Sequence[str], max_length: int = 4) -> None:
+        if isinstance(words, str):
+            raise ValueError(f"words must be a sequence of words, not the single string {words!r}")
+        words = tuple(words)
+        if len(words) < 2:
+            raise ValueError(f"words must hold the padding token (id 0) and at least one word, got {list(words)}")
+        for word in words:
+            if not isinstance(word, str) or not word or word.split() != [word]:
+                raise ValueError(f"every vocabulary entry must be a non-empty string without whitespace, got {word!r}")
+        duplicates = sorted(word for word, count in Counter(words).items() if count > 1)
+        if duplicates:
+            raise ValueError(f"vocabulary words must be unique; repeated: {', '.join(duplicates)}")
+        if isinstance(max_length, bool) or not isinstance(max_length, (int, np.integer)) or max_length < 1:
+            raise ValueError(f"max_length must be a positive integer, got {max_length!r}")
+        self._words = words
+        self._max_length = int(max_length)
+        self._word_to_id = {word: i for i, word in enumerate(words) if i != PAD_ID}
+
+    @property
+    def words(self) -> tuple[str, ...]:
+        """The word of each id, the padding token first."""
+        return self._words
+
+    @property
+    def size(self) -> int:
+        """Number of ids, padding included (the one-hot width)."""
+        return len(self._words)
+
+    @property
+    def max_length(self) -> int:
+        """Ids per encoded sentence."""
+        return self._max_length
+
+    def encode(self, sentence: str) -> np.ndarray:
+        """Word ids of a sentence.
+
+        :param sentence: at most ``max_length`` known words separated by single spaces; ``""`` is the empty goal
+        :return: shape (max_length,), int64, padded with :data:`PAD_ID` at the end
+        """
+        words = split_words(sentence)
+        if len(words) > self._max_length:
+            raise ValueError(f"goal {sentence!r} has {len(words)} words; at most {self._max_length} are allowed")
+        ids = np.full(self._max_length, PAD_ID, dtype=np.int64)
+        for position, word in enumerate(words):
+            if word not in self._word_to_id:
+                raise ValueError(f"unknown word {word!r} in goal {sentence!r}; known words: {', '.join(self._words[1:])}")
+            ids[position] = self._word_to_id[word]
+        return ids
+
+    def encode_batch(self, sentences: Sequence[str]) -> np.ndarray:
+        """Word ids of several sentences.
+
+        :param sentences: sentences as accepted by :meth:`encode`
+        :return: shape (n_sentences, max_length), int64
+        """
+        if isinstance(sentences, str):
+            raise ValueError(f"sentences must be a sequence of sentences; wrap the single sentence {sentences!r} in a list")
+        rows = [self.encode(sentence) for sentence in sentences]
+        return np.stack(rows) if rows else np.zeros((0, self._max_length), dtype=np.int64)
+
+    def decode(self, ids: np.ndarray | th.Tensor | Sequence[int]) -> str:
+        """The sentence of one row of word ids.
+
+        :param ids: shape (max_length,), integers (or floats holding integers), padding only at the end
+        :return: the sentence, ``""`` for all padding
+        """
+        array = _as_int_array(ids, "word ids")
+        if array.shape != (self._max_length,):
+            raise ValueError(f"word ids must have shape ({self._max_length},), got {array.shape}")
+        return self._decode_row(array)
+
+    def decode_batch(self, ids: np.ndarray | th.Tensor | Sequence[Sequence[int]]) -> list[str]:
+        """The sentences of rows of word ids.
+
+        :param ids: shape (n_sentences, max_length), as accepted by :meth:`decode`
+        :return: one sentence per row
+        """
+        array = _as_int_array(ids, "word ids")
+        if array.ndim != 2 or array.shape[1] != self._max_length:
+            raise ValueError(f"word ids must have shape (n_sentences, {self._max_length}), got {array.shape}")
+        return [self._decode_row(row) for row in array]
+
+    def _decode_row(self, ids: np.ndarray) -> str:
+        _check_range(ids, self.size, "word ids")
+        n_words = int(np.count_nonzero(ids != PAD_ID))
+        # Padding inside a sentence would decode to a sentence whose encoding differs from these ids.
+        if np.any(ids[:n_words] == PAD_ID):
+            raise ValueError(f"word ids {ids.tolist()} have padding ({PAD_ID}) before a word; padding goes at the end")
+        return " ".join(self._words[i] for i in ids[:n_words])
+
+    def is_valid(self, sentence: object) -> bool:
+        """Whether :meth:`encode` accepts ``sentence`` (the empty goal included)."""
+        try:
+            self.encode(sentence)  # type: ignore[arg-type]
+        except ValueError:
+            return False
+        return True
+
+    def __contains__(self, sentence: object) -> bool:
+        return self.is_valid(sentence)
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, Vocabulary):
+            return NotImplemented
+        return self._words == other._words and self._max_length == other._max_length
+
+    def __hash__(self) -> int:
+        return hash((self._words, self._max_length))
+
+    def __repr__(self) -> str:
+        return f"Vocabulary({self.size} ids, max_length={self._max_length})"
+
+
+def one_hot(ids: th.Tensor, vocab_size: int) -> th.Tensor:
+    """One-hot word vectors in which padding is a zero vector, the language encoder's input (imagine.md section 2).
+
+    :param ids: word ids of shape (batch, max_length), of any integer dtype or a float dtype holding
+        integers (SB3 hands observations over as floats)
+    :param vocab_size: number of ids, padding included
+    :return: shape (batch, max_length, vocab_size), float32, on the device of ``ids``; rows at padding
+        positions (id :data:`PAD_ID`) are all zero, not a one-hot of id 0
+    """
+    vocab_size = _check_vocab_size(vocab_size)
+    if not isinstance(ids, th.Tensor):
+        raise ValueError(f"ids must be a torch tensor (use th.as_tensor), got {type(ids).__name__}")
+    if ids.dim() != 2:
+        raise ValueError(f"ids must have shape (batch, max_length), got {tuple(ids.shape)}")
+    if ids.dtype.is_floating_point:
+        if not bool(th.all(ids == th.round(ids))):
+            raise ValueError(f"ids must be whole numbers, got {ids.tolist()}")
+    elif ids.dtype.is_complex or ids.dtype == th.bool:
+        raise ValueError(f"ids must be integers, got a tensor of dtype {ids.dtype}")
+    ids = ids.long()
+    if ids.numel() and (int(ids.min()) < 0 or int(ids.max()) >= vocab_size):
+        raise ValueError(f"ids must lie in [0, {vocab_size}), got values from {int(ids.min())} to {int(ids.max())}")
+    # (batch, max_length) -> (batch, max_length, vocab_size)
+    vectors = F.one_hot(ids, vocab_size).float()
+    vectors[..., PAD_ID] = 0.0
+    return vectors
+
+
+def sentence_codes(ids: np.ndarray | th.Tensor, vocab_size: int) -> np.ndarray:
+    """One integer per row of word ids, the base-``vocab_size`` number they spell: a key for caches.
+
+    Distinct rows get distinct codes; the empty goal's code is 0.
+
+    :param ids: word ids of shape (n_sentences, max_length), integers or floats holding integers
+    :param vocab_size: number of ids, padding included
+    :return: shape (n_sentences,), int64
+    """
+    vocab_size = _check_vocab_size(vocab_size)
+    array = _as_int_array(ids, "word ids")
+    if array.ndim != 2:
+        raise ValueError(f"word ids must have shape (n_sentences, max_length), got {array.shape}")
+    max_length = array.shape[1]
+    if vocab_size**max_length > np.iinfo(np.int64).max:
+        raise ValueError(f"{vocab_size} ids over {max_length} positions do not fit an int64 code; use shorter rows")
+    _check_range(array, vocab_size, "word ids")
+    # (n_sentences, max_length) @ (max_length,) -> (n_sentences,)
+    return array @ (vocab_size ** np.arange(max_length, dtype=np.int64))
