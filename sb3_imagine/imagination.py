@@ -102,8 +102,9 @@ def construction_grammar_heuristic(known_goals: Iterable[str]) -> list[str]:
     """The goals that the construction-grammar heuristic imagines from the known goals (paper Algorithm 2).
 
     - Two sentences of the same length (in words) that differ in exactly one position make their two
-      words equivalent, whichever the sentences are; equivalence classes merge transitively (a proper
-      union-find, where the 2020 reference dropped some merges by accident).
+      words equivalent, templates or not (Algorithm 2 only pairs a sentence with the templates; on the
+      Playground's goals both readings give the same classes); equivalence classes merge transitively (a
+      proper union-find, where the 2020 reference dropped some merges by accident).
     - Going through the sentences in sorted order, a sentence at distance >= 2 from every template so
       far becomes a template. The distance is the number of positions at which two sentences of the same
       length differ; sentences of different lengths are infinitely far, so the first sentence of each
@@ -115,8 +116,8 @@ def construction_grammar_heuristic(known_goals: Iterable[str]) -> list[str]:
 
     On the 191 Playground train goals this imagines 124 goals, 56 of them test goals (coverage 0.875,
     precision 0.45, paper Table 3); ``flower`` is never heard, hence never imagined. The paper's text
-    says 136. The result depends only on the set of known goals, not on their order or repeats (and on
-    these goals, any processing order gives the same 124).
+    says 136. The result depends only on the set of known goals, not on their order or repeats (on these
+    goals, 200 random processing orders instead of the sorted one all gave the same 124).
 
     :param known_goals: the known goal sentences
     :return: the imagined goals, none of them known, sorted

@@ -41,8 +41,9 @@ def _as_int_array(ids: object, what: str) -> np.ndarray:
     array = ids.detach().cpu().numpy() if isinstance(ids, th.Tensor) else np.asarray(ids)
     if array.dtype.kind == "f":
         # SB3 hands observations over as floats: accept them when they hold whole numbers.
-        if not np.all(np.isfinite(array) & (array == np.round(array))):
-            raise ValueError(f"{what} must be whole numbers, got {array.tolist()}")
+        whole = np.isfinite(array) & (array == np.round(array))
+        if not np.all(whole):
+            raise ValueError(f"{what} must be whole numbers, got {np.unique(array[~whole])[:10].tolist()}")
     elif array.dtype.kind not in "iu":
         raise ValueError(f"{what} must be integers, got an array of dtype {array.dtype}")
     return array.astype(np.int64)
@@ -56,7 +57,7 @@ def _check_vocab_size(vocab_size: object) -> int:
 
 def _check_range(ids: np.ndarray, vocab_size: int, what: str) -> None:
     if ids.size and (ids.min() < 0 or ids.max() >= vocab_size):
-        bad = sorted({int(i) for i in ids.ravel() if not 0 <= i < vocab_size})
+        bad = np.unique(ids[(ids < 0) | (ids >= vocab_size)])[:10].tolist()
         raise ValueError(f"{what} {bad} are outside the vocabulary's ids [0, {vocab_size})")
 
 
@@ -198,8 +199,9 @@ def one_hot(ids: th.Tensor, vocab_size: int) -> th.Tensor:
     if ids.dim() != 2:
         raise ValueError(f"ids must have shape (batch, max_length), got {tuple(ids.shape)}")
     if ids.dtype.is_floating_point:
-        if not bool(th.all(ids == th.round(ids))):
-            raise ValueError(f"ids must be whole numbers, got {ids.tolist()}")
+        whole = ids == th.round(ids)
+        if not bool(th.all(whole)):
+            raise ValueError(f"ids must be whole numbers, got {th.unique(ids[~whole])[:10].tolist()}")
     elif ids.dtype.is_complex or ids.dtype == th.bool:
         raise ValueError(f"ids must be integers, got a tensor of dtype {ids.dtype}")
     ids = ids.long()

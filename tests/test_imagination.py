@@ -195,6 +195,8 @@ def test_update_only_uses_what_is_known(method):
             assert imagined == construction_grammar_heuristic(known)
         if method in ("cgh", "low_coverage"):
             assert set(imagined) <= set(construction_grammar_heuristic(known))
+        if method == "oracle":
+            assert set(imagined) <= set(TEST_GOALS)
         assert imagination.imagined_goals == imagined
 
 
