@@ -25,7 +25,7 @@ from playground_env.grammar import (
     true_sentences,
     validate_goal,
 )
-from playground_env.objects import EPISODE_LENGTH, OBS_FEATURES, STATE_FEATURES, SceneObject
+from playground_env.objects import EPISODE_LENGTH, OBS_FEATURES, STATE_FEATURES, SceneObject, observe
 from playground_env.physics import PlaygroundWorld
 from playground_env.social_partner import SP_MODES, SocialPartner, check_presence
 
@@ -112,7 +112,8 @@ class PlaygroundEnv(gym.Env):
         self.render_mode = render_mode
         self.social_partner = SocialPartner(presence=sp_presence, mode=sp_mode, shuffle_objects=shuffle_objects)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
-        state_space = spaces.Box(-np.inf, np.inf, shape=(STATE_FEATURES,), dtype=np.float32)
+        # Every feature and every change since reset lies in [-2.4, 2.4] (positions in [-1.2, 1.2]).
+        state_space = spaces.Box(-2.4, 2.4, shape=(STATE_FEATURES,), dtype=np.float32)
         self.observation_space = spaces.Dict(
             {
                 "observation": state_space,
@@ -260,9 +261,7 @@ class PlaygroundEnv(gym.Env):
     # Observations
     # ------------------------------------------------------------------------------------------------
     def _body_and_objects(self) -> np.ndarray:
-        """o_t, shape (120,): body (x, y, gripper) then each object's 39 features."""
-        body = [*self.world.agent_position, 1.0 if self.world.gripper_closed else -1.0]
-        return np.concatenate([body, *(obj.features() for obj in self.world.objects)])
+        return observe(self.world.agent_position, self.world.gripper_closed, self.world.objects)
 
     def _get_obs(self) -> dict[str, np.ndarray]:
         current = self._body_and_objects()

@@ -289,7 +289,7 @@ def holds_one(state: np.ndarray, index: int) -> bool:
     for start in range(BODY_FEATURES, OBS_FEATURES, OBJECT_FEATURES):
         obj = state[start : start + OBJECT_FEATURES]
         flag = obj[HELD_INDEX] > 0 if predicate == _GRASP else state[OBS_FEATURES + start + SIZE_INDEX] > GROWN_THRESHOLD
-        if flag and _TYPES[index, np.argmax(obj[TYPE_SLICE])] and (colour < 0 or np.argmax(obj[RGB_SLICE]) == colour):
+        if flag and _TYPES[index, np.argmax(obj[TYPE_SLICE])] and (colour < 0 or colour_of_rgb(obj[RGB_SLICE]) == colour):
             return True
     return False
 

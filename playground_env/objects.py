@@ -57,11 +57,15 @@ def names_of(object_type: str) -> tuple[str, ...]:
 def colour_of_rgb(rgb: np.ndarray) -> np.ndarray:
     """Colour attribute ids (index into :data:`COLOURS`) of RGB codes, shape (..., 3) -> (...).
 
-    The six shade boxes are separated by their dominant channel (red light: r >= 0.9 > b, g; blue
-    light: b >= 0.9 > g; green light: g >= 0.8 > r, b; dark shades have one channel far above the
+    The six shade boxes are separated by their dominant channel (light red: r >= 0.9 > g, b; light
+    blue: b >= 0.9 > g; light green: g >= 0.8 > r, b; each dark shade has one channel far above the
     others), so the attribute is recoverable from the observation alone.
     """
-    return np.argmax(rgb, axis=-1)
+    return _CHANNEL_TO_COLOUR[np.argmax(rgb, axis=-1)]
+
+
+# Dominant channel (r, g, b) -> index in COLOURS (red, blue, green).
+_CHANNEL_TO_COLOUR = np.array([COLOURS.index("red"), COLOURS.index("green"), COLOURS.index("blue")])
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -189,3 +193,9 @@ def place_objects(objects: list[SceneObject], rng: np.random.Generator) -> None:
                 break
         obj.position = position
         placed.append(position)
+
+
+def observe(agent_position: np.ndarray, gripper_closed: bool, objects: list[SceneObject]) -> np.ndarray:
+    """o_t, shape (120,): the body (x, y, gripper +1 closed / -1 open), then each object's 39 features."""
+    body = [agent_position[0], agent_position[1], 1.0 if gripper_closed else -1.0]
+    return np.concatenate([body, *(obj.features() for obj in objects)])

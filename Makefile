@@ -1,0 +1,40 @@
+# Set-up, checks and recipes. `make check` is what CI runs (see .ci/run).
+PYTHON ?= python3
+VENV ?= .venv
+BIN := $(VENV)/bin
+# The CPU build of torch; any torch >= 2.8 works with the package.
+TORCH_SPEC ?= torch==2.13.0
+PYTEST_WORKERS ?= 2
+SOURCES := playground_env sb3_imagine tests examples benchmarks
+
+.PHONY: setup format lint type test check demo clean
+
+$(BIN)/python:
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install -q --upgrade pip
+
+$(VENV)/.installed: pyproject.toml | $(BIN)/python
+	$(BIN)/python -m pip install -q "$(TORCH_SPEC)"
+	$(BIN)/python -m pip install -q -e ".[tests]"
+	touch $@
+
+setup: $(VENV)/.installed
+
+format: setup
+	$(BIN)/ruff format $(SOURCES)
+	$(BIN)/ruff check --fix $(SOURCES)
+
+lint: setup
+	$(BIN)/ruff format --check $(SOURCES)
+	$(BIN)/ruff check $(SOURCES)
+
+type: setup
+	$(BIN)/mypy
+
+test: setup
+	$(BIN)/python -m pytest -n $(PYTEST_WORKERS) --durations=10
+
+check: lint type test
+
+clean:
+	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache *.egg-info
