@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 # The CPU build of torch; any torch >= 2.8 works with the package.
 TORCH_SPEC ?= torch==2.13.0
 PYTEST_WORKERS ?= 2
-SOURCES := playground_env sb3_imagine tests examples benchmarks
+SOURCES := $(wildcard playground_env sb3_imagine tests examples benchmarks)
 
 .PHONY: setup format lint type test check demo clean
 
