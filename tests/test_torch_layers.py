@@ -1,0 +1,262 @@
+import math
+
+import numpy as np
+import pytest
+import torch as th
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from torch import nn
+
+from playground_env.grammar import VOCABULARY_SIZE, encode_goal
+from playground_env.objects import BODY_FEATURES, N_OBJECTS, OBJECT_FEATURES, OBJECT_INPUT_FEATURES, OBS_FEATURES, object_slice
+from sb3_imagine.torch_layers import (
+    GatedDeepSet,
+    GatedFlat,
+    GoalGate,
+    LanguageEncoder,
+    NeuralOR,
+    neural_or_accuracy,
+    pretrained_neural_or,
+    split_objects,
+    train_neural_or,
+)
+
+# (object_dim, encoder_arch, output_dim, squash_output) of imagine.md section 4
+ACTOR = (OBJECT_INPUT_FEATURES, (256, 252), 3, True)
+CRITIC = (OBJECT_INPUT_FEATURES + 3, (256, 261), 1, False)
+
+
+def deep_set(arch: tuple[int, tuple[int, int], int, bool], seed: int = 0) -> GatedDeepSet:
+    th.manual_seed(seed)
+    object_dim, encoder_arch, output_dim, squash = arch
+    return GatedDeepSet(100, object_dim, encoder_arch, [256], output_dim, squash)
+
+
+def goal_ids(*goals: str) -> th.Tensor:
+    return th.as_tensor(np.stack([encode_goal(goal) for goal in goals]))
+
+
+# ---------------------------------------------------------------------------------------------------
+# Language encoder
+# ---------------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("batch", [1, 7, 64])
+def test_encoder_embeds_each_sentence_into_100_values(batch: int) -> None:
+    th.manual_seed(0)
+    encoder = LanguageEncoder(VOCABULARY_SIZE)
+    ids = th.randint(0, VOCABULARY_SIZE, (batch, 4))
+    assert encoder(ids).shape == (batch, 100)
+
+
+@pytest.mark.parametrize("dtype", [th.int32, th.int64, th.float32, th.float64], ids=str)
+def test_encoder_accepts_integer_and_float_ids(dtype: th.dtype) -> None:
+    th.manual_seed(0)
+    encoder = LanguageEncoder(VOCABULARY_SIZE)
+    ids = goal_ids("grasp red cat", "go bottom left", "grow any living_thing")
+    th.testing.assert_close(encoder(ids.to(dtype)), encoder(ids), rtol=0, atol=0)
+
+
+def test_padding_is_a_zero_input_and_the_lstm_runs_over_every_step() -> None:
+    th.manual_seed(0)
+    encoder = LanguageEncoder(VOCABULARY_SIZE)
+    ids = goal_ids("go left", "grasp any red thing")
+    inputs: list[th.Tensor] = []
+    encoder.lstm.register_forward_hook(lambda module, args, output: inputs.append(args[0]))
+    embedding = encoder(ids)
+    words = inputs[0]  # (batch, 4, vocab_size)
+    assert words.shape == (2, 4, VOCABULARY_SIZE)
+    assert th.all(words[0, 2:] == 0), "padding steps must be all-zero vectors"
+    assert th.all(words[0, :2].sum(dim=-1) == 1) and th.all(words[1].sum(dim=-1) == 1)
+    assert th.all(words[th.arange(2)[:, None], th.arange(4), ids] == (ids != 0).float())
+    # No packing: the embedding is the output after step 4, not after the sentence's last word.
+    outputs, _ = encoder.lstm(words)
+    th.testing.assert_close(embedding, outputs[:, -1])
+    assert not th.allclose(embedding[0], outputs[0, 1])
+
+
+def test_one_hot_input_ignores_the_padding_column() -> None:
+    th.manual_seed(0)
+    encoder = LanguageEncoder(VOCABULARY_SIZE)
+    ids = goal_ids("go left", "grasp blue door")
+    # SB3's one-hot of a MultiDiscrete observation marks padding with a 1 at index 0.
+    sb3_one_hot = nn.functional.one_hot(ids, VOCABULARY_SIZE).float()
+    th.testing.assert_close(encoder.forward_one_hot(sb3_one_hot), encoder(ids))
+
+
+def test_encoder_initialisation() -> None:
+    th.manual_seed(0)
+    encoder = LanguageEncoder(VOCABULARY_SIZE)
+    for name, param in encoder.lstm.named_parameters():
+        if name.startswith("weight"):
+            assert param.abs().max() <= 0.1 and param.abs().max() > 0.09, name
+            assert abs(param.mean().item()) < 0.01
+        else:
+            assert th.all(param == 0), name
+
+
+@pytest.mark.parametrize(
+    "ids",
+    [th.zeros(3, 5, dtype=th.long), th.zeros(3, dtype=th.long), th.full((2, 4), VOCABULARY_SIZE), th.full((2, 4), -1)],
+    ids=["5-words", "1-d", "id-too-large", "negative-id"],
+)
+def test_encoder_rejects_bad_ids(ids: th.Tensor) -> None:
+    encoder = LanguageEncoder(VOCABULARY_SIZE)
+    with pytest.raises(ValueError, match="goal ids"):
+        encoder(ids)
+
+
+# ---------------------------------------------------------------------------------------------------
+# Object slots
+# ---------------------------------------------------------------------------------------------------
+def test_split_objects_gives_body_delta_body_object_delta_object() -> None:
+    state = th.arange(2 * OBS_FEATURES, dtype=th.float32)
+    slots = split_objects(state[None])
+    assert slots.shape == (1, N_OBJECTS, OBJECT_INPUT_FEATURES)
+    body, delta = state[:OBS_FEATURES], state[OBS_FEATURES:]
+    for i in range(N_OBJECTS):
+        expected = th.cat([body[:BODY_FEATURES], delta[:BODY_FEATURES], body[object_slice(i)], delta[object_slice(i)]])
+        th.testing.assert_close(slots[0, i], expected)
+    # Hand-checked corners: object 1 starts with its type one-hot at 3 + 39 and its change at 120 + 3 + 39.
+    assert slots[0, 1, 6].item() == BODY_FEATURES + OBJECT_FEATURES
+    assert slots[0, 1, 6 + OBJECT_FEATURES].item() == OBS_FEATURES + BODY_FEATURES + OBJECT_FEATURES
+    assert slots[0, 2, -1].item() == 2 * OBS_FEATURES - 1
+
+
+def test_split_objects_keeps_leading_dimensions() -> None:
+    states = th.randn(5, 7, 2 * OBS_FEATURES)
+    th.testing.assert_close(split_objects(states)[3, 2], split_objects(states[3])[2])
+
+
+@pytest.mark.parametrize(("state_dim", "n_objects"), [(239, 3), (240, 7), (6, 3)], ids=["odd", "uneven-objects", "no-objects"])
+def test_split_objects_rejects_sizes_that_do_not_split(state_dim: int, n_objects: int) -> None:
+    with pytest.raises(ValueError, match="cannot be split"):
+        split_objects(th.zeros(2, state_dim), n_objects=n_objects)
+
+
+# ---------------------------------------------------------------------------------------------------
+# Gated deep set and flat nets
+# ---------------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("arch", [ACTOR, CRITIC], ids=["actor", "critic"])
+def test_deep_set_shapes_and_squash(arch: tuple[int, tuple[int, int], int, bool]) -> None:
+    net = deep_set(arch)
+    objects, goal = 10 * th.randn(16, N_OBJECTS, arch[0]), th.randn(16, 100)
+    out = net(objects, goal)
+    assert out.shape == (16, arch[2])
+    assert bool(th.all(out.abs() <= 1)) == arch[3]
+
+
+@settings(max_examples=25, deadline=None)
+@given(order=st.integers(1, 5).flatmap(lambda n: st.permutations(range(n))), seed=st.integers(0, 2**16))
+def test_deep_set_is_invariant_to_the_order_of_objects(order: list[int], seed: int) -> None:
+    generator = th.Generator().manual_seed(seed)
+    net = deep_set(CRITIC, seed=seed % 7)
+    objects = th.randn(4, len(order), CRITIC[0], generator=generator)
+    goal = th.randn(4, 100, generator=generator)
+    permuted = objects[:, list(order)]
+    th.testing.assert_close(net(permuted, goal), net(objects, goal), rtol=1e-5, atol=1e-5)
+
+
+def close_gate(gate: GoalGate, feature: int) -> None:
+    with th.no_grad():
+        gate.linear.weight[feature] = 0.0
+        gate.linear.bias[feature] = -1e4  # sigmoid(-1e4) == 0 in float32
+
+
+def test_a_closed_gate_hides_its_feature_from_the_deep_set() -> None:
+    net = deep_set(ACTOR)
+    objects, goal = th.randn(8, N_OBJECTS, ACTOR[0]), th.randn(8, 100)
+    changed = objects.clone()
+    changed[:, :, 10] += 5.0
+    assert not th.allclose(net(changed, goal), net(objects, goal)), "an open gate lets the feature through"
+    close_gate(net.gate, 10)
+    th.testing.assert_close(net(changed, goal), net(objects, goal), rtol=0, atol=0)
+
+
+@pytest.mark.parametrize(("input_dim", "output_dim", "squash"), [(240, 3, True), (243, 1, False)], ids=["actor", "critic"])
+def test_flat_net_shapes_and_gate(input_dim: int, output_dim: int, squash: bool) -> None:
+    th.manual_seed(0)
+    net = GatedFlat(100, input_dim, [256, 256], output_dim, squash)
+    inputs, goal = 10 * th.randn(8, input_dim), th.randn(8, 100)
+    out = net(inputs, goal)
+    assert out.shape == (8, output_dim)
+    assert bool(th.all(out.abs() <= 1)) == squash
+    changed = inputs.clone()
+    changed[:, 0] += 5.0
+    assert not th.allclose(net(changed, goal), out)
+    close_gate(net.gate, 0)
+    th.testing.assert_close(net(changed, goal), net(inputs, goal), rtol=0, atol=0)
+
+
+def test_linear_layers_are_he_uniform_with_zero_biases() -> None:
+    net = deep_set(CRITIC)
+    layers = [m for m in net.modules() if isinstance(m, nn.Linear)]
+    assert len(layers) == 5  # gate, 2 encoder layers, 2 head layers
+    for layer in layers:
+        bound = math.sqrt(6 / layer.in_features)
+        assert layer.weight.abs().max() <= bound
+        assert layer.weight.std().item() == pytest.approx(math.sqrt(2 / layer.in_features), rel=0.1)
+        assert th.all(layer.bias == 0)
+
+
+def test_gated_nets_reject_mismatched_inputs() -> None:
+    net = deep_set(ACTOR)
+    with pytest.raises(ValueError, match="expected objects"):
+        net(th.zeros(4, N_OBJECTS, 87), th.zeros(4, 100))
+    with pytest.raises(ValueError, match="same batch"):
+        net(th.zeros(4, N_OBJECTS, 84), th.zeros(5, 100))
+    with pytest.raises(ValueError, match="at least one layer"):
+        GatedDeepSet(100, 84, [], [256], 3)
+
+
+# ---------------------------------------------------------------------------------------------------
+# Neural OR
+# ---------------------------------------------------------------------------------------------------
+def test_pretrained_or_is_accurate_and_frozen() -> None:
+    or_net = pretrained_neural_or()
+    assert neural_or_accuracy(or_net, n_samples=100_000, seed=1) >= 0.97
+    assert all(not param.requires_grad for param in or_net.parameters())
+    values = th.rand(64, 3, requires_grad=True)
+    out = or_net(values)
+    assert th.all((out >= 0.01) & (out <= 0.99))
+    out.sum().backward()
+    assert values.grad is not None and values.grad.abs().sum() > 0, "gradients flow to the object scores"
+    assert all(param.grad is None for param in or_net.parameters())
+
+
+@pytest.mark.parametrize(
+    ("values", "expected"),
+    [([0.0, 0.0, 0.0], False), ([0.1, 0.3, 0.2], False), ([0.9, 0.0, 0.0], True), ([0.0, 0.2, 1.0], True), ([1.0] * 3, True)],
+    ids=["all-zero", "all-low", "first-high", "last-high", "all-high"],
+)
+def test_pretrained_or_computes_or(values: list[float], expected: bool) -> None:
+    assert (pretrained_neural_or()(th.tensor(values)) > 0.5).item() == expected
+
+
+def test_pretrained_or_loads_from_any_directory(tmp_path, monkeypatch) -> None:
+    monkeypatch.chdir(tmp_path)
+    th.testing.assert_close(pretrained_neural_or()(th.eye(3)), pretrained_neural_or()(th.eye(3)))
+
+
+def test_loading_the_or_leaves_the_global_generator_alone() -> None:
+    th.manual_seed(3)
+    expected = th.rand(4)
+    th.manual_seed(3)
+    pretrained_neural_or()
+    th.testing.assert_close(th.rand(4), expected)
+
+
+def test_train_neural_or_is_deterministic_and_frozen() -> None:
+    first = train_neural_or(seed=5, n_samples=4_000, n_epochs=2)
+    second = train_neural_or(seed=5, n_samples=4_000, n_epochs=2)
+    assert isinstance(first, NeuralOR) and not any(p.requires_grad for p in first.parameters())
+    for a, b in zip(first.state_dict().values(), second.state_dict().values(), strict=True):
+        th.testing.assert_close(a, b, rtol=0, atol=0)
+
+
+@pytest.mark.slow
+def test_train_neural_or_reproduces_the_shipped_network() -> None:
+    or_net = train_neural_or(seed=0)
+    assert neural_or_accuracy(or_net, n_samples=100_000, seed=1) >= 0.97
+    points = th.rand(100_000, 3, generator=th.Generator().manual_seed(2))
+    with th.no_grad():
+        agreement = ((or_net(points) > 0.5) == (pretrained_neural_or()(points) > 0.5)).float().mean().item()
+    assert agreement >= 0.995
