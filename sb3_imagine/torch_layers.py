@@ -258,6 +258,12 @@ class NeuralOR(nn.Module):
     Linear(16 -> 1) sigmoid, the output rescaled to 0.98 y + 0.01. It is trained once
     (:func:`train_neural_or`) and then frozen: use :func:`pretrained_neural_or`.
 
+    Unlike the reference, the network reads its inputs sorted in decreasing order, so that it is
+    exactly symmetric and the reward exactly invariant to the order of objects. The reference's
+    plain MLP is not: trained with the same recipe, permuting its inputs moves its output by up
+    to 0.045 and flips its decision on 0.18% of U[0, 1]^3. Sorting also lifts its accuracy on
+    U[0, 1]^3 from 97.5-97.9% (the paper's 97.8%) to 98.7-98.9%.
+
     :param n_inputs: number of values combined (objects)
     :param hidden_dim: units of the two hidden layers
     """
@@ -279,7 +285,8 @@ class NeuralOR(nn.Module):
         :param values: (..., n_inputs) values in [0, 1]
         :return: (...) their soft OR, in [0.01, 0.99]
         """
-        return OR_MARGIN + (1.0 - 2.0 * OR_MARGIN) * self.net(values).squeeze(-1)
+        ordered = values.sort(dim=-1, descending=True).values
+        return OR_MARGIN + (1.0 - 2.0 * OR_MARGIN) * self.net(ordered).squeeze(-1)
 
     def freeze(self) -> NeuralOR:
         """Stop gradients to the weights (``requires_grad=False``) and switch to eval mode; returns ``self``."""
@@ -313,13 +320,13 @@ def train_neural_or(
     weight_decay: float = 1e-3,
     lr_decay_every: int = 8,
 ) -> NeuralOR:
-    """Train the neural OR with the reference recipe; the result is frozen (a few seconds on one CPU core).
+    """Train the neural OR with the reference recipe, on one thread; the result is frozen (about 7 s on a CPU core).
 
     Balanced data: positives uniform on [0, 1]^n with some coordinate above 0.5 (rejection sampling),
     negatives uniform on [0, 0.5]^n; binary cross-entropy on the rescaled output; Adam with L2 weight
     decay; the learning rate divided by 10 every ``lr_decay_every`` epochs. The reference does not
-    state its minibatch size: 1,000 gives 97.7-97.9% accuracy on U[0, 1]^3 over seeds, the paper's 97.8%
-    (larger batches fall short of it within 15 epochs).
+    state its minibatch size; we use 1,000 (98.7-98.8% accuracy on U[0, 1]^3 for seeds 0-3; 256 and
+    5,000 give 98.7-98.9% too, whereas the unsorted network of seed 0 stays below 97% at 5,000).
 
     :param seed: seed of the data, the shuffling and the initial weights
     :param n_inputs: number of values combined
@@ -347,22 +354,28 @@ def train_neural_or(
         or_net = NeuralOR(n_inputs)
     for layer in or_net.net:
         if isinstance(layer, nn.Linear):
-            # U(+-1 / sqrt(fan_in)), torch's default weight distribution: 97.5-97.9% over ten seeds, where
-            # Glorot-uniform (TensorFlow's default) left seed 0 at 96.9%.
+            # U(+-1 / sqrt(fan_in)), torch's default weight distribution (with Glorot-uniform, TensorFlow's
+            # default, the unsorted network of seed 0 stayed at 96.9%).
             bound = layer.in_features**-0.5
             nn.init.uniform_(layer.weight, -bound, bound, generator=generator)
             nn.init.zeros_(layer.bias)
     optimizer = th.optim.Adam(or_net.parameters(), lr=learning_rate, weight_decay=weight_decay)
     scheduler = th.optim.lr_scheduler.StepLR(optimizer, step_size=lr_decay_every, gamma=0.1)
-    for _ in range(n_epochs):
-        order = th.as_tensor(rng.permutation(n_samples))
-        for start in range(0, n_samples, batch_size):
-            batch = order[start : start + batch_size]
-            loss = F.binary_cross_entropy(or_net(inputs[batch]), targets[batch])
-            optimizer.zero_grad()
-            loss.backward()
-            optimizer.step()
-        scheduler.step()
+    n_threads = th.get_num_threads()
+    # A 16-unit network: a second thread only adds synchronisation (13x slower on a busy 2-core machine).
+    th.set_num_threads(1)
+    try:
+        for _ in range(n_epochs):
+            order = th.as_tensor(rng.permutation(n_samples))
+            for start in range(0, n_samples, batch_size):
+                batch = order[start : start + batch_size]
+                loss = F.binary_cross_entropy(or_net(inputs[batch]), targets[batch])
+                optimizer.zero_grad()
+                loss.backward()
+                optimizer.step()
+            scheduler.step()
+    finally:
+        th.set_num_threads(n_threads)
     return or_net.freeze()
 
 
@@ -388,7 +401,6 @@ def _main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--output", type=Path, default=NEURAL_OR_PATH)
     args = parser.parse_args()
-    th.set_num_threads(1)  # a 16-unit network: more threads only add overhead
     or_net = train_neural_or(seed=args.seed)
     args.output.parent.mkdir(parents=True, exist_ok=True)
     th.save(or_net.state_dict(), args.output)

@@ -222,6 +222,14 @@ def test_pretrained_or_is_accurate_and_frozen() -> None:
     assert all(param.grad is None for param in or_net.parameters())
 
 
+@settings(max_examples=20, deadline=None)
+@given(order=st.permutations(range(3)), seed=st.integers(0, 2**16))
+def test_pretrained_or_is_symmetric(order: list[int], seed: int) -> None:
+    or_net = pretrained_neural_or()
+    values = th.rand(256, 3, generator=th.Generator().manual_seed(seed))
+    th.testing.assert_close(or_net(values[:, list(order)]), or_net(values), rtol=0, atol=0)
+
+
 @pytest.mark.parametrize(
     ("values", "expected"),
     [([0.0, 0.0, 0.0], False), ([0.1, 0.3, 0.2], False), ([0.9, 0.0, 0.0], True), ([0.0, 0.2, 1.0], True), ([1.0] * 3, True)],

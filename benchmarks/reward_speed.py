@@ -1,0 +1,83 @@
+"""Speed of the learned reward function: relabelling predictions, training batches and epochs.
+
+Random states of the Playground's shape (240 values, 3 objects) and random goal ids; the numbers
+do not depend on the data. Run: ``python benchmarks/reward_speed.py`` (``--help`` for the sizes).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from collections.abc import Callable
+
+import numpy as np
+import torch as th
+
+from sb3_imagine.reward import RewardMemory, RewardNetwork, RewardTrainer
+
+STATE_DIM = 240
+VOCAB_SIZE = 51
+MAX_LENGTH = 4
+
+
+def best_time(function: Callable[[], object], n_repeats: int) -> float:
+    """Smallest wall time of ``n_repeats`` calls, after one warm-up call, in seconds."""
+    function()
+    times = []
+    for _ in range(n_repeats):
+        start = time.perf_counter()
+        function()
+        times.append(time.perf_counter() - start)
+    return min(times)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--n-states", type=int, default=256, help="states per relabelling call")
+    parser.add_argument("--n-goals", type=int, default=50, help="candidate goals per relabelling call")
+    parser.add_argument("--n-known-goals", type=int, default=191, help="goals in the reward memory")
+    parser.add_argument("--memory-size", type=int, default=50_000)
+    parser.add_argument("--n-repeats", type=int, default=20)
+    args = parser.parse_args()
+    th.set_num_threads(args.threads)
+    rng = np.random.default_rng(0)
+    th.manual_seed(0)
+
+    network = RewardNetwork(VOCAB_SIZE)
+    states = th.as_tensor(rng.normal(size=(args.n_states, STATE_DIM)), dtype=th.float32)
+    goal_ids = th.as_tensor(rng.integers(1, VOCAB_SIZE, size=(args.n_goals, MAX_LENGTH)))
+    with th.no_grad():
+        embeddings = network.embed(goal_ids)
+        pairwise = best_time(lambda: network.pairwise(states, embeddings), args.n_repeats)
+    n_pairs = args.n_states * args.n_goals
+    print(f"torch threads: {th.get_num_threads()}")
+    print(f"pairwise {args.n_states} states x {args.n_goals} goals ({n_pairs} pairs): {pairwise * 1e3:.2f} ms")
+
+    # A full memory whose goals each hold in about 10% of the states, labelled exhaustively.
+    goals = [f"goal {i}" for i in range(args.n_known_goals)]
+    goal_words = {goal: rng.integers(1, VOCAB_SIZE, size=MAX_LENGTH) for goal in goals}
+    memory = RewardMemory(capacity=args.memory_size)
+    holds = rng.random((args.memory_size, args.n_known_goals)) < 0.1
+    for state, row in zip(rng.normal(size=(args.memory_size, STATE_DIM)), holds, strict=True):
+        memory.add(state, [goals[j] for j in np.flatnonzero(row)])
+
+    def encode(sentences: list[str]) -> np.ndarray:
+        return np.stack([goal_words[sentence] for sentence in sentences])
+
+    epoch_batches = 200
+    trainer = RewardTrainer(network, memory, encode, n_batches_per_epoch=epoch_batches, max_epochs=1)
+    start = time.perf_counter()
+    metrics = trainer.fit()
+    epoch = time.perf_counter() - start
+    print(
+        f"fit of one epoch ({epoch_batches} batches of 512, {args.n_known_goals} goals, memory {len(memory)}): {epoch:.2f} s"
+    )
+    print(
+        f"  per training batch (setup and held-out evaluation spread over the batches): {epoch / epoch_batches * 1e3:.2f} ms"
+    )
+    print(f"  held-out F1 on random labels (meaningless, a smoke check): {metrics.f1:.3f}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,543 @@
+"""The learned reward function R of IMAGINE ("MA-R"), its memory of labelled final states, and its training.
+
+Colas, Karch, Lair et al. (2020), section 3.2 and appendix 11; imagine.md section 3. R(s, g) is a
+binary classifier of (final state, goal sentence) pairs trained on what the social partner said;
+the agent's reward is 0 where R > 0.5 and -1 elsewhere.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterable, Sequence
+from typing import Any, NamedTuple
+
+import numpy as np
+import torch as th
+import torch.nn.functional as F
+from stable_baselines3.common.torch_layers import create_mlp
+from torch import nn
+
+from sb3_imagine.torch_layers import (
+    GoalGate,
+    LanguageEncoder,
+    he_uniform_init,
+    pretrained_neural_or,
+    split_objects,
+    train_neural_or,
+)
+
+PRETRAINED_OR_INPUTS = 3
+
+
+def binary_reward(probabilities: th.Tensor) -> th.Tensor:
+    """The RL reward of IMAGINE from R's probabilities: 0.0 where R > 0.5, else -1.0 (same shape)."""
+    return th.where(probabilities > 0.5, 0.0, -1.0).to(probabilities.dtype)
+
+
+class RewardNetwork(nn.Module):
+    """The modular-attention reward function R(s, g) = OR_i(r_i), r_i = MLP(s_obj(i) ⊙ alpha_g).
+
+    IMAGINE (Colas et al., 2020), appendix 11.1 and figure 10a. alpha_g = sigmoid(Linear(Le(g))) gates
+    every object slot [body, Δbody, object_i, Δobject_i]; a per-object MLP shared over objects
+    scores each slot; a pre-trained, frozen neural OR combines the scores. The language encoder
+    ``encoder`` is trained by this network's loss only; the policy reads its embeddings without
+    gradient. The OR's weights have ``requires_grad=False``: build optimisers from the parameters
+    that require gradients.
+
+    :param vocab_size: number of word ids, padding (id 0) included
+    :param n_objects: objects per state (the shipped OR takes 3; another count trains one, about 7 s)
+    :param body_features: body features at the start of o_t
+    :param object_features: features of one object in o_t
+    :param embedding_dim: size of the goal embedding (LSTM units)
+    :param hidden_dim: hidden units of the per-object MLP
+    :param max_length: words per sentence
+    """
+
+    def __init__(
+        self,
+        vocab_size: int,
+        n_objects: int = 3,
+        body_features: int = 3,
+        object_features: int = 39,
+        embedding_dim: int = 100,
+        hidden_dim: int = 100,
+        max_length: int = 4,
+    ) -> None:
+        super().__init__()
+        self.n_objects = n_objects
+        self.body_features = body_features
+        self.state_dim = 2 * (body_features + n_objects * object_features)
+        self.object_dim = 2 * (body_features + object_features)
+        self.encoder = LanguageEncoder(vocab_size, embedding_dim, max_length)
+        self.cast = GoalGate(embedding_dim, self.object_dim)
+        self.object_mlp = nn.Sequential(*create_mlp(self.object_dim, 1, [hidden_dim]), nn.Sigmoid())
+        he_uniform_init(self.object_mlp)
+        self.or_net = pretrained_neural_or() if n_objects == PRETRAINED_OR_INPUTS else train_neural_or(n_inputs=n_objects)
+
+    def embed(self, goal_ids: th.Tensor) -> th.Tensor:
+        """
+        :param goal_ids: (n_goals, max_length) word ids
+        :return: (n_goals, embedding_dim) goal embeddings
+        """
+        return self.encoder(goal_ids)
+
+    def _objects(self, states: th.Tensor) -> th.Tensor:
+        if states.dim() != 2 or states.shape[1] != self.state_dim:
+            raise ValueError(f"states must have shape (batch, {self.state_dim}), got {tuple(states.shape)}")
+        # (batch, state_dim) -> (batch, n_objects, object_dim)
+        return split_objects(states, self.n_objects, self.body_features)
+
+    def score(self, states: th.Tensor, goal_embeddings: th.Tensor) -> th.Tensor:
+        """R for aligned pairs (states[i], goal i).
+
+        :param states: (batch, state_dim)
+        :param goal_embeddings: (batch, embedding_dim)
+        :return: (batch,) probabilities
+        """
+        objects = self._objects(states)
+        if goal_embeddings.shape != (len(states), self.encoder.embedding_dim):
+            raise ValueError(
+                f"goal embeddings must have shape ({len(states)}, {self.encoder.embedding_dim}) to match the states, "
+                f"got {tuple(goal_embeddings.shape)}"
+            )
+        # (batch, embedding_dim) -> (batch, 1, object_dim): the same attention for every object
+        attention = self.cast(goal_embeddings).unsqueeze(1)
+        # (batch, n_objects, object_dim) -> (batch, n_objects)
+        object_scores = self.object_mlp(objects * attention).squeeze(-1)
+        return self.or_net(object_scores)
+
+    def pairwise(self, states: th.Tensor, goal_embeddings: th.Tensor) -> th.Tensor:
+        """R for every (state, goal) pair in one batched pass: the hot path of hindsight relabelling.
+
+        :param states: (n_states, state_dim)
+        :param goal_embeddings: (n_goals, embedding_dim)
+        :return: (n_states, n_goals) probabilities
+        """
+        objects = self._objects(states)
+        if goal_embeddings.dim() != 2 or goal_embeddings.shape[1] != self.encoder.embedding_dim:
+            raise ValueError(
+                f"goal embeddings must have shape (n_goals, {self.encoder.embedding_dim}), got {tuple(goal_embeddings.shape)}"
+            )
+        attention = self.cast(goal_embeddings)
+        # (n_states, 1, n_objects, object_dim) * (1, n_goals, 1, object_dim) -> (n_states, n_goals, n_objects, object_dim)
+        gated = objects.unsqueeze(1) * attention[None, :, None, :]
+        # -> (n_states, n_goals, n_objects) -> (n_states, n_goals)
+        return self.or_net(self.object_mlp(gated).squeeze(-1))
+
+    def forward(self, states: th.Tensor, goal_ids: th.Tensor) -> th.Tensor:
+        """
+        :param states: (batch, state_dim)
+        :param goal_ids: (batch, max_length) word ids of each state's goal
+        :return: (batch,) probabilities that the goal holds in the state
+        """
+        return self.score(states, self.embed(goal_ids))
+
+
+class RewardMemory:
+    """FIFO memory of final states labelled with the goals that do (+1) or do not (-1) hold there.
+
+    imagine.md section 3: at most ``capacity`` states; when full, the oldest state is overwritten
+    and its labels go with it. Labels form an int8 matrix (state id, goal) of +1 / -1 / 0
+    (unknown); a state's id is its slot, stable until the state is evicted.
+
+    Two ways to label (playground.md section 4):
+
+    - exhaustive social partner (``negatives=None``): the partner names every true goal, so its
+      silence is a negative. Every known goal not named is -1 for the state, and so is every goal
+      discovered later, for all exhaustively labelled states still in memory: the partner would
+      have named it, had it held.
+    - explicit negatives (``one_pos_one_neg``): only the goals named are labelled; nothing is
+      inferred, now or later.
+
+    Only add states of episodes where the partner spoke: an empty ``positives`` list in the
+    exhaustive mode means that no known goal holds.
+
+    :param capacity: maximum number of states kept
+    """
+
+    def __init__(self, capacity: int = 50_000) -> None:
+        if capacity < 1:
+            raise ValueError(f"capacity must be a positive integer, got {capacity}")
+        self.capacity = capacity
+        self._goals: list[str] = []
+        self._goal_index: dict[str, int] = {}
+        self._states = np.zeros((0, 0), dtype=np.float32)
+        self._labels = np.zeros((0, 0), dtype=np.int8)
+        self._exhaustive = np.zeros(0, dtype=bool)
+        self._size = 0
+        self._cursor = 0  # the slot of the next write
+
+    def __len__(self) -> int:
+        return self._size
+
+    @property
+    def known_goals(self) -> tuple[str, ...]:
+        """Every goal that has labelled a state (named as a positive or a negative), in discovery order."""
+        return tuple(self._goals)
+
+    @property
+    def states(self) -> np.ndarray:
+        """(len, state_dim) float32 states, indexed by state id (a view: do not modify)."""
+        return self._states[: self._size]
+
+    @property
+    def labels(self) -> np.ndarray:
+        """(len, n_goals) int8 labels +1 / -1 / 0, rows by state id, columns in ``known_goals`` order (a view)."""
+        return self._labels[: self._size, : len(self._goals)]
+
+    def goal_index(self, goal: str) -> int:
+        """The column of ``goal`` in :attr:`labels`."""
+        if goal not in self._goal_index:
+            shown = ", ".join(repr(g) for g in self._goals[:10]) + (", ..." if len(self._goals) > 10 else "")
+            raise ValueError(f"unknown goal {goal!r}; the memory knows {len(self._goals)} goals: {shown}")
+        return self._goal_index[goal]
+
+    def positive_ids(self, goal: str) -> np.ndarray:
+        """Ids of the states where ``goal`` holds."""
+        return np.flatnonzero(self.labels[:, self.goal_index(goal)] == 1)
+
+    def negative_ids(self, goal: str) -> np.ndarray:
+        """Ids of the states where ``goal`` does not hold."""
+        return np.flatnonzero(self.labels[:, self.goal_index(goal)] == -1)
+
+    def positive_states(self, goal: str) -> np.ndarray:
+        """(n_positives, state_dim) states where ``goal`` holds."""
+        return self.states[self.positive_ids(goal)]
+
+    def negative_states(self, goal: str) -> np.ndarray:
+        """(n_negatives, state_dim) states where ``goal`` does not hold."""
+        return self.states[self.negative_ids(goal)]
+
+    def recent_ids(self, n_states: int) -> np.ndarray:
+        """Ids of the ``n_states`` most recently added states, oldest first."""
+        if not 0 <= n_states <= self._size:
+            raise ValueError(f"n_states must lie in [0, {self._size}] (the memory's size), got {n_states}")
+        if n_states == 0:
+            return np.zeros(0, dtype=np.int64)
+        return (self._cursor - n_states + np.arange(n_states)) % self._size
+
+    def add(self, state: np.ndarray, positives: Sequence[str], negatives: Sequence[str] | None = None) -> None:
+        """Store a final state with the goals said to hold there.
+
+        :param state: (state_dim,) final state
+        :param positives: the goals that hold (the social partner's descriptions)
+        :param negatives: goals said not to hold; None for the exhaustive partner, whose silence is negative
+        """
+        state = np.asarray(state, dtype=np.float32)
+        if state.ndim != 1 or state.size == 0 or (self._states.shape[1] and state.shape[0] != self._states.shape[1]):
+            expected = f"({self._states.shape[1]},)" if self._states.shape[1] else "(state_dim,)"
+            raise ValueError(f"a state must have shape {expected}, got {state.shape}")
+        positives = _checked_goals(positives, "positives")
+        exhaustive = negatives is None
+        negatives = [] if negatives is None else _checked_goals(negatives, "negatives")
+        if set(positives) & set(negatives):
+            raise ValueError(f"goals {sorted(set(positives) & set(negatives))} are both positive and negative")
+        if self._size < self.capacity and self._size == len(self._states):
+            self._grow_rows(state.shape[0])
+        for goal in [*positives, *negatives]:
+            self._add_goal(goal)
+        slot = self._cursor
+        self._states[slot] = state
+        self._labels[slot] = -1 if exhaustive else 0
+        self._labels[slot, [self._goal_index[g] for g in positives]] = 1
+        self._labels[slot, [self._goal_index[g] for g in negatives]] = -1
+        self._exhaustive[slot] = exhaustive
+        self._cursor = (slot + 1) % self.capacity
+        self._size = min(self._size + 1, self.capacity)
+
+    def _grow_rows(self, state_dim: int) -> None:
+        # Geometric growth up to the capacity keeps small memories (and their pickles) small.
+        rows = min(self.capacity, max(1_024, 2 * len(self._states)))
+        self._states = _resized(self._states, (rows, state_dim))
+        self._labels = _resized(self._labels, (rows, self._labels.shape[1]))
+        self._exhaustive = _resized(self._exhaustive, (rows,))
+
+    def _add_goal(self, goal: str) -> None:
+        if goal in self._goal_index:
+            return
+        column = len(self._goals)
+        if column == self._labels.shape[1]:
+            self._labels = _resized(self._labels, (len(self._labels), max(64, 2 * column)))
+        self._goals.append(goal)
+        self._goal_index[goal] = column
+        # A goal discovered now did not hold in the exhaustively labelled states: the partner did not name it.
+        self._labels[: self._size, column] = np.where(self._exhaustive[: self._size], -1, 0)
+
+
+def _resized(array: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+    """A zero array of ``shape`` with ``array`` copied into its leading corner."""
+    out = np.zeros(shape, dtype=array.dtype)
+    out[tuple(slice(0, n) for n in array.shape)] = array
+    return out
+
+
+def _checked_goals(goals: Iterable[str], name: str) -> list[str]:
+    if isinstance(goals, str):
+        raise ValueError(f"{name} must be a sequence of goal sentences, got the string {goals!r}; wrap it in a list")
+    checked = list(dict.fromkeys(goals))
+    for goal in checked:
+        if not isinstance(goal, str) or not goal:
+            raise ValueError(f"{name} must hold non-empty goal sentences, got {goal!r}")
+    return checked
+
+
+class ClassificationMetrics(NamedTuple):
+    """Macro-averaged binary classification scores over goals."""
+
+    f1: float
+    precision: float
+    recall: float
+
+
+def per_goal_metrics(predictions: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """F1, precision and recall of each goal (column), ignoring unlabelled cells.
+
+    :param predictions: (n_states, n_goals) bool, predicted to hold
+    :param labels: (n_states, n_goals) int in {+1, -1, 0}: holds, does not hold, unknown
+    :return: three (n_goals,) arrays; NaN for goals without a labelled positive; a goal never
+        predicted positive has precision 0
+    """
+    predictions, labels = np.asarray(predictions, dtype=bool), np.asarray(labels)
+    if predictions.ndim != 2 or predictions.shape != labels.shape:
+        raise ValueError(f"predictions and labels must be 2-D of the same shape, got {predictions.shape} and {labels.shape}")
+    if not np.isin(labels, (-1, 0, 1)).all():
+        raise ValueError(f"labels must be +1, -1 or 0, got values {np.unique(labels).tolist()}")
+    true_pos = np.sum(predictions & (labels == 1), axis=0)
+    false_pos = np.sum(predictions & (labels == -1), axis=0)
+    false_neg = np.sum(~predictions & (labels == 1), axis=0)
+    has_positive = (true_pos + false_neg) > 0
+    with np.errstate(invalid="ignore", divide="ignore"):
+        f1 = np.where(has_positive, 2 * true_pos / (2 * true_pos + false_pos + false_neg), np.nan)
+        precision = np.where(true_pos + false_pos > 0, true_pos / (true_pos + false_pos), 0.0)
+        recall = true_pos / (true_pos + false_neg)
+    return f1, np.where(has_positive, precision, np.nan), recall
+
+
+def macro_f1(predictions: np.ndarray, labels: np.ndarray) -> ClassificationMetrics:
+    """Macro F1, precision and recall: per-goal scores averaged over goals with a labelled positive.
+
+    :param predictions: (n_states, n_goals) bool, predicted to hold
+    :param labels: (n_states, n_goals) int in {+1, -1, 0}; 0 cells are ignored
+    :return: the three averages; NaN when no goal has a labelled positive
+    """
+    f1, precision, recall = per_goal_metrics(predictions, labels)
+    if np.isnan(f1).all():
+        return ClassificationMetrics(float("nan"), float("nan"), float("nan"))
+    return ClassificationMetrics(float(np.nanmean(f1)), float(np.nanmean(precision)), float(np.nanmean(recall)))
+
+
+class RewardMetrics(NamedTuple):
+    """What one reward fit reports (imagine.md section 3: log these per update)."""
+
+    f1: float  # macro over goals, held-out, for the weights kept
+    precision: float
+    recall: float
+    n_epochs: int  # epochs run
+    n_goals: int  # goals trained on (with both positives and negatives)
+    n_states: int  # training states (held-out excluded)
+    seconds: float
+
+
+class _GoalSamples(NamedTuple):
+    """Training state ids of every goal, flattened goal by goal (positives of all goals, then negatives)."""
+
+    trainable: np.ndarray  # (n_trainable,) goal columns with both sides
+    offsets: np.ndarray  # (2, n_goals): where each goal's positives (row 0) and negatives (row 1) start
+    counts: np.ndarray  # (2, n_goals)
+    state_ids: np.ndarray  # (n_labels,) state ids
+
+
+class RewardTrainer:
+    """Trains the language encoder and the reward network on the reward memory.
+
+    imagine.md section 3 "Reward training" (the reference's schedule). Batches of ``batch_size`` goal
+    slots hold every trainable goal at least once (goals with both a positive and a negative), the
+    rest drawn uniformly over goals; each slot is a positive with probability ``positive_ratio``,
+    its state drawn uniformly among that goal's. After each epoch the macro F1 over goals on the
+    held-out set (the ``n_held_out`` most recent states, at most a fifth of the memory) picks the
+    weights to keep; training stops after ``patience`` epochs without improvement. The Adam state
+    and the sampling generator persist across fits. Goal embeddings used by :meth:`predict` are
+    cached until the next fit.
+
+    :param network: the reward network (its encoder, cast and object MLP are trained, the OR is not)
+    :param memory: labelled final states
+    :param encode: turns goal sentences into (n_goals, max_length) word ids
+    :param batch_size: goal slots per batch
+    :param positive_ratio: probability that a slot is a positive example
+    :param n_batches_per_epoch: batches between two held-out evaluations
+    :param max_epochs: epochs per fit at most
+    :param patience: epochs without held-out improvement before stopping
+    :param n_held_out: most recent states held out of training for early stopping
+    :param learning_rate: Adam learning rate
+    :param seed: seed of the batch sampling
+    """
+
+    def __init__(
+        self,
+        network: RewardNetwork,
+        memory: RewardMemory,
+        encode: Callable[[Sequence[str]], np.ndarray],
+        batch_size: int = 512,
+        positive_ratio: float = 0.2,
+        n_batches_per_epoch: int = 200,
+        max_epochs: int = 100,
+        patience: int = 15,
+        n_held_out: int = 120,
+        learning_rate: float = 1e-3,
+        seed: int = 0,
+    ) -> None:
+        for name, value in (
+            ("batch_size", batch_size),
+            ("n_batches_per_epoch", n_batches_per_epoch),
+            ("max_epochs", max_epochs),
+        ):
+            if value < 1:
+                raise ValueError(f"{name} must be a positive integer, got {value}")
+        if not 0.0 < positive_ratio < 1.0:
+            raise ValueError(f"positive_ratio must lie in (0, 1), got {positive_ratio}")
+        if patience < 1 or n_held_out < 0:
+            raise ValueError(f"patience must be >= 1 and n_held_out >= 0, got {patience} and {n_held_out}")
+        self.network = network
+        self.memory = memory
+        self.encode = encode
+        self.batch_size = batch_size
+        self.positive_ratio = positive_ratio
+        self.n_batches_per_epoch = n_batches_per_epoch
+        self.max_epochs = max_epochs
+        self.patience = patience
+        self.n_held_out = n_held_out
+        self.optimizer = th.optim.Adam([p for p in network.parameters() if p.requires_grad], lr=learning_rate)
+        self._rng = np.random.default_rng(seed)
+        self._embeddings: dict[str, th.Tensor] = {}
+
+    @property
+    def device(self) -> th.device:
+        return next(self.network.parameters()).device
+
+    def _goal_ids(self, goals: Sequence[str]) -> th.Tensor:
+        ids = np.asarray(self.encode(goals))
+        if ids.shape != (len(goals), self.network.encoder.max_length):
+            raise ValueError(
+                f"encode must return word ids of shape ({len(goals)}, {self.network.encoder.max_length}) for "
+                f"{len(goals)} goals, got {ids.shape}"
+            )
+        return th.as_tensor(ids, dtype=th.long, device=self.device)
+
+    def goal_embeddings(self, goals: Sequence[str]) -> th.Tensor:
+        """(n_goals, embedding_dim) embeddings of ``goals``, cached until the next fit (no gradient)."""
+        missing = [goal for goal in dict.fromkeys(goals) if goal not in self._embeddings]
+        if missing:
+            with th.no_grad():
+                self._embeddings.update(zip(missing, self.network.embed(self._goal_ids(missing)), strict=True))
+        if not goals:
+            return th.zeros((0, self.network.encoder.embedding_dim), device=self.device)
+        return th.stack([self._embeddings[goal] for goal in goals])
+
+    def clear_embedding_cache(self) -> None:
+        """Forget cached goal embeddings: call it after changing the network's weights outside :meth:`fit`."""
+        self._embeddings.clear()
+
+    def predict(self, states: np.ndarray | th.Tensor, goals: Sequence[str]) -> np.ndarray:
+        """R for every (state, goal) pair.
+
+        :param states: (n_states, state_dim)
+        :param goals: goal sentences
+        :return: (n_states, n_goals) float32 probabilities
+        """
+        embeddings = self.goal_embeddings(goals)
+        with th.no_grad():
+            probabilities = self.network.pairwise(th.as_tensor(states, dtype=th.float32, device=self.device), embeddings)
+        return probabilities.cpu().numpy()
+
+    def _goal_samples(self, labels: np.ndarray, train_ids: np.ndarray) -> _GoalSamples:
+        n_goals = labels.shape[1]
+        offsets, counts, flat = np.zeros((2, n_goals), dtype=np.int64), np.zeros((2, n_goals), dtype=np.int64), []
+        # (n_train, n_goals) -> (n_goals, n_train): np.nonzero then lists each goal's states together, goals in order
+        by_goal, start = labels[train_ids].T, 0
+        for side, value in enumerate((1, -1)):
+            goal_of, row = np.nonzero(by_goal == value)
+            counts[side] = np.bincount(goal_of, minlength=n_goals)
+            offsets[side] = start + np.cumsum(counts[side]) - counts[side]
+            flat.append(train_ids[row])
+            start += len(row)
+        trainable = np.flatnonzero((counts > 0).all(axis=0))
+        return _GoalSamples(trainable, offsets, counts, np.concatenate(flat))
+
+    def _sample_batch(self, samples: _GoalSamples) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(slot positions in ``samples.trainable``, state ids, is-positive) of one batch, all (batch,)."""
+        n_trainable = len(samples.trainable)
+        n_extra = max(self.batch_size - n_trainable, 0)
+        slots = np.concatenate([np.arange(n_trainable), self._rng.integers(n_trainable, size=n_extra)])
+        is_positive = self._rng.random(len(slots)) < self.positive_ratio
+        side, goals = np.where(is_positive, 0, 1), samples.trainable[slots]
+        picks = samples.offsets[side, goals] + self._rng.integers(samples.counts[side, goals])
+        return slots, samples.state_ids[picks], is_positive
+
+    def _evaluate(self, states: th.Tensor, labels: np.ndarray, goal_ids: th.Tensor) -> ClassificationMetrics:
+        with th.no_grad():
+            probabilities = self.network.pairwise(states, self.network.embed(goal_ids))
+        return macro_f1(probabilities.cpu().numpy() > 0.5, labels)
+
+    def fit(self) -> RewardMetrics:
+        """One reward update on the current memory; keeps the weights of the best held-out epoch.
+
+        With no goal having both a positive and a negative among the training states, nothing is
+        trained and the metrics are NaN.
+        """
+        start_time = time.perf_counter()
+        if len(self.memory) == 0:
+            raise ValueError("the reward memory is empty: add labelled final states before fitting")
+        self._embeddings.clear()
+        goals, labels = self.memory.known_goals, self.memory.labels
+        held_out = self.memory.recent_ids(min(self.n_held_out, len(self.memory) // 5))
+        train_ids = np.setdiff1d(np.arange(len(self.memory)), held_out)
+        samples = self._goal_samples(labels, train_ids)
+        nan_metrics = ClassificationMetrics(float("nan"), float("nan"), float("nan"))
+        if len(samples.trainable) == 0:
+            return RewardMetrics(*nan_metrics, 0, 0, len(train_ids), time.perf_counter() - start_time)
+
+        states = th.as_tensor(self.memory.states)
+        held_states = states[th.as_tensor(held_out)].to(self.device)
+        goal_ids = self._goal_ids(goals)
+        trainable_ids = goal_ids[th.as_tensor(samples.trainable, device=self.device)]
+        best_score, best_metrics, best_weights = -np.inf, nan_metrics, None
+        n_epochs, epochs_since_best = 0, 0
+        while n_epochs < self.max_epochs and epochs_since_best < self.patience:
+            for _ in range(self.n_batches_per_epoch):
+                slots, state_ids, is_positive = self._sample_batch(samples)
+                # (n_trainable, embedding_dim) -> (batch, embedding_dim): the LSTM runs once per goal
+                embeddings = self.network.embed(trainable_ids)[th.as_tensor(slots, device=self.device)]
+                probabilities = self.network.score(states[th.as_tensor(state_ids)].to(self.device), embeddings)
+                targets = th.as_tensor(is_positive, dtype=th.float32, device=self.device)
+                loss = F.binary_cross_entropy(probabilities, targets)
+                self.optimizer.zero_grad()
+                loss.backward()
+                self.optimizer.step()
+            n_epochs += 1
+            metrics = self._evaluate(held_states, labels[held_out], goal_ids)
+            # An undefined F1 (no held-out positive) never counts as an improvement.
+            score = -np.inf if np.isnan(metrics.f1) else metrics.f1
+            epochs_since_best += 1
+            if score > best_score:
+                best_score, best_metrics, epochs_since_best = score, metrics, 0
+                best_weights = {name: value.clone() for name, value in self.network.state_dict().items()}
+        # Without any defined held-out F1 the last weights stay.
+        if best_weights is not None:
+            self.network.load_state_dict(best_weights)
+        n_trainable = len(samples.trainable)
+        return RewardMetrics(*best_metrics, n_epochs, n_trainable, len(train_ids), time.perf_counter() - start_time)
+
+    def state_dict(self) -> dict[str, Any]:
+        """Network weights, optimiser state and sampling generator state (the memory pickles on its own)."""
+        return {
+            "network": self.network.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "rng": self._rng.bit_generator.state,
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore what :meth:`state_dict` returned; cached goal embeddings are dropped."""
+        self.network.load_state_dict(state["network"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self._rng.bit_generator.state = state["rng"]
+        self._embeddings.clear()

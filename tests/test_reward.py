@@ -1,0 +1,395 @@
+import io
+import pickle
+
+import numpy as np
+import pytest
+import torch as th
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from playground_env.grammar import VOCABULARY_SIZE, encode_goal, holds
+from playground_env.objects import (
+    BODY_FEATURES,
+    HELD_INDEX,
+    N_OBJECTS,
+    OBJECT_FEATURES,
+    OBS_FEATURES,
+    SIZE_INDEX,
+    STATE_FEATURES,
+    sample_object,
+)
+from sb3_imagine.reward import (
+    RewardMemory,
+    RewardNetwork,
+    RewardTrainer,
+    binary_reward,
+    macro_f1,
+    per_goal_metrics,
+)
+
+GOALS = ("grasp red cat", "grasp any dog", "grasp any blue thing", "grow any cactus", "go left", "grasp any animal")
+TYPES = ("cat", "dog", "cactus", "door")
+
+
+def encode(goals) -> np.ndarray:
+    return np.stack([encode_goal(goal) for goal in goals])
+
+
+def network(seed: int = 0) -> RewardNetwork:
+    th.manual_seed(seed)
+    return RewardNetwork(VOCABULARY_SIZE)
+
+
+def playground_states(n_states: int, seed: int) -> np.ndarray:
+    """Final states with the Playground layout: cats, dogs, cacti and doors, often one held, sometimes one grown."""
+    rng = np.random.default_rng(seed)
+    states = np.zeros((n_states, STATE_FEATURES), dtype=np.float32)
+    for state in states:
+        initial = np.zeros(OBS_FEATURES)
+        initial[:2] = rng.uniform(-1, 1, size=2)
+        initial[2] = -1.0
+        for i in range(N_OBJECTS):
+            obj = sample_object(rng, object_type=TYPES[rng.integers(len(TYPES))])
+            obj.position = rng.uniform(-1, 1, size=2)
+            start = BODY_FEATURES + i * OBJECT_FEATURES
+            initial[start : start + OBJECT_FEATURES] = obj.features()
+        final = initial.copy()
+        final[:2] = rng.uniform(-1, 1, size=2)
+        if rng.random() < 0.6:
+            held = BODY_FEATURES + rng.integers(N_OBJECTS) * OBJECT_FEATURES
+            final[2], final[held + HELD_INDEX] = 1.0, 1.0
+        if rng.random() < 0.3:
+            final[BODY_FEATURES + rng.integers(N_OBJECTS) * OBJECT_FEATURES + SIZE_INDEX] += 0.04
+        state[:OBS_FEATURES], state[OBS_FEATURES:] = final, final - initial
+    return states
+
+
+def oracle_labels(states: np.ndarray, goals=GOALS) -> np.ndarray:
+    """(n_states, n_goals) bool: which goals hold, from the Playground's oracle."""
+    return np.stack([holds(states, [goal] * len(states)) for goal in goals], axis=1)
+
+
+def filled_memory(states: np.ndarray, goals=GOALS) -> RewardMemory:
+    memory = RewardMemory()
+    for state, row in zip(states, oracle_labels(states, goals), strict=True):
+        memory.add(state, [goal for goal, true in zip(goals, row, strict=True) if true])
+    return memory
+
+
+@pytest.fixture(autouse=True, scope="module")
+def one_torch_thread():
+    # Tiny batches: a second thread only adds synchronisation, which is ruinous on a busy shared machine.
+    threads = th.get_num_threads()
+    th.set_num_threads(1)
+    yield
+    th.set_num_threads(threads)
+
+
+@pytest.fixture(scope="module")
+def train_states() -> np.ndarray:
+    return playground_states(1_000, seed=0)
+
+
+def small_trainer(memory: RewardMemory, seed: int = 0, **kwargs) -> RewardTrainer:
+    settings = {"batch_size": 128, "n_batches_per_epoch": 5, "max_epochs": 2, "n_held_out": 100, "seed": seed}
+    return RewardTrainer(network(seed), memory, encode, **{**settings, **kwargs})
+
+
+def weights(net: th.nn.Module) -> dict[str, th.Tensor]:
+    return {name: value.clone() for name, value in net.state_dict().items()}
+
+
+def assert_same_weights(first: dict[str, th.Tensor], second: dict[str, th.Tensor]) -> None:
+    assert first.keys() == second.keys()
+    for name in first:
+        th.testing.assert_close(first[name], second[name], rtol=0, atol=0, msg=name)
+
+
+# ---------------------------------------------------------------------------------------------------
+# Network
+# ---------------------------------------------------------------------------------------------------
+def test_network_shapes() -> None:
+    net = network()
+    states, ids = th.randn(9, STATE_FEATURES), th.as_tensor(encode(GOALS[:5]))
+    embeddings = net.embed(ids)
+    assert embeddings.shape == (5, 100)
+    assert net(states[:5], ids).shape == (5,)
+    assert net.score(states[:5], embeddings).shape == (5,)
+    probabilities = net.pairwise(states, embeddings)
+    assert probabilities.shape == (9, 5)
+    assert th.all((probabilities > 0) & (probabilities < 1))
+
+
+def test_pairwise_equals_forward_on_every_pair() -> None:
+    net = network(1)
+    states, ids = th.randn(32, STATE_FEATURES), th.randint(0, VOCABULARY_SIZE, (7, 4))
+    pairwise = net.pairwise(states, net.embed(ids))
+    loop = th.stack([net(states, ids[j].expand(len(states), 4)) for j in range(len(ids))], dim=1)
+    th.testing.assert_close(pairwise, loop, rtol=1e-6, atol=1e-6)
+
+
+def permute_objects(states: th.Tensor, order: list[int]) -> th.Tensor:
+    """Reorder the object blocks of o_t and of o_t - o_0 alike."""
+    halves = []
+    for half in (states[:, :OBS_FEATURES], states[:, OBS_FEATURES:]):
+        objects = half[:, BODY_FEATURES:].reshape(len(states), N_OBJECTS, OBJECT_FEATURES)
+        halves += [half[:, :BODY_FEATURES], objects[:, order].reshape(len(states), -1)]
+    return th.cat(halves, dim=1)
+
+
+@settings(max_examples=12, deadline=None)
+@given(order=st.permutations(range(N_OBJECTS)), seed=st.integers(0, 2**16))
+def test_reward_is_invariant_to_the_order_of_objects(order: list[int], seed: int) -> None:
+    net = network(seed % 5)
+    states = th.as_tensor(playground_states(16, seed))
+    embeddings = net.embed(th.as_tensor(encode(GOALS)))
+    th.testing.assert_close(net.pairwise(permute_objects(states, order), embeddings), net.pairwise(states, embeddings))
+
+
+def test_only_the_or_is_frozen() -> None:
+    net = network()
+    frozen = {name for name, param in net.named_parameters() if not param.requires_grad}
+    assert frozen == {name for name, _ in net.or_net.named_parameters(prefix="or_net")}
+    trainer = RewardTrainer(net, RewardMemory(), encode)
+    optimised = {id(param) for group in trainer.optimizer.param_groups for param in group["params"]}
+    assert optimised == {id(param) for param in net.parameters() if param.requires_grad}
+    assert not optimised & {id(param) for param in net.or_net.parameters()}
+
+
+def test_state_dict_round_trip_restores_outputs() -> None:
+    source, target = network(0), network(1)
+    states, ids = th.randn(20, STATE_FEATURES), th.randint(0, VOCABULARY_SIZE, (20, 4))
+    assert not th.allclose(source(states, ids), target(states, ids))
+    target.load_state_dict(source.state_dict())
+    th.testing.assert_close(target(states, ids), source(states, ids), rtol=0, atol=0)
+
+
+@pytest.mark.slow
+def test_other_object_counts_train_their_own_or() -> None:
+    th.manual_seed(0)
+    net = RewardNetwork(VOCABULARY_SIZE, n_objects=2)
+    assert net.state_dict()["or_net.net.0.weight"].shape == (16, 2)
+    assert net(th.randn(5, 2 * (3 + 2 * 39)), th.as_tensor(encode(GOALS[:5]))).shape == (5,)
+
+
+def test_binary_reward() -> None:
+    rewards = binary_reward(th.tensor([0.01, 0.5, 0.51, 0.99]))
+    th.testing.assert_close(rewards, th.tensor([-1.0, -1.0, 0.0, 0.0]))
+
+
+def test_network_rejects_states_of_the_wrong_size() -> None:
+    net = network()
+    with pytest.raises(ValueError, match=r"states must have shape \(batch, 240\)"):
+        net.pairwise(th.zeros(3, 120), th.zeros(2, 100))
+
+
+# ---------------------------------------------------------------------------------------------------
+# Memory
+# ---------------------------------------------------------------------------------------------------
+def state(value: float) -> np.ndarray:
+    return np.full(STATE_FEATURES, value, dtype=np.float32)
+
+
+def test_memory_evicts_the_oldest_state_with_its_labels() -> None:
+    memory = RewardMemory(capacity=3)
+    memory.add(state(0), ["go left"])
+    for value in (1, 2, 3, 4):
+        memory.add(state(value), ["go right"])
+    assert len(memory) == 3
+    assert sorted(memory.states[:, 0]) == [2, 3, 4]
+    assert memory.positive_ids("go left").size == 0, "the evicted state took its label with it"
+    assert sorted(memory.positive_states("go right")[:, 0]) == [2, 3, 4]
+    np.testing.assert_array_equal(memory.states[memory.recent_ids(3), 0], [2, 3, 4])
+    np.testing.assert_array_equal(memory.states[memory.recent_ids(2), 0], [3, 4])
+
+
+def test_exhaustive_mode_infers_negatives_from_silence_including_later_goals() -> None:
+    memory = RewardMemory()
+    memory.add(state(0), ["go left"])
+    memory.add(state(1), ["go right", "grasp any cat"])
+    memory.add(state(2), [])
+    assert memory.known_goals == ("go left", "go right", "grasp any cat")
+    # Rows: states; columns: goals in discovery order. "go right" came after state 0: still a negative there.
+    np.testing.assert_array_equal(memory.labels, [[1, -1, -1], [-1, 1, 1], [-1, -1, -1]])
+    np.testing.assert_array_equal(memory.negative_states("go left")[:, 0], [1, 2])
+
+
+def test_explicit_negatives_label_only_what_was_said() -> None:
+    memory = RewardMemory()
+    memory.add(state(0), ["go left"], negatives=["grasp red cat"])
+    memory.add(state(1), [])  # exhaustive: nothing known holds
+    memory.add(state(2), ["go top"], negatives=[])
+    np.testing.assert_array_equal(memory.labels, [[1, -1, 0], [-1, -1, -1], [0, 0, 1]])
+    assert memory.known_goals == ("go left", "grasp red cat", "go top")
+
+
+def test_memory_grows_past_its_first_allocation() -> None:
+    memory = RewardMemory(capacity=3_000)
+    for i in range(2_500):
+        memory.add(state(i), [f"goal {i % 70}"])
+    assert len(memory) == 2_500 and len(memory.known_goals) == 70
+    np.testing.assert_array_equal(memory.positive_states("goal 3")[:, 0], np.arange(3, 2_500, 70))
+    assert memory.labels[2_499].tolist().count(1) == 1
+
+
+def test_memory_pickles() -> None:
+    memory = RewardMemory(capacity=4)
+    for i in range(6):
+        memory.add(state(i), [f"goal {i % 2}"], negatives=None if i % 3 else ["go left"])
+    restored = pickle.loads(pickle.dumps(memory))
+    assert restored.known_goals == memory.known_goals
+    np.testing.assert_array_equal(restored.labels, memory.labels)
+    np.testing.assert_array_equal(restored.states, memory.states)
+    restored.add(state(9), ["goal 7"])
+    memory.add(state(9), ["goal 7"])
+    np.testing.assert_array_equal(restored.labels, memory.labels)
+
+
+@pytest.mark.parametrize(
+    ("positives", "negatives", "match"),
+    [
+        ("go left", None, "wrap it in a list"),
+        (["go left"], ["go left"], "both positive and negative"),
+        ([""], None, "non-empty"),
+    ],
+    ids=["string", "overlap", "empty-goal"],
+)
+def test_memory_rejects_bad_labels(positives, negatives, match: str) -> None:
+    with pytest.raises(ValueError, match=match):
+        RewardMemory().add(state(0), positives, negatives)
+
+
+def test_memory_rejects_bad_states_and_goals() -> None:
+    memory = RewardMemory()
+    memory.add(state(0), ["go left"])
+    with pytest.raises(ValueError, match=r"shape \(240,\)"):
+        memory.add(np.zeros(120), ["go left"])
+    with pytest.raises(ValueError, match="unknown goal 'go right'"):
+        memory.positive_ids("go right")
+
+
+# ---------------------------------------------------------------------------------------------------
+# Metrics
+# ---------------------------------------------------------------------------------------------------
+def test_macro_metrics_by_hand() -> None:
+    # goal 0: tp 1, fp 1, fn 1 -> P 1/2, R 1/2, F1 1/2; goal 1: tp 2, fp 1 -> P 2/3, R 1, F1 4/5; goal 2: no positive
+    predictions = np.array([[1, 1, 1], [1, 1, 0], [0, 0, 1], [1, 1, 1]], dtype=bool)
+    labels = np.array([[1, 1, -1], [-1, 1, -1], [1, 0, 0], [0, -1, -1]], dtype=np.int8)
+    f1, precision, recall = per_goal_metrics(predictions, labels)
+    np.testing.assert_allclose(f1, [0.5, 0.8, np.nan])
+    np.testing.assert_allclose(precision, [0.5, 2 / 3, np.nan])
+    np.testing.assert_allclose(recall, [0.5, 1.0, np.nan])
+    assert macro_f1(predictions, labels) == pytest.approx((0.65, 7 / 12, 0.75))
+
+
+def test_macro_metrics_without_positives_are_nan() -> None:
+    assert np.isnan(macro_f1(np.ones((3, 2), dtype=bool), -np.ones((3, 2), dtype=np.int8))).all()
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 2**16))
+def test_macro_f1_ignores_unlabelled_cells(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    labels = rng.integers(-1, 2, size=(20, 4)).astype(np.int8)
+    labels[0] = 1
+    predictions = rng.random((20, 4)) < 0.5
+    flipped = np.where(labels == 0, ~predictions, predictions)
+    assert macro_f1(flipped, labels) == macro_f1(predictions, labels)
+    assert macro_f1(labels == 1, labels) == (1.0, 1.0, 1.0)
+    assert 0.0 <= macro_f1(predictions, labels).f1 <= 1.0
+
+
+def test_metrics_reject_bad_labels() -> None:
+    with pytest.raises(ValueError, match=r"labels must be \+1, -1 or 0"):
+        macro_f1(np.zeros((2, 2), dtype=bool), np.full((2, 2), 2))
+
+
+# ---------------------------------------------------------------------------------------------------
+# Training
+# ---------------------------------------------------------------------------------------------------
+def test_training_learns_playground_goals(train_states: np.ndarray) -> None:
+    memory = filled_memory(train_states)
+    trainer = small_trainer(memory, n_batches_per_epoch=40, max_epochs=12, patience=4)
+    or_weights = weights(trainer.network.or_net)
+    metrics = trainer.fit()
+    assert metrics.f1 >= 0.9, metrics
+    assert metrics.n_goals == len(GOALS) and metrics.n_states == len(train_states) - 100
+    assert 1 <= metrics.n_epochs <= 12
+    assert_same_weights(weights(trainer.network.or_net), or_weights)
+    # Fresh states, scored against the oracle.
+    test_states = playground_states(400, seed=1)
+    predictions = trainer.predict(test_states, GOALS) > 0.5
+    labels = np.where(oracle_labels(test_states), 1, -1).astype(np.int8)
+    assert macro_f1(predictions, labels).f1 >= 0.85
+
+
+def test_fit_is_deterministic_for_a_seed(train_states: np.ndarray) -> None:
+    memory = filled_memory(train_states[:300])
+    first, second = small_trainer(memory), small_trainer(memory)
+    assert first.fit()[:6] == second.fit()[:6]
+    assert_same_weights(weights(first.network), weights(second.network))
+
+
+def test_trainer_state_round_trip_continues_identically(train_states: np.ndarray) -> None:
+    memory = filled_memory(train_states[:300])
+    original = small_trainer(memory)
+    original.fit()
+    buffer = io.BytesIO()
+    th.save(original.state_dict(), buffer)
+    buffer.seek(0)
+    restored = small_trainer(memory, seed=1)  # other weights and generator, all overwritten by the load
+    restored.load_state_dict(th.load(buffer, weights_only=True))
+    test_states = playground_states(50, seed=2)
+    np.testing.assert_array_equal(restored.predict(test_states, GOALS), original.predict(test_states, GOALS))
+    # The optimiser and the sampling generator came along: the next fits match too.
+    assert restored.fit()[:6] == original.fit()[:6]
+    assert_same_weights(weights(restored.network), weights(original.network))
+
+
+def test_held_out_states_and_one_sided_goals_are_not_trained() -> None:
+    memory = RewardMemory()
+    for i in range(10):
+        memory.add(state(i), ["go left"] if i % 2 else ["go right"])
+    memory.add(state(10), ["go left", "grasp any cat"])  # the newest state: held out (11 // 5 = 2 of them)
+    metrics = small_trainer(memory, max_epochs=1).fit()
+    assert metrics.n_states == 9
+    assert metrics.n_goals == 2, "'grasp any cat' has a positive only in the held-out set"
+
+
+def test_fit_without_trainable_goals_trains_nothing() -> None:
+    memory = RewardMemory()
+    for i in range(10):
+        memory.add(state(i), ["go left"])
+    trainer = small_trainer(memory)
+    before = weights(trainer.network)
+    metrics = trainer.fit()
+    assert metrics.n_epochs == 0 and np.isnan(metrics.f1)
+    assert_same_weights(weights(trainer.network), before)
+    with pytest.raises(ValueError, match="memory is empty"):
+        small_trainer(RewardMemory()).fit()
+
+
+def test_predict_caches_goal_embeddings_until_the_next_fit(train_states: np.ndarray) -> None:
+    trainer = small_trainer(filled_memory(train_states[:300]))
+    test_states = playground_states(20, seed=3)
+    before = trainer.predict(test_states, GOALS)
+    trainer.fit()
+    with th.no_grad():
+        fresh = trainer.network.pairwise(th.as_tensor(test_states), trainer.network.embed(th.as_tensor(encode(GOALS))))
+    after = trainer.predict(test_states, GOALS)
+    np.testing.assert_array_equal(after, fresh.numpy())
+    assert not np.allclose(after, before)
+    # Encoder weights changed outside fit: the cached embeddings stay until cleared.
+    with th.no_grad():
+        trainer.network.encoder.lstm.bias_ih_l0.add_(0.5)
+    np.testing.assert_array_equal(trainer.predict(test_states, GOALS), after)
+    trainer.clear_embedding_cache()
+    assert not np.allclose(trainer.predict(test_states, GOALS), after)
+
+
+def test_trainer_rejects_a_bad_encoder() -> None:
+    memory = RewardMemory()
+    memory.add(state(0), ["go left"])
+    trainer = RewardTrainer(network(), memory, lambda goals: np.zeros((len(goals), 3), dtype=np.int64))
+    with pytest.raises(ValueError, match=r"encode must return word ids of shape \(1, 4\)"):
+        trainer.predict(np.zeros((2, STATE_FEATURES)), ["go left"])
