@@ -1,0 +1,241 @@
+"""The IMAGINE loop around SB3's training: descriptions in, goals and a learned reward out.
+
+Karch, Lair, Colas et al. (2020), Algorithm 1; imagine.md sections 1, 3 and 6; sb3.md.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback
+
+from sb3_imagine.buffers import ImagineReplayBuffer
+from sb3_imagine.imagination import IMAGINATION_METHODS, GoalImagination
+from sb3_imagine.language import Vocabulary
+from sb3_imagine.policies import ImaginePolicy
+from sb3_imagine.reward import RewardMemory, RewardMetrics, RewardTrainer
+
+# Where the goal repertoire is kept on the model, so that model.save() / load() keep it.
+STATE_ATTRIBUTE = "imagine_state"
+
+
+class LearnedRewardCallback(BaseCallback):
+    """IMAGINE's goal repertoire, learned reward function and imagination, as an SB3 callback.
+
+    Karch, Lair, Colas et al. (2020), Algorithm 1. At the end of every episode it reads the social
+    partner's descriptions of the final state (``info["descriptions"]``, and
+    ``info["negative_descriptions"]`` in the ``one_pos_one_neg`` mode; never the env's reward,
+    ``is_success`` or ``oracle_descriptions``):
+
+    - the described sentences join the known goals G_known;
+    - the final state joins the reward memory, labelled positive for the described goals and,
+      with an exhaustive partner, negative for every other known goal;
+    - after ``imagination_onset`` episodes, and whenever G_known grows, imagination recomputes
+      G_imagined;
+    - every ``reward_update_freq`` episodes (first after ``first_reward_update``) the language
+      encoder and reward network are trained on the memory;
+    - every env's goal pool is set to G_known and G_imagined (half of the draws each once some goal
+      is imagined; the empty goal while nothing is known), through ``env_method``, so auto-reset
+      episodes of ``SubprocVecEnv`` workers target them too;
+    - an :class:`ImagineReplayBuffer` gets the candidate goals and the reward network.
+
+    Metrics go to the SB3 logger under ``imagine/``. The repertoire (known and imagined goals,
+    episode count) is kept on the model as ``model.imagine_state`` and survives ``save``/``load``;
+    the reward memory (up to 50,000 states) does not.
+
+    :param imagination: ``"cgh"``, ``"low_coverage"``, ``"low_precision"``, ``"oracle"``, ``"random"``,
+        or None / ``"none"`` for no imagination
+    :param imagination_onset: episodes (all envs together) before imagination starts (paper: 6,000
+        early, 48,000 half-way)
+    :param reward_update_freq: episodes between two reward updates
+    :param first_reward_update: episodes before the first reward update
+    :param memory_capacity: final states kept in the reward memory
+    :param reward_trainer_kwargs: forwarded to :class:`RewardTrainer` (batch size, epochs, patience, ...)
+    :param test_goals: G_test for the ``oracle`` and ``low_precision`` variants (default: the env's
+        ``test_goals`` attribute); the other methods never look at it
+    :param train_goals: G_train for the ``oracle`` variant (default: the env's ``train_goals``)
+    :param allowed_goals: if given, only these sentences can become known goals (e.g. the 9 ``go`` goals
+        for a sanity check); the reward memory still hears every description
+    :param seed: seed of the imagination variants and of the reward training (default: the model's)
+    :param verbose: 1 to print each reward update
+    """
+
+    def __init__(
+        self,
+        imagination: str | None = "cgh",
+        imagination_onset: int = 6_000,
+        reward_update_freq: int = 1_200,
+        first_reward_update: int = 600,
+        memory_capacity: int = 50_000,
+        reward_trainer_kwargs: dict[str, Any] | None = None,
+        test_goals: list[str] | None = None,
+        train_goals: list[str] | None = None,
+        allowed_goals: list[str] | None = None,
+        seed: int | None = None,
+        verbose: int = 0,
+    ) -> None:
+        super().__init__(verbose)
+        if imagination == "none":
+            imagination = None
+        if imagination is not None and imagination not in IMAGINATION_METHODS:
+            raise ValueError(f"unknown imagination {imagination!r}; choose one of {IMAGINATION_METHODS} or None")
+        if reward_update_freq < 1 or first_reward_update < 1 or imagination_onset < 0:
+            raise ValueError("reward_update_freq and first_reward_update must be positive, imagination_onset non-negative")
+        self.imagination = imagination
+        self.imagination_onset = imagination_onset
+        self.reward_update_freq = reward_update_freq
+        self.first_reward_update = first_reward_update
+        self.memory_capacity = memory_capacity
+        self.reward_trainer_kwargs = reward_trainer_kwargs or {}
+        self.test_goals = test_goals
+        self.train_goals = train_goals
+        self.seed = seed
+        self.allowed_goals = None if allowed_goals is None else frozenset(allowed_goals)
+        self.known_goals: list[str] = []
+        self._known_set: set[str] = set()
+        self.imagined_goals: list[str] = []
+        self.n_episodes = 0
+        self.last_reward_metrics: RewardMetrics | None = None
+        self.memory = RewardMemory(memory_capacity)
+
+    # ------------------------------------------------------------------------------------------------
+    # Set-up
+    # ------------------------------------------------------------------------------------------------
+    def _init_callback(self) -> None:
+        policy = self.model.policy
+        if not isinstance(policy, ImaginePolicy):
+            raise ValueError(f"LearnedRewardCallback needs a model with ImaginePolicy, got {type(policy).__name__}")
+        env = self.training_env
+        self.vocabulary = Vocabulary(env.get_attr("vocabulary", indices=[0])[0])
+        if self.vocabulary.size != policy.reward_network.encoder.vocab_size:
+            raise ValueError(
+                f"the env's vocabulary has {self.vocabulary.size} words but the policy was built for "
+                f"{policy.reward_network.encoder.vocab_size}"
+            )
+        seed = self.seed if self.seed is not None else (self.model.seed or 0)
+        self.trainer = RewardTrainer(
+            policy.reward_network, self.memory, self.vocabulary.encode_batch, seed=seed, **self.reward_trainer_kwargs
+        )
+        self.imaginer: GoalImagination | None = None
+        if self.imagination is not None:
+            needs_split = self.imagination in ("oracle", "low_precision")
+            test_goals = self.test_goals or (env.get_attr("test_goals", indices=[0])[0] if needs_split else None)
+            train_goals = self.train_goals or (env.get_attr("train_goals", indices=[0])[0] if needs_split else None)
+            self.imaginer = GoalImagination(self.imagination, test_goals=test_goals, seed=seed, train_goals=train_goals)
+        saved = getattr(self.model, STATE_ATTRIBUTE, None)
+        if saved:
+            self.known_goals = list(saved["known_goals"])
+            self._known_set = set(self.known_goals)
+            self.imagined_goals = list(saved["imagined_goals"])
+            self.n_episodes = int(saved["n_episodes"])
+        self._next_reward_update = self._first_update_after(self.n_episodes)
+        buffer = getattr(self.model, "replay_buffer", None)
+        if isinstance(buffer, ImagineReplayBuffer):
+            buffer.attach_reward_network(policy.reward_network, self.vocabulary.encode_batch)
+        if self.imaginer is not None and self.n_episodes >= self.imagination_onset:
+            self.imagined_goals = self.imaginer.update(self.known_goals)
+        self._publish_goals()
+
+    def _first_update_after(self, n_episodes: int) -> int:
+        if n_episodes < self.first_reward_update:
+            return self.first_reward_update
+        n_done = (n_episodes - self.first_reward_update) // self.reward_update_freq + 1
+        return self.first_reward_update + n_done * self.reward_update_freq
+
+    # ------------------------------------------------------------------------------------------------
+    # The loop
+    # ------------------------------------------------------------------------------------------------
+    def _on_step(self) -> bool:
+        dones, infos = self.locals["dones"], self.locals["infos"]
+        goals_changed = False
+        imagining = self.imaginer is not None and self.n_episodes >= self.imagination_onset
+        for index in np.flatnonzero(dones):
+            goals_changed |= self._end_of_episode(infos[index])
+        if self.imaginer is not None and self.n_episodes >= self.imagination_onset and (goals_changed or not imagining):
+            self.imagined_goals = self.imaginer.update(self.known_goals)
+            goals_changed = True
+        if goals_changed:
+            self._publish_goals()
+        if self.n_episodes >= self._next_reward_update:
+            self._update_reward()
+            self._next_reward_update = self._first_update_after(self.n_episodes)
+        return True
+
+    def _end_of_episode(self, info: dict[str, Any]) -> bool:
+        """Take in one episode's feedback; True if G_known grew."""
+        self.n_episodes += 1
+        if not info.get("sp_present", True):
+            return False
+        positives = list(info.get("descriptions", []))
+        negatives = info.get("negative_descriptions")  # present only when the partner names negatives
+        heard = positives + list(negatives or [])
+        new_goals = [goal for goal in dict.fromkeys(heard) if goal not in self._known_set and self._allowed(goal)]
+        self.known_goals += new_goals
+        self._known_set.update(new_goals)
+        final_state = info["terminal_observation"]["observation"]
+        self.memory.add(final_state, positives, None if negatives is None else list(negatives))
+        return bool(new_goals)
+
+    def _allowed(self, goal: str) -> bool:
+        return self.allowed_goals is None or goal in self.allowed_goals
+
+    def _update_reward(self) -> None:
+        metrics = self.trainer.fit()
+        self.last_reward_metrics = metrics
+        policy = self.model.policy
+        assert isinstance(policy, ImaginePolicy)
+        policy.goal_embedder.invalidate()
+        buffer = getattr(self.model, "replay_buffer", None)
+        if isinstance(buffer, ImagineReplayBuffer):
+            buffer.refresh_goal_embeddings()
+        for name in ("f1", "precision", "recall", "n_epochs", "n_goals", "n_states", "seconds"):
+            self.logger.record(f"imagine/reward_{name}", getattr(metrics, name))
+        if self.verbose >= 1:
+            print(
+                f"reward update at {self.n_episodes} episodes: held-out F1 {metrics.f1:.3f} "
+                f"(precision {metrics.precision:.3f}, recall {metrics.recall:.3f}), {metrics.n_epochs} epochs, "
+                f"{metrics.n_goals} goals, {metrics.seconds:.1f} s"
+            )
+
+    def _publish_goals(self) -> None:
+        """Push G_known and G_imagined to every env's goal pool and to the replay buffer; keep them on the model."""
+        goals = self.known_goals + self.imagined_goals
+        weights = None
+        if self.known_goals and self.imagined_goals:
+            # Half known, half imagined (imagine.md section 6).
+            weights = [0.5 / len(self.known_goals)] * len(self.known_goals)
+            weights += [0.5 / len(self.imagined_goals)] * len(self.imagined_goals)
+        if not self.known_goals:
+            goals = []
+        self.training_env.env_method("set_goal_pool", goals, weights)
+        buffer = getattr(self.model, "replay_buffer", None)
+        if isinstance(buffer, ImagineReplayBuffer):
+            buffer.set_goals(self._encode(self.known_goals), self._encode(self.imagined_goals))
+        setattr(
+            self.model,
+            STATE_ATTRIBUTE,
+            {
+                "known_goals": list(self.known_goals),
+                "imagined_goals": list(self.imagined_goals),
+                "n_episodes": self.n_episodes,
+            },
+        )
+
+    def _encode(self, goals: list[str]) -> np.ndarray:
+        return self.vocabulary.encode_batch(goals) if goals else np.zeros((0, self.vocabulary.max_length), dtype=np.int64)
+
+    def _on_rollout_end(self) -> None:
+        state = getattr(self.model, STATE_ATTRIBUTE, None)
+        if state is not None:
+            state["n_episodes"] = self.n_episodes
+        self.logger.record("imagine/n_episodes", self.n_episodes)
+        self.logger.record("imagine/n_known", len(self.known_goals))
+        self.logger.record("imagine/n_imagined", len(self.imagined_goals))
+        self.logger.record("imagine/memory_size", len(self.memory))
+        buffer = getattr(self.model, "replay_buffer", None)
+        if isinstance(buffer, ImagineReplayBuffer):
+            self.logger.record("imagine/positive_ratio", buffer.last_stats.positive_ratio)
+            self.logger.record("imagine/n_candidate_goals", buffer.last_stats.n_candidates)
+        if self.last_reward_metrics is not None:
+            self.logger.record("imagine/reward_f1", self.last_reward_metrics.f1)

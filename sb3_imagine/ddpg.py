@@ -1,0 +1,207 @@
+"""DDPG with IMAGINE's update schedule (the reference's HER-DDPG settings), as a small DDPG subclass.
+
+imagine.md section 5. What plain ``DDPG("ImaginePolicy", env, ...)`` cannot express, and this class does:
+one polyak update per round of gradient steps (not per step), the action L2 penalty in the actor
+loss, targets clipped to [-1 / (1 - gamma), 0], and the reference's exploration (Gaussian noise, a
+share of uniform random actions, and noise-free rounds).
+"""
+
+from __future__ import annotations
+
+from typing import Any, TypeVar
+
+import numpy as np
+import torch as th
+import torch.nn.functional as F
+from stable_baselines3 import DDPG
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.noise import ActionNoise
+from stable_baselines3.common.type_aliases import GymEnv, RolloutReturn, Schedule, TrainFreq
+from stable_baselines3.common.utils import polyak_update
+from stable_baselines3.common.vec_env import VecEnv
+
+from sb3_imagine.buffers import ImagineReplayBuffer
+from sb3_imagine.policies import ImaginePolicy
+
+SelfImagineDDPG = TypeVar("SelfImagineDDPG", bound="ImagineDDPG")
+
+
+class ImagineDDPG(DDPG):
+    """DDPG with hindsight goal substitution and the reference schedule of IMAGINE.
+
+    Karch, Lair, Colas et al. (2020), supplementary section 11.2 (the reference ran 6 MPI workers;
+    here ``n_envs`` envs in one process share one learner). Defaults are the reference's: 2
+    episodes per env between rounds of 50 gradient steps (``train_freq=100`` env steps of a
+    50-step env), batches of 256, Adam 1e-3, gamma 0.98, polyak 0.95 once per round
+    (``tau=0.05``), action L2 1.0, exploration noise 0.2 with 30% random actions and 10%
+    noise-free rounds, targets clipped to [-50, 0], and no terminal masking.
+
+    :param policy: the policy (``"ImaginePolicy"`` by default)
+    :param env: the env (a goal env with word-id goals, such as ``Playground-v1``)
+    :param learning_rate: Adam learning rate of the actor and the critic
+    :param buffer_size: replay capacity in transitions
+    :param learning_starts: env steps of uniform random actions before learning
+    :param batch_size: transitions per gradient step
+    :param tau: polyak coefficient of the once-per-round target update (1 - 0.95)
+    :param gamma: discount factor
+    :param train_freq: env steps per env between two rounds of updates
+    :param gradient_steps: gradient steps per round
+    :param replay_buffer_class: the replay buffer (``ImagineReplayBuffer`` by default)
+    :param replay_buffer_kwargs: its keyword arguments
+    :param action_l2: weight of mean(pi(s)^2) in the actor loss
+    :param noise_std: std of the Gaussian exploration noise, in units of the action range
+    :param random_action_prob: probability of a uniform random action instead
+    :param noise_free_fraction: probability that a whole round of rollouts uses the plain policy
+    :param clip_target: clip critic targets to [-1 / (1 - gamma), 0] (rewards are in {-1, 0})
+    :param policy_kwargs: forwarded to the policy (e.g. ``architecture="flat"``)
+    :param tensorboard_log: tensorboard log folder
+    :param verbose: verbosity level
+    :param seed: random seed
+    :param device: torch device
+    :param _init_setup_model: build the networks now
+    """
+
+    def __init__(
+        self,
+        policy: str | type[ImaginePolicy] = "ImaginePolicy",
+        env: GymEnv | str | None = None,
+        learning_rate: float | Schedule = 1e-3,
+        buffer_size: int = 1_000_000,
+        learning_starts: int = 0,
+        batch_size: int = 256,
+        tau: float = 0.05,
+        gamma: float = 0.98,
+        train_freq: int | tuple[int, str] = 100,
+        gradient_steps: int = 50,
+        replay_buffer_class: type[ReplayBuffer] | None = ImagineReplayBuffer,
+        replay_buffer_kwargs: dict[str, Any] | None = None,
+        action_l2: float = 1.0,
+        noise_std: float = 0.2,
+        random_action_prob: float = 0.3,
+        noise_free_fraction: float = 0.1,
+        clip_target: bool = True,
+        policy_kwargs: dict[str, Any] | None = None,
+        tensorboard_log: str | None = None,
+        verbose: int = 0,
+        seed: int | None = None,
+        device: th.device | str = "auto",
+        _init_setup_model: bool = True,
+    ) -> None:
+        for name, value in (("random_action_prob", random_action_prob), ("noise_free_fraction", noise_free_fraction)):
+            if not 0.0 <= value <= 1.0:
+                raise ValueError(f"{name} must be a probability, got {value}")
+        if noise_std < 0 or action_l2 < 0:
+            raise ValueError(f"noise_std and action_l2 must be non-negative, got {noise_std} and {action_l2}")
+        super().__init__(
+            policy,
+            env,  # type: ignore[arg-type]
+            learning_rate=learning_rate,
+            buffer_size=buffer_size,
+            learning_starts=learning_starts,
+            batch_size=batch_size,
+            tau=tau,
+            gamma=gamma,
+            train_freq=train_freq,
+            gradient_steps=gradient_steps,
+            replay_buffer_class=replay_buffer_class,
+            replay_buffer_kwargs=replay_buffer_kwargs,
+            policy_kwargs=policy_kwargs,
+            tensorboard_log=tensorboard_log,
+            verbose=verbose,
+            seed=seed,
+            device=device,
+            _init_setup_model=False,
+        )
+        self.action_l2 = action_l2
+        self.noise_std = noise_std
+        self.random_action_prob = random_action_prob
+        self.noise_free_fraction = noise_free_fraction
+        self.clip_target = clip_target
+        self._noise_free_round = False
+        if _init_setup_model:
+            self._setup_model()
+
+    def _setup_model(self) -> None:
+        super()._setup_model()
+        # Exploration draws come from the model's own generator: same seed, same run.
+        self.exploration_rng = np.random.default_rng(self.seed)
+
+    def collect_rollouts(
+        self,
+        env: VecEnv,
+        callback: BaseCallback,
+        train_freq: TrainFreq,
+        replay_buffer: ReplayBuffer,
+        action_noise: ActionNoise | None = None,
+        learning_starts: int = 0,
+        log_interval: int | None = None,
+    ) -> RolloutReturn:
+        self._noise_free_round = bool(self.exploration_rng.random() < self.noise_free_fraction)
+        return super().collect_rollouts(env, callback, train_freq, replay_buffer, action_noise, learning_starts, log_interval)
+
+    def _sample_action(
+        self, learning_starts: int, action_noise: ActionNoise | None = None, n_envs: int = 1
+    ) -> tuple[np.ndarray, np.ndarray]:
+        if self.num_timesteps < learning_starts:
+            return super()._sample_action(learning_starts, action_noise, n_envs)
+        assert self._last_obs is not None
+        action, _ = self.predict(self._last_obs, deterministic=True)
+        scaled = self.policy.scale_action(action)
+        if not self._noise_free_round:
+            # The reference's exploration: Gaussian noise, then a share of uniform random actions.
+            scaled = np.clip(scaled + self.noise_std * self.exploration_rng.standard_normal(scaled.shape), -1.0, 1.0)
+            random = self.exploration_rng.random(n_envs) < self.random_action_prob
+            scaled[random] = self.exploration_rng.uniform(-1.0, 1.0, size=(int(random.sum()), scaled.shape[1]))
+        scaled = scaled.astype(np.float32)
+        return self.policy.unscale_action(scaled), scaled
+
+    def train(self, gradient_steps: int, batch_size: int = 256) -> None:
+        self.policy.set_training_mode(True)
+        self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
+        assert self.replay_buffer is not None
+        actor_losses, critic_losses, q_values = [], [], []
+        for _ in range(gradient_steps):
+            self._n_updates += 1
+            data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[arg-type]
+            with th.no_grad():
+                next_actions = self.actor_target(data.next_observations)
+                next_q = th.cat(self.critic_target(data.next_observations, next_actions), dim=1).min(dim=1, keepdim=True)[0]
+                targets = data.rewards + (1 - data.dones) * self.gamma * next_q
+                if self.clip_target:
+                    targets = targets.clamp(-1.0 / (1.0 - self.gamma), 0.0)
+            current_q = self.critic(data.observations, data.actions)
+            critic_loss = sum(F.mse_loss(q, targets) for q in current_q)
+            assert isinstance(critic_loss, th.Tensor)
+            self.critic.optimizer.zero_grad()
+            critic_loss.backward()
+            self.critic.optimizer.step()
+
+            actions = self.actor(data.observations)
+            actor_loss = -self.critic.q1_forward(data.observations, actions).mean() + self.action_l2 * actions.pow(2).mean()
+            self.actor.optimizer.zero_grad()
+            actor_loss.backward()
+            self.actor.optimizer.step()
+            critic_losses.append(critic_loss.item())
+            actor_losses.append(actor_loss.item())
+            q_values.append(current_q[0].mean().item())
+        # One target update per round (the reference), not per gradient step.
+        polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
+        polyak_update(self.actor.parameters(), self.actor_target.parameters(), self.tau)
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self.logger.record("train/actor_loss", np.mean(actor_losses))
+        self.logger.record("train/critic_loss", np.mean(critic_losses))
+        self.logger.record("train/q_mean", np.mean(q_values))
+        if isinstance(self.replay_buffer, ImagineReplayBuffer):
+            self.logger.record("train/positive_ratio", self.replay_buffer.last_stats.positive_ratio)
+
+    def learn(
+        self: SelfImagineDDPG,
+        total_timesteps: int,
+        callback: Any = None,
+        log_interval: int = 4,
+        tb_log_name: str = "ImagineDDPG",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfImagineDDPG:
+        return super().learn(total_timesteps, callback, log_interval, tb_log_name, reset_num_timesteps, progress_bar)

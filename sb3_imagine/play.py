@@ -1,0 +1,121 @@
+"""Acting on sentences: one episode for a person to watch, or many in lockstep for evaluation.
+
+Both drive envs that take their goal from ``reset(options={"goal": ...})``, as Playground-v1 does.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from stable_baselines3.common.base_class import BaseAlgorithm
+
+
+@dataclass
+class Episode:
+    """What happened when the agent pursued ``goal`` for one episode."""
+
+    goal: str
+    observations: list[dict[str, np.ndarray]] = field(default_factory=list)
+    actions: list[np.ndarray] = field(default_factory=list)
+    frames: list[np.ndarray] = field(default_factory=list)  # rgb frames, when the env renders rgb_array
+    final_info: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def success(self) -> bool:
+        """The env's judgement of the goal on the final state (the oracle, in the Playground)."""
+        return bool(self.final_info.get("is_success", False))
+
+    @property
+    def descriptions(self) -> list[str]:
+        """What the social partner said at the end."""
+        return list(self.final_info.get("descriptions", []))
+
+
+def play(model: BaseAlgorithm, env: gym.Env, goal: str, seed: int | None = None, deterministic: bool = True) -> Episode:
+    """Run ``model`` on ``env`` for one episode with the goal sentence ``goal``.
+
+    With ``env`` created with ``render_mode="rgb_array"`` the frames are kept (one per step, the
+    reset included), ready for ``imageio`` or ``matplotlib``; with ``"human"`` the env draws itself.
+
+    :param model: a trained model (e.g. ``DDPG.load("imagine.zip")``)
+    :param env: a single (non-vectorised) env taking ``options={"goal": ...}``
+    :param goal: the sentence, e.g. ``"grasp red cat"``
+    :param seed: seed of the reset
+    :param deterministic: act without exploration noise
+    """
+    obs, _ = env.reset(seed=seed, options={"goal": goal})
+    episode = Episode(goal=goal, observations=[obs])
+    keep_frames = env.render_mode == "rgb_array"
+    if keep_frames:
+        episode.frames.append(np.asarray(env.render()))
+    done = False
+    while not done:
+        action, _ = model.predict(obs, deterministic=deterministic)
+        obs, _, terminated, truncated, info = env.step(action)
+        episode.observations.append(obs)
+        episode.actions.append(action)
+        if keep_frames:
+            episode.frames.append(np.asarray(env.render()))
+        done = terminated or truncated
+    episode.final_info = info
+    return episode
+
+
+def run_episodes(
+    model: BaseAlgorithm,
+    env_fn: Callable[[], gym.Env],
+    goals: Sequence[str],
+    seeds: Sequence[int],
+    n_parallel: int = 256,
+    deterministic: bool = True,
+) -> list[dict[str, Any]]:
+    """The final ``info`` of one episode per (goal, seed) pair, episodes run in lockstep batches.
+
+    Every env in a batch steps until it ends; the policy acts on the whole batch at once, which is
+    what makes evaluating thousands of episodes affordable.
+
+    :param model: the model whose ``predict`` picks actions
+    :param env_fn: builds one env (e.g. ``lambda: gym.make("Playground-v1")``)
+    :param goals: goal of each episode
+    :param seeds: reset seed of each episode
+    :param n_parallel: envs stepped together
+    :param deterministic: act without exploration noise
+    """
+    if len(goals) != len(seeds):
+        raise ValueError(f"got {len(goals)} goals but {len(seeds)} seeds: give one seed per episode")
+    envs: list[gym.Env] = []
+    results: list[dict[str, Any]] = []
+    try:
+        for start in range(0, len(goals), n_parallel):
+            jobs = list(zip(goals[start : start + n_parallel], seeds[start : start + n_parallel], strict=True))
+            while len(envs) < len(jobs):
+                envs.append(env_fn())
+            results += _run_batch(model, envs[: len(jobs)], jobs, deterministic)
+    finally:
+        for env in envs:
+            env.close()
+    return results
+
+
+def _run_batch(
+    model: BaseAlgorithm, envs: list[gym.Env], jobs: list[tuple[str, int]], deterministic: bool
+) -> list[dict[str, Any]]:
+    observations = [env.reset(seed=int(seed), options={"goal": goal})[0] for env, (goal, seed) in zip(envs, jobs, strict=True)]
+    final_infos: list[dict[str, Any] | None] = [None] * len(envs)
+    active = list(range(len(envs)))
+    while active:
+        batch = {key: np.stack([observations[i][key] for i in active]) for key in observations[0]}
+        actions, _ = model.predict(batch, deterministic=deterministic)
+        still_active = []
+        for i, action in zip(active, actions, strict=True):
+            observations[i], _, terminated, truncated, info = envs[i].step(action)
+            if terminated or truncated:
+                final_infos[i] = info
+            else:
+                still_active.append(i)
+        active = still_active
+    return [info for info in final_infos if info is not None]
