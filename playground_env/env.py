@@ -27,7 +27,7 @@ from playground_env.grammar import (
 )
 from playground_env.objects import EPISODE_LENGTH, OBS_FEATURES, STATE_FEATURES, SceneObject, observe
 from playground_env.physics import PlaygroundWorld
-from playground_env.social_partner import SP_MODES, SocialPartner, check_presence
+from playground_env.social_partner import SP_MODES, SocialPartner, check_presence, custom_scene
 
 
 class PlaygroundEnv(gym.Env):
@@ -71,7 +71,10 @@ class PlaygroundEnv(gym.Env):
     ## Starting State
     The agent at (0, 0) with the gripper open; 3 objects of diameter U[0.2, 0.3] at positions drawn
     uniformly in [-1, 1]^2, pairwise at least 0.3 apart. The goal comes from ``options["goal"]`` or
-    from the goal pool (``set_goal_pool``, by default the 191 train sentences, uniformly).
+    from the goal pool (``set_goal_pool``, by default the 191 train sentences, uniformly). The
+    social partner picks the objects for the goal, unless ``options["scene"]`` names them, as
+    (type, colour) pairs, e.g. ``[("rose", "red"), ("water", "blue"), ("food", "green")]`` (for
+    evaluations such as the paper's behavioural adaptation; sizes and positions stay random).
 
     ## Episode End
     Never terminated; truncated after 50 steps. The last step's ``info`` carries the SP's feedback:
@@ -140,13 +143,17 @@ class PlaygroundEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[dict[str, np.ndarray], dict]:
         super().reset(seed=seed)
         options = options or {}
-        unknown = set(options) - {"goal"}
+        unknown = set(options) - {"goal", "scene"}
         if unknown:
-            raise ValueError(f"unknown reset options {sorted(unknown)}; the only option is 'goal'")
+            raise ValueError(f"unknown reset options {sorted(unknown)}; the options are 'goal' and 'scene'")
         self.goal = validate_goal(options["goal"]) if "goal" in options else self._draw_goal()
         self._goal_ids = encode_goal(self.goal)
         self._goal_index = int(sentence_index([self.goal])[0])
-        self.world.reset(self.social_partner.organise_scene(self.goal, self.np_random))
+        if "scene" in options:
+            objects = custom_scene(options["scene"], self.np_random)
+        else:
+            objects = self.social_partner.organise_scene(self.goal, self.np_random)
+        self.world.reset(objects)
         self._initial = self._body_and_objects()
         self._n_steps = 0
         self._descriptions = None

@@ -14,6 +14,7 @@ import numpy as np
 from playground_env.grammar import TRAIN_GOALS, parse_goal, true_sentences
 from playground_env.objects import (
     CATEGORIES,
+    COLOURS,
     N_OBJECTS,
     PLANTS,
     SceneObject,
@@ -92,6 +93,24 @@ class SocialPartner:
         positive = [true_train[int(rng.integers(len(true_train)))]] if true_train else []
         negative = [false_train[int(rng.integers(len(false_train)))]]
         return Feedback(present=True, descriptions=positive, negatives=negative)
+
+
+def custom_scene(scene: object, rng: np.random.Generator) -> list[SceneObject]:
+    """Objects named as (type, colour) pairs, e.g. ``[("rose", "red"), ("water", "blue"), ("food", "green")]``.
+
+    Sizes and positions are drawn as for any scene; exactly :data:`N_OBJECTS` objects are needed.
+    """
+    pairs = list(scene) if isinstance(scene, list | tuple) else None
+    if pairs is None or len(pairs) != N_OBJECTS or not all(isinstance(p, list | tuple) and len(p) == 2 for p in pairs):
+        raise ValueError(f"a scene must be {N_OBJECTS} (type, colour) pairs, got {scene!r}")
+    objects = []
+    for object_type, colour in pairs:
+        category_of(object_type)  # validates the type
+        if colour not in COLOURS:
+            raise ValueError(f"unknown colour {colour!r} in scene; choose one of {COLOURS}")
+        objects.append(sample_object(rng, object_type=object_type, colour=colour))
+    place_objects(objects, rng)
+    return objects
 
 
 def check_presence(presence: float) -> float:

@@ -5,9 +5,13 @@ Karch, Lair, Colas et al. (2020), Algorithm 1; imagine.md sections 1, 3 and 6; s
 
 from __future__ import annotations
 
+import os
+import tempfile
+from pathlib import Path
 from typing import Any
 
 import numpy as np
+from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_imagine.buffers import ImagineReplayBuffer
@@ -239,3 +243,85 @@ class LearnedRewardCallback(BaseCallback):
             self.logger.record("imagine/n_candidate_goals", buffer.last_stats.n_candidates)
         if self.last_reward_metrics is not None:
             self.logger.record("imagine/reward_f1", self.last_reward_metrics.f1)
+
+
+def save_atomically(model: BaseAlgorithm, path: str | os.PathLike) -> Path:
+    """``model.save(path)`` through a temporary file and a rename, so a crash never leaves a torn checkpoint.
+
+    :return: the path written (with its ``.zip`` suffix)
+    """
+    path = Path(path)
+    if path.suffix != ".zip":
+        path = path.with_name(path.name + ".zip")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.NamedTemporaryFile(dir=path.parent, prefix=f".{path.stem}.", suffix=".zip", delete=False) as tmp:
+        tmp_path = Path(tmp.name)
+    try:
+        model.save(tmp_path)
+        os.replace(tmp_path, path)
+    finally:
+        tmp_path.unlink(missing_ok=True)
+    return path
+
+
+class EpisodeCheckpointCallback(BaseCallback):
+    """Saves the model every ``save_freq`` episodes (all envs together), atomically.
+
+    Each checkpoint is ``<save_path>/<name_prefix>_<episodes>_episodes.zip``; ``<name_prefix>_latest.zip``
+    always points at the newest content.
+
+    :param save_freq: episodes between two checkpoints
+    :param save_path: folder of the checkpoints
+    :param name_prefix: file name prefix
+    :param verbose: 1 to print each save
+    """
+
+    def __init__(self, save_freq: int, save_path: str | os.PathLike, name_prefix: str = "model", verbose: int = 0) -> None:
+        super().__init__(verbose)
+        if save_freq < 1:
+            raise ValueError(f"save_freq must be a positive number of episodes, got {save_freq}")
+        self.save_freq = save_freq
+        self.save_path = Path(save_path)
+        self.name_prefix = name_prefix
+        self.n_episodes = 0
+
+    def _on_step(self) -> bool:
+        for _ in np.flatnonzero(self.locals["dones"]):
+            self.n_episodes += 1
+            if self.n_episodes % self.save_freq == 0:
+                path = save_atomically(self.model, self.save_path / f"{self.name_prefix}_{self.n_episodes}_episodes")
+                save_atomically(self.model, self.save_path / f"{self.name_prefix}_latest")
+                if self.verbose >= 1:
+                    print(f"saved {path}")
+        return True
+
+
+class FeedbackScheduleCallback(BaseCallback):
+    """The social partner speaks only during the first ``n_episodes`` episodes (paper section 10).
+
+    Calls ``set_sp_presence(0.0)`` on every env once ``n_episodes`` episodes (all envs together) have ended.
+
+    :param n_episodes: episodes with feedback
+    """
+
+    def __init__(self, n_episodes: int, verbose: int = 0) -> None:
+        super().__init__(verbose)
+        if n_episodes < 0:
+            raise ValueError(f"n_episodes must be non-negative, got {n_episodes}")
+        self.n_feedback_episodes = n_episodes
+        self.n_episodes = 0
+        self.silenced = False
+
+    def _init_callback(self) -> None:
+        if self.n_feedback_episodes == 0:
+            self._silence()
+
+    def _on_step(self) -> bool:
+        self.n_episodes += int(np.sum(self.locals["dones"]))
+        if not self.silenced and self.n_episodes >= self.n_feedback_episodes:
+            self._silence()
+        return True
+
+    def _silence(self) -> None:
+        self.training_env.env_method("set_sp_presence", 0.0)
+        self.silenced = True

@@ -158,6 +158,19 @@ def test_reset_goal_option_is_validated():
         env.reset(options={"target": "go left"})
 
 
+def test_reset_scene_option_sets_the_objects():
+    env = PlaygroundEnv()
+    scene = [("rose", "red"), ("water", "blue"), ("food", "green")]
+    env.reset(seed=0, options={"goal": "grow red rose", "scene": scene})
+    assert [(o.object_type, o.colour) for o in env.objects] == scene
+    with pytest.raises(ValueError, match="unknown colour"):
+        env.reset(options={"scene": [("rose", "pink"), ("water", "blue"), ("food", "green")]})
+    with pytest.raises(ValueError, match="unknown object type"):
+        env.reset(options={"scene": [("rosa", "red"), ("water", "blue"), ("food", "green")]})
+    with pytest.raises(ValueError, match="3 \\(type, colour\\) pairs"):
+        env.reset(options={"scene": [("rose", "red")]})
+
+
 def test_goal_pool_steers_resets():
     env = PlaygroundEnv()
     env.reset(seed=0)

@@ -1,0 +1,168 @@
+"""Train IMAGINE on the Playground, then report what it learned.
+
+    python examples/train_imagine.py                                  # the reference settings, 100,200 episodes
+    python examples/train_imagine.py --total-episodes 1200 --n-envs 2 # a small run
+    python examples/train_imagine.py --imagination none               # the no-imagination baseline
+    python examples/train_imagine.py --reward-source oracle --goal-family go  # sanity check on the 9 go goals
+
+Writes to ``--output-dir``: ``args.json``, ``progress.csv`` (SB3 logger: imagine/*, train/*, eval/*),
+``eval.csv`` (periodic success rates), ``checkpoints/``, ``model.zip`` and ``final.json`` (success
+rate per goal, judged by the oracle, and the run's figures).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Literal
+
+import gymnasium as gym
+import torch as th
+import tyro
+from stable_baselines3.common.callbacks import CallbackList
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.logger import configure
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+import playground_env
+from sb3_imagine import ImagineDDPG, LearnedRewardCallback
+from sb3_imagine.callbacks import EpisodeCheckpointCallback, FeedbackScheduleCallback, save_atomically
+from sb3_imagine.evaluation import GoalEvalCallback, goal_sets, mean_success, success_rates
+
+
+@dataclass
+class Args:
+    total_episodes: int = 100_200
+    """training episodes, all envs together (the paper: 167 epochs of 600)"""
+    n_envs: int = 6
+    """parallel envs (the reference ran 6 MPI workers)"""
+    vec_env: Literal["dummy", "subproc"] = "dummy"
+    """run the envs in this process or in subprocesses"""
+    seed: int = 0
+    imagination: Literal["cgh", "low_coverage", "low_precision", "oracle", "random", "none"] = "cgh"
+    imagination_onset: int = 6_000
+    """episodes before imagination starts (paper: 6,000 early, 48,000 half-way)"""
+    architecture: Literal["modular", "flat"] = "modular"
+    reward_source: Literal["learned", "oracle"] = "learned"
+    """hindsight rewards from the learned R, or from the env's oracle (a baseline)"""
+    goal_family: Literal["all", "go", "grasp", "grow"] = "all"
+    """restrict the goals the agent can learn to one family (e.g. go, with the oracle, as a sanity check)"""
+    batch_size: int = 256
+    gradient_steps: int = 50
+    """gradient steps per round of 2 episodes per env"""
+    sp_presence: float = 1.0
+    """probability that the social partner speaks in an episode"""
+    sp_mode: Literal["exhaustive", "one_pos_one_neg"] = "exhaustive"
+    feedback_episodes: int | None = None
+    """if set, the social partner speaks only during the first this-many episodes"""
+    reward_update_freq: int = 1_200
+    eval_freq: int = 6_000
+    """episodes between periodic evaluations (0: none)"""
+    eval_episodes: int = 5
+    """episodes per goal in periodic evaluations"""
+    final_eval_episodes: int = 30
+    """episodes per goal in the final evaluation"""
+    checkpoint_freq: int = 6_000
+    """episodes between checkpoints (0: none)"""
+    output_dir: Path = Path("runs/imagine")
+    progress_bar: bool = True
+    device: str = "auto"
+    torch_threads: int = 0
+    """torch threads (0: torch's default)"""
+
+
+def main(args: Args) -> dict:
+    if args.torch_threads:
+        th.set_num_threads(args.torch_threads)
+    args.output_dir.mkdir(parents=True, exist_ok=True)
+    (args.output_dir / "args.json").write_text(json.dumps(asdict(args), default=str, indent=2))
+    env_kwargs = {"sp_presence": args.sp_presence, "sp_mode": args.sp_mode}
+    vec_env_cls = SubprocVecEnv if args.vec_env == "subproc" else DummyVecEnv
+    env = make_vec_env("Playground-v1", n_envs=args.n_envs, seed=args.seed, env_kwargs=env_kwargs, vec_env_cls=vec_env_cls)
+    train_goals, test_goals = playground_env.TRAIN_GOALS, playground_env.TEST_GOALS
+    allowed = None if args.goal_family == "all" else [g for g in train_goals if g.split()[0] == args.goal_family]
+
+    model = ImagineDDPG(
+        "ImaginePolicy",
+        env,
+        batch_size=args.batch_size,
+        gradient_steps=args.gradient_steps,
+        replay_buffer_kwargs={"reward_source": args.reward_source, "seed": args.seed},
+        policy_kwargs={"architecture": args.architecture},
+        seed=args.seed,
+        device=args.device,
+    )
+    model.set_logger(configure(str(args.output_dir), ["csv"]))
+    reward_callback = LearnedRewardCallback(
+        imagination=args.imagination,
+        imagination_onset=args.imagination_onset,
+        reward_update_freq=args.reward_update_freq,
+        allowed_goals=allowed,
+        verbose=1,
+    )
+    callbacks = [reward_callback]
+    if args.feedback_episodes is not None:
+        callbacks.append(FeedbackScheduleCallback(args.feedback_episodes))
+    evaluated = goal_sets(train_goals, test_goals) if allowed is None else {"train": allowed}
+    eval_callback = GoalEvalCallback(
+        lambda: gym.make("Playground-v1"),
+        evaluated,
+        eval_freq=args.eval_freq or args.total_episodes + 1,
+        n_episodes=args.eval_episodes,
+        csv_path=args.output_dir / "eval.csv",
+        verbose=1,
+    )
+    callbacks.append(eval_callback)
+    if args.checkpoint_freq:
+        callbacks.append(EpisodeCheckpointCallback(args.checkpoint_freq, args.output_dir / "checkpoints"))
+
+    start = time.perf_counter()
+    total_timesteps = args.total_episodes * 50
+    model.learn(total_timesteps, callback=CallbackList(callbacks), progress_bar=args.progress_bar, log_interval=120)
+    train_seconds = time.perf_counter() - start
+    save_atomically(model, args.output_dir / "model")
+
+    rates = success_rates(
+        model,
+        lambda: gym.make("Playground-v1"),
+        sorted({g for s in evaluated.values() for g in s}),
+        n_episodes=args.final_eval_episodes,
+        seed=1,
+    )
+    summary = {
+        "episodes": reward_callback.n_episodes,
+        "env_steps": model.num_timesteps,
+        "gradient_steps": model._n_updates,
+        "train_seconds": train_seconds,
+        "n_known": len(reward_callback.known_goals),
+        "n_imagined": len(reward_callback.imagined_goals),
+        "reward_f1": None if reward_callback.last_reward_metrics is None else reward_callback.last_reward_metrics.f1,
+        "sr": {name: mean_success(rates, goals) for name, goals in evaluated.items()},
+        "sr_per_goal": rates,
+        "imagined_goals": reward_callback.imagined_goals,
+    }
+    (args.output_dir / "final.json").write_text(json.dumps(summary, indent=2))
+    report(summary)
+    return summary
+
+
+def report(summary: dict) -> None:
+    print(
+        f"\ntrained {summary['episodes']} episodes ({summary['env_steps']} steps, {summary['gradient_steps']} "
+        f"gradient steps) in {summary['train_seconds'] / 60:.1f} min"
+    )
+    print(
+        f"known goals: {summary['n_known']}, imagined goals: {summary['n_imagined']}, reward F1 (held-out): "
+        f"{summary['reward_f1'] if summary['reward_f1'] is None else round(summary['reward_f1'], 3)}"
+    )
+    for name, rate in summary["sr"].items():
+        print(f"  success rate on {name:15s} {rate:.2f}")
+    ranked = sorted(summary["sr_per_goal"].items(), key=lambda item: -item[1])
+    print("best goals:  " + ", ".join(f"{g} ({r:.2f})" for g, r in ranked[:5]))
+    print("worst goals: " + ", ".join(f"{g} ({r:.2f})" for g, r in ranked[-5:]))
+
+
+if __name__ == "__main__":
+    main(tyro.cli(Args))
