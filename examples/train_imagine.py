@@ -80,7 +80,9 @@ def main(args: Args) -> dict:
     (args.output_dir / "args.json").write_text(json.dumps(asdict(args), default=str, indent=2))
     env_kwargs = {"sp_presence": args.sp_presence, "sp_mode": args.sp_mode}
     vec_env_cls = SubprocVecEnv if args.vec_env == "subproc" else DummyVecEnv
-    env = make_vec_env("Playground-v1", n_envs=args.n_envs, seed=args.seed, env_kwargs=env_kwargs, vec_env_cls=vec_env_cls)
+    env = make_vec_env(
+        "playground_env:Playground-v1", n_envs=args.n_envs, seed=args.seed, env_kwargs=env_kwargs, vec_env_cls=vec_env_cls
+    )
     train_goals, test_goals = playground_env.TRAIN_GOALS, playground_env.TEST_GOALS
     allowed = None if args.goal_family == "all" else [g for g in train_goals if g.split()[0] == args.goal_family]
 

@@ -5,7 +5,6 @@ imagine.md section 5 ("HER goal substitution", "episode sampling", "reward timin
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -16,7 +15,6 @@ from stable_baselines3.common.type_aliases import DictReplayBufferSamples
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
 
-from sb3_imagine.language import sentence_codes
 from sb3_imagine.reward import RewardNetwork
 
 REWARD_SOURCES = ("learned", "oracle")
@@ -72,7 +70,8 @@ class ImagineReplayBuffer(HerReplayBuffer):
     :param reward_source: ``"learned"`` (R) or ``"oracle"`` (the env's ``compute_reward``)
     :param reward_state: ``"current"`` (s_t, the reference) or ``"next"`` (s_{t+1})
     :param goal_balanced: balance episodes across reached goals (else uniform over episodes)
-    :param seed: seed of the buffer's sampling generator
+    :param seed: seed of the buffer's sampling generator (default: drawn from NumPy's global generator,
+        which the algorithm seeds with its own seed)
     """
 
     def __init__(
@@ -123,7 +122,6 @@ class ImagineReplayBuffer(HerReplayBuffer):
         self.reward_source = reward_source
         self.reward_state = reward_state
         self.goal_balanced = goal_balanced
-        self.vocab_size = int(goal_space.nvec[0])
         self.n_slots = buffer_size // max_episode_steps
         state_dim = state_space.shape[0]
         self.states = np.zeros((self.n_slots, max_episode_steps + 1, state_dim), dtype=np.float32)
@@ -133,25 +131,23 @@ class ImagineReplayBuffer(HerReplayBuffer):
         self.n_allocated = 0  # episodes started so far; episode e lives in slot e % n_slots
         self._env_episode = np.full(n_envs, -1, dtype=np.int64)  # episode each env is writing, -1 = none yet
         self._env_step = np.zeros(n_envs, dtype=np.int64)
-        # Goal-balanced sampling: per reached goal (keyed by its word-id code), the episodes that reached it, in order.
-        self._reached: dict[int, list[int]] = {}
-        self._reached_start: dict[int, int] = {}
-        self._goal_ids_by_code: dict[int, np.ndarray] = {}
+        # Goal-balanced sampling: per reached goal (the sentence heard), the episodes that reached it, in order.
+        self._reached: dict[str, list[int]] = {}
+        self._reached_start: dict[str, int] = {}
         self._known_ids = np.zeros((0, goal_space.shape[0]), dtype=np.int64)
         self._imagined_ids = np.zeros((0, goal_space.shape[0]), dtype=np.int64)
         self._reward_network: RewardNetwork | None = None
-        self._encode: Callable[[list[str]], np.ndarray] | None = None
         self._embeddings: th.Tensor | None = None  # of known then imagined goals, refreshed after each reward fit
-        self.rng = np.random.default_rng(seed)
+        # Without a seed, draw one from NumPy's global generator, which SB3 seeds from the model's seed.
+        self.rng = np.random.default_rng(seed if seed is not None else int(np.random.randint(2**31)))  # noqa: NPY002
         self.last_stats = RelabelStats(0, 0, 0.0)
 
     # ------------------------------------------------------------------------------------------------
     # Wiring (done by LearnedRewardCallback)
     # ------------------------------------------------------------------------------------------------
-    def attach_reward_network(self, network: RewardNetwork, encode: Callable[[list[str]], np.ndarray]) -> None:
-        """Use ``network`` to score relabelled goals; ``encode`` turns the descriptions heard into word ids."""
+    def attach_reward_network(self, network: RewardNetwork) -> None:
+        """Use ``network`` to score relabelled goals (the policy's, attached by ``LearnedRewardCallback``)."""
         self._reward_network = network
-        self._encode = encode
         self.refresh_goal_embeddings()
 
     def set_goals(self, known_ids: np.ndarray, imagined_ids: np.ndarray) -> None:
@@ -172,7 +168,7 @@ class ImagineReplayBuffer(HerReplayBuffer):
     def __getstate__(self) -> dict[str, Any]:
         state = super().__getstate__()
         # The reward network lives in the policy (saved with the model) and is re-attached at training start.
-        state["_reward_network"] = state["_embeddings"] = state["_encode"] = None
+        state["_reward_network"] = state["_embeddings"] = None
         return state
 
     # ------------------------------------------------------------------------------------------------
@@ -219,12 +215,9 @@ class ImagineReplayBuffer(HerReplayBuffer):
     def _finish_episode(self, env_index: int, descriptions: list[str]) -> None:
         episode = int(self._env_episode[env_index])
         self.lengths[episode % self.n_slots] = self._env_step[env_index]
-        if descriptions and self._encode is not None:
-            ids = self._encode(list(descriptions))
-            for code, goal_ids in zip(sentence_codes(ids, self.vocab_size).tolist(), ids, strict=True):
-                self._reached.setdefault(code, []).append(episode)
-                self._reached_start.setdefault(code, 0)
-                self._goal_ids_by_code.setdefault(code, goal_ids)
+        for goal in descriptions:
+            self._reached.setdefault(goal, []).append(episode)
+            self._reached_start.setdefault(goal, 0)
         self._env_episode[env_index] = -1
 
     def size(self) -> int:
@@ -262,16 +255,15 @@ class ImagineReplayBuffer(HerReplayBuffer):
     def _sample_transitions(self, batch_size: int) -> tuple[np.ndarray, np.ndarray]:
         """(slots, steps) of ``batch_size`` transitions of complete episodes."""
         oldest_valid = self.n_allocated - self.n_slots
-        codes = [code for code in self._reached if self._prune(code, oldest_valid)] if self.goal_balanced else []
-        if codes:
+        reached = [goal for goal in self._reached if self._prune(goal, oldest_valid)] if self.goal_balanced else []
+        if reached:
             # A goal uniformly among the reached ones, then an episode that reached it.
-            chosen = self.rng.integers(len(codes), size=batch_size)
+            chosen = self.rng.integers(len(reached), size=batch_size)
             episodes = np.empty(batch_size, dtype=np.int64)
-            for goal in np.unique(chosen):
-                where = np.flatnonzero(chosen == goal)
-                code = codes[goal]
-                candidates = self._reached[code]
-                start = self._reached_start[code]
+            for index in np.unique(chosen):
+                where = np.flatnonzero(chosen == index)
+                candidates = self._reached[reached[index]]
+                start = self._reached_start[reached[index]]
                 episodes[where] = [candidates[i] for i in self.rng.integers(start, len(candidates), size=len(where))]
             slots = episodes % self.n_slots
         else:
@@ -282,15 +274,15 @@ class ImagineReplayBuffer(HerReplayBuffer):
         steps = (self.rng.random(batch_size) * self.lengths[slots]).astype(np.int64)
         return slots, steps
 
-    def _prune(self, code: int, oldest_valid: int) -> bool:
+    def _prune(self, goal: str, oldest_valid: int) -> bool:
         """Skip the episodes of this goal that were overwritten (a prefix, since episodes are appended in order)."""
-        episodes, start = self._reached[code], self._reached_start[code]
+        episodes, start = self._reached[goal], self._reached_start[goal]
         while start < len(episodes) and episodes[start] < oldest_valid:
             start += 1
         if start > 4096:  # drop the stale prefix now and then
             del episodes[:start]
             start = 0
-        self._reached_start[code] = start
+        self._reached_start[goal] = start
         return start < len(episodes)
 
     def _relabel(self, states: np.ndarray, goals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -136,7 +136,7 @@ class LearnedRewardCallback(BaseCallback):
         self._next_reward_update = self._first_update_after(self.n_episodes)
         buffer = getattr(self.model, "replay_buffer", None)
         if isinstance(buffer, ImagineReplayBuffer):
-            buffer.attach_reward_network(policy.reward_network, self.vocabulary.encode_batch)
+            buffer.attach_reward_network(policy.reward_network)
         if self.imaginer is not None and self.n_episodes >= self.imagination_onset:
             self.imagined_goals = self.imaginer.update(self.known_goals)
         self._publish_goals()

@@ -1,0 +1,212 @@
+import numpy as np
+import pytest
+import torch as th
+from scenes import far_objects, make_object, make_state
+from stable_baselines3.common.env_util import make_vec_env
+
+from playground_env import PlaygroundEnv
+from playground_env.grammar import VOCABULARY, encode_goal, holds
+from sb3_imagine.buffers import ImagineReplayBuffer
+from sb3_imagine.language import Vocabulary
+from sb3_imagine.reward import RewardNetwork
+
+T = 5  # short episodes keep hand-built data small
+VOCAB = Vocabulary(VOCABULARY)
+
+
+def make_buffer(n_envs=1, buffer_size=1_000, env=None, **kwargs):
+    space = PlaygroundEnv().observation_space
+    return ImagineReplayBuffer(
+        buffer_size,
+        space,
+        PlaygroundEnv().action_space,
+        env=env,
+        device="cpu",
+        n_envs=n_envs,
+        max_episode_steps=T,
+        seed=0,
+        **kwargs,
+    )
+
+
+def add_episode(buffer, states, goal, descriptions, actions=None):
+    """One env, T steps through the given states (T + 1 of them)."""
+    goal_ids = encode_goal(goal)[None]
+    for t in range(T):
+        obs = {"observation": states[t][None], "achieved_goal": states[t][None], "desired_goal": goal_ids}
+        nxt = {"observation": states[t + 1][None], "achieved_goal": states[t + 1][None], "desired_goal": goal_ids}
+        action = np.full((1, 3), t / 10, dtype=np.float32) if actions is None else actions[t][None]
+        done = np.array([t == T - 1])
+        info = [{"descriptions": descriptions}] if t == T - 1 else [{}]
+        buffer.add(obs, nxt, action, np.array([-1.0]), done, info)
+
+
+def cat_states(held: bool):
+    """T + 1 states with a red cat, held from the second state on when ``held``."""
+    states = []
+    for t in range(T + 1):
+        cat = make_object("cat", "red", position=(0.0, 0.0), held=held and t > 0)
+        states.append(make_state(gripper_closed=held and t > 0, objects=[cat, *far_objects("door", "sofa")]))
+    return np.array(states)
+
+
+def test_episodes_are_stored_once_per_state():
+    buffer = make_buffer()
+    states = cat_states(held=True)
+    add_episode(buffer, states, "grasp red cat", ["grasp red cat"])
+    np.testing.assert_array_equal(buffer.states[0], states)
+    assert buffer.lengths[0] == T and buffer.size() == T
+    # Memory per transition: (T + 1) / T states of 240 float32, an action, and a goal.
+    per_transition = (buffer.states.nbytes + buffer.actions.nbytes + buffer.goals.nbytes) / (buffer.n_slots * T)
+    assert per_transition < 1_200 * (T + 1) / T
+
+
+def test_memory_per_million_transitions_is_under_1_2_gb():
+    space, action_space = PlaygroundEnv().observation_space, PlaygroundEnv().action_space
+    buffer = ImagineReplayBuffer(1_000_000, space, action_space, device="cpu", max_episode_steps=50)
+    total = buffer.states.nbytes + buffer.actions.nbytes + buffer.goals.nbytes + buffer.lengths.nbytes
+    assert total < 1.2e9
+    assert buffer.n_slots * 50 == 1_000_000
+
+
+def test_sampled_transitions_pair_each_state_with_its_successor_and_action():
+    buffer = make_buffer()
+    states = cat_states(held=True)
+    actions = np.random.default_rng(0).uniform(-1, 1, (T, 3)).astype(np.float32)
+    add_episode(buffer, states, "grasp red cat", ["grasp red cat"], actions)
+    buffer.set_goals(VOCAB.encode_batch(["grasp red cat"]), np.zeros((0, 4)))
+    buffer.reward_source = "oracle"
+    buffer.env = make_vec_env(PlaygroundEnv, n_envs=1)
+    batch = buffer.sample(64)
+    obs, nxt = batch.observations["observation"].numpy(), batch.next_observations["observation"].numpy()
+    for s, s_next, a in zip(obs, nxt, batch.actions.numpy(), strict=True):
+        t = next(i for i in range(T) if np.array_equal(states[i], s))
+        np.testing.assert_array_equal(states[t + 1], s_next)
+        np.testing.assert_array_equal(actions[t], a)
+    assert batch.observations["desired_goal"] is batch.next_observations["desired_goal"]
+    assert not batch.dones.any()
+
+
+def test_relabelled_rewards_match_the_oracle_with_reward_source_oracle():
+    vec_env = make_vec_env(PlaygroundEnv, n_envs=1)
+    buffer = make_buffer(env=vec_env, reward_source="oracle")
+    add_episode(buffer, cat_states(held=True), "grasp red cat", ["grasp red cat"])
+    add_episode(buffer, cat_states(held=False), "go center", ["go center"])
+    goals = ["grasp red cat", "grasp any animal", "go center", "go left", "grasp blue door"]
+    buffer.set_goals(VOCAB.encode_batch(goals[:3]), VOCAB.encode_batch(goals[3:]))
+    batch = buffer.sample(256)
+    states = batch.observations["observation"].numpy()
+    sentences = VOCAB.decode_batch(batch.observations["desired_goal"].numpy())
+    oracle = holds(states, sentences)
+    np.testing.assert_array_equal(batch.rewards.numpy()[:, 0], np.where(oracle, 0.0, -1.0))
+    assert set(sentences) <= set(goals)
+    # Half of the batch is positive where possible.
+    assert abs(buffer.last_stats.positive_ratio - 0.5) < 0.01
+    assert buffer.last_stats.n_candidates == 5 and buffer.last_stats.n_imagined_candidates == 2
+
+
+def test_relabelled_rewards_match_the_learned_reward_network():
+    th.manual_seed(0)
+    network = RewardNetwork(len(VOCABULARY))
+    buffer = make_buffer()
+    buffer.attach_reward_network(network)
+    rng = np.random.default_rng(0)
+    for _ in range(4):
+        add_episode(buffer, rng.normal(size=(T + 1, 240)).astype(np.float32), "go left", ["go left"])
+    goals = ["go left", "grasp red cat", "grow any plant", "go top"]
+    buffer.set_goals(VOCAB.encode_batch(goals), np.zeros((0, 4)))
+    batch = buffer.sample(128)
+    with th.no_grad():
+        probabilities = network(batch.observations["observation"], batch.observations["desired_goal"])
+    np.testing.assert_array_equal(batch.rewards[:, 0].numpy(), np.where(probabilities.numpy() > 0.5, 0.0, -1.0))
+
+
+def test_reward_state_next_scores_the_successor():
+    vec_env = make_vec_env(PlaygroundEnv, n_envs=1)
+    buffer = make_buffer(env=vec_env, reward_source="oracle", reward_state="next")
+    add_episode(buffer, cat_states(held=True), "grasp red cat", ["grasp red cat"])
+    buffer.set_goals(VOCAB.encode_batch(["grasp red cat"]), np.zeros((0, 4)))
+    batch = buffer.sample(200)
+    # The cat is held from state 1 on: every successor state holds it.
+    assert (batch.rewards == 0).all()
+    buffer.reward_state = "current"
+    batch = buffer.sample(2000)
+    states = batch.observations["observation"].numpy()
+    first = np.array([np.array_equal(s, buffer.states[0, 0]) for s in states])
+    assert 0 < first.sum() < len(first)
+    assert (batch.rewards[first] == -1).all() and (batch.rewards[~first] == 0).all()
+
+
+def test_episodes_are_balanced_across_reached_goals():
+    buffer = make_buffer()
+    rng = np.random.default_rng(0)
+    # Nine episodes reach "go left", one reaches "go top": goal-balanced sampling picks each goal half of the time.
+    for i in range(10):
+        states = rng.normal(size=(T + 1, 240)).astype(np.float32)
+        states[:, 0] = i  # tag the episode
+        add_episode(buffer, states, "go left", ["go top"] if i == 9 else ["go left"])
+    buffer.attach_reward_network(RewardNetwork(len(VOCABULARY)))
+    slots, _ = buffer._sample_transitions(20_000)
+    share_of_rare = np.mean(buffer.states[slots, 0, 0] == 9)
+    assert share_of_rare == pytest.approx(0.5, abs=0.02)
+    buffer.goal_balanced = False
+    slots, _ = buffer._sample_transitions(20_000)
+    assert np.mean(buffer.states[slots, 0, 0] == 9) == pytest.approx(0.1, abs=0.01)
+
+
+def test_overwritten_episodes_are_never_sampled():
+    buffer = make_buffer(buffer_size=3 * T)  # three episodes fit
+    buffer.attach_reward_network(RewardNetwork(len(VOCABULARY)))
+    rng = np.random.default_rng(0)
+    for i in range(7):
+        states = rng.normal(size=(T + 1, 240)).astype(np.float32)
+        states[:, 0] = i
+        add_episode(buffer, states, "go left", ["go left"] if i < 5 else ["go top"])
+    slots, _ = buffer._sample_transitions(5_000)
+    assert set(np.unique(buffer.states[slots, 0, 0]).tolist()) == {4.0, 5.0, 6.0}
+    assert buffer.full and buffer.size() == 3 * T
+
+
+def test_parallel_envs_write_their_own_episodes():
+    buffer = make_buffer(n_envs=2)
+    goal_ids = np.stack([encode_goal("go left"), encode_goal("go top")])
+    for t in range(T):
+        obs = np.full((2, 240), t, dtype=np.float32)
+        obs[1] += 100
+        nxt = obs + 1
+        infos = [{"descriptions": ["go left"]}, {"descriptions": ["go top"]}] if t == T - 1 else [{}, {}]
+        buffer.add(
+            {"observation": obs, "achieved_goal": obs, "desired_goal": goal_ids},
+            {"observation": nxt, "achieved_goal": nxt, "desired_goal": goal_ids},
+            np.zeros((2, 3)),
+            np.zeros(2),
+            np.array([t == T - 1] * 2),
+            infos,
+        )
+    np.testing.assert_array_equal(buffer.states[0, :, 0], np.arange(T + 1))
+    np.testing.assert_array_equal(buffer.states[1, :, 0], np.arange(T + 1) + 100)
+    assert VOCAB.decode_batch(buffer.goals[:2]) == ["go left", "go top"]
+
+
+def test_sampling_without_a_reward_function_says_what_to_do():
+    buffer = make_buffer()
+    with pytest.raises(RuntimeError, match="no complete episode"):
+        buffer.sample(4)
+    add_episode(buffer, cat_states(held=True), "grasp red cat", ["grasp red cat"])
+    with pytest.raises(RuntimeError, match="LearnedRewardCallback"):
+        buffer.sample(4)
+
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        ({"reward_source": "env"}, "reward_source"),
+        ({"reward_state": "later"}, "reward_state"),
+        ({"positive_fraction": 1.5}, "positive_fraction"),
+        ({"optimize_memory_usage": True}, "optimize_memory_usage"),
+    ],
+    ids=["source", "state", "fraction", "memory"],
+)
+def test_bad_arguments(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        make_buffer(**kwargs)

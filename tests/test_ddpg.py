@@ -1,0 +1,178 @@
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+from stable_baselines3 import DDPG
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+import playground_env  # noqa: F401 (registers Playground-v1 for the subprocess workers)
+from playground_env import PlaygroundEnv
+from sb3_imagine import ImagineDDPG, ImagineReplayBuffer, LearnedRewardCallback
+from sb3_imagine.callbacks import save_atomically
+from sb3_imagine.evaluation import success_rates
+from sb3_imagine.play import play, run_episodes
+
+SMALL = {"buffer_size": 20_000, "batch_size": 32, "gradient_steps": 5}
+FAST_REWARD = {"n_batches_per_epoch": 5, "max_epochs": 2, "batch_size": 64}
+
+
+class NoisyReward(gym.Wrapper):
+    """Replaces the env's reward and success flag by noise from a generator of its own."""
+
+    def __init__(self, env):
+        super().__init__(env)
+        self.noise = np.random.default_rng(12345)
+
+    def step(self, action):
+        obs, _, terminated, truncated, info = self.env.step(action)
+        return obs, float(self.noise.normal()), terminated, truncated, {**info, "is_success": bool(self.noise.random() < 0.5)}
+
+
+def small_run(n_episodes=16, seed=0, wrapper=None, vec_env_cls=DummyVecEnv, imagination="cgh", **kwargs):
+    env = make_vec_env("playground_env:Playground-v1", n_envs=2, seed=seed, wrapper_class=wrapper, vec_env_cls=vec_env_cls)
+    model = ImagineDDPG("ImaginePolicy", env, seed=seed, **{**SMALL, **kwargs})
+    callback = LearnedRewardCallback(
+        imagination=imagination,
+        imagination_onset=4,
+        first_reward_update=6,
+        reward_update_freq=6,
+        reward_trainer_kwargs=FAST_REWARD,
+    )
+    model.learn(n_episodes * 50, callback=callback)
+    return model, callback
+
+
+def parameters(model):
+    return {name: value.detach().clone() for name, value in model.policy.state_dict().items()}
+
+
+@pytest.mark.parametrize("vec_env_cls", [DummyVecEnv, SubprocVecEnv], ids=["dummy", "subproc"])
+def test_short_training_run_completes(vec_env_cls):
+    model, callback = small_run(n_episodes=60, vec_env_cls=vec_env_cls)  # 3,000 env steps
+    try:
+        assert callback.n_episodes == 60 and model._n_updates == 5 * 15
+        assert len(callback.known_goals) > 3 and callback.imagined_goals
+        assert callback.last_reward_metrics is not None
+        pools = model.get_env().get_attr("goal_pool")
+        assert all(set(pool) == set(callback.known_goals + callback.imagined_goals) for pool in pools)
+        assert isinstance(model.replay_buffer, ImagineReplayBuffer) and model.replay_buffer.size() == 60 * 50
+    finally:
+        model.get_env().close()
+
+
+def test_same_seed_same_run_and_the_env_reward_is_never_read():
+    first, _ = small_run(seed=3)
+    again, _ = small_run(seed=3)
+    noisy, _ = small_run(seed=3, wrapper=NoisyReward)
+    reference = parameters(first)
+    for other in (again, noisy):
+        for name, value in parameters(other).items():
+            assert th.equal(value, reference[name]), name
+    different, _ = small_run(seed=4)
+    assert any(not th.equal(value, reference[name]) for name, value in parameters(different).items())
+
+
+def test_rl_updates_leave_the_language_encoder_alone():
+    env = make_vec_env("playground_env:Playground-v1", n_envs=2, seed=0)
+    model = ImagineDDPG("ImaginePolicy", env, seed=0, **SMALL)
+    callback = LearnedRewardCallback(imagination=None, first_reward_update=10**6)
+    encoder = model.policy.reward_network.encoder
+    before = {k: v.clone() for k, v in encoder.state_dict().items()}
+    actor_before = model.actor.net.head[0].weight.clone()
+    model.learn(8 * 50, callback=callback)
+    assert model._n_updates > 0
+    assert all(th.equal(before[k], v) for k, v in encoder.state_dict().items())
+    assert all(p.grad is None for p in encoder.parameters())
+    assert not th.equal(actor_before, model.actor.net.head[0].weight)
+
+
+def test_one_polyak_update_per_round():
+    env = make_vec_env("playground_env:Playground-v1", n_envs=2, seed=0)
+    model = ImagineDDPG("ImaginePolicy", env, seed=0, **SMALL)
+    model.learn(4 * 50, callback=LearnedRewardCallback(imagination=None, first_reward_update=10**6))
+    target_before = model.critic_target.q_networks[0].head[0].weight.clone()
+    model.train(gradient_steps=7, batch_size=32)
+    online = model.critic.q_networks[0].head[0].weight
+    th.testing.assert_close(model.critic_target.q_networks[0].head[0].weight, 0.95 * target_before + 0.05 * online)
+
+
+def test_exploration_modes():
+    env = make_vec_env("playground_env:Playground-v1", n_envs=4, seed=0)
+    model = ImagineDDPG("ImaginePolicy", env, seed=0, random_action_prob=0.0, noise_std=0.0, **SMALL)
+    model._last_obs = env.reset()
+    greedy, _ = model.predict(model._last_obs, deterministic=True)
+    np.testing.assert_allclose(model._sample_action(0, n_envs=4)[0], greedy, atol=1e-6)
+    model.noise_std = 0.2
+    noisy = np.stack([model._sample_action(0, n_envs=4)[0] for _ in range(200)])
+    assert np.std(noisy - greedy, axis=0).mean() == pytest.approx(0.2, abs=0.05)
+    model._noise_free_round = True
+    np.testing.assert_allclose(model._sample_action(0, n_envs=4)[0], greedy, atol=1e-6)
+    model._noise_free_round, model.noise_std, model.random_action_prob = False, 0.0, 1.0
+    random = np.stack([model._sample_action(0, n_envs=4)[0] for _ in range(200)])
+    assert np.abs(random.mean()) < 0.1 and random.min() < -0.9 and random.max() > 0.9
+
+
+def test_save_and_load_keep_actions_and_goals(tmp_path):
+    model, callback = small_run()
+    obs, _ = PlaygroundEnv().reset(seed=0, options={"goal": "grasp any animal"})
+    path = save_atomically(model, tmp_path / "imagine")
+    assert path.exists() and not list(tmp_path.glob(".*"))
+    loaded = ImagineDDPG.load(path, env=make_vec_env("playground_env:Playground-v1", n_envs=2, seed=0))
+    np.testing.assert_array_equal(loaded.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0])
+    assert loaded.imagine_state["known_goals"] == callback.known_goals
+    assert loaded.imagine_state["imagined_goals"] == callback.imagined_goals
+    for name, value in loaded.policy.state_dict().items():
+        assert th.equal(value, model.policy.state_dict()[name]), name
+    # A new callback on the loaded model takes the repertoire back and keeps training.
+    resumed = LearnedRewardCallback(imagination="cgh", imagination_onset=4, first_reward_update=10**6)
+    loaded.learn(4 * 50, callback=resumed, reset_num_timesteps=False)  # one round: 2 episodes per env
+    assert resumed.known_goals[: len(callback.known_goals)] == callback.known_goals
+    assert resumed.n_episodes == callback.n_episodes + 4
+    # Plain DDPG loads it too.
+    plain = DDPG.load(path, env=make_vec_env("playground_env:Playground-v1", n_envs=2, seed=0))
+    np.testing.assert_array_equal(plain.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0])
+
+
+def test_oracle_reward_source_trains_without_a_reward_fit():
+    model, _ = small_run(replay_buffer_kwargs={"reward_source": "oracle"}, imagination=None)
+    assert model._n_updates == 20 and model.replay_buffer.last_stats.n_candidates > 0
+
+
+def test_plain_ddpg_trains_with_the_imagine_pieces():
+    env = make_vec_env("playground_env:Playground-v1", n_envs=2, seed=0)
+    model = DDPG(
+        "ImaginePolicy",
+        env,
+        replay_buffer_class=ImagineReplayBuffer,
+        train_freq=(100, "step"),
+        gradient_steps=5,
+        batch_size=32,
+        buffer_size=20_000,
+        learning_starts=0,
+        seed=0,
+    )
+    callback = LearnedRewardCallback(imagination=None, first_reward_update=4, reward_trainer_kwargs=FAST_REWARD)
+    model.learn(8 * 50, callback=callback)
+    assert model._n_updates == 10 and callback.last_reward_metrics is not None
+
+
+def test_play_runs_an_episode_on_a_sentence():
+    model, _ = small_run(n_episodes=4, imagination=None)
+    episode = play(model, PlaygroundEnv(render_mode="rgb_array"), "grasp red cat", seed=0)
+    assert episode.goal == "grasp red cat" and len(episode.actions) == 50
+    assert len(episode.frames) == 51 and episode.frames[0].ndim == 3
+    assert len(episode.observations) == 51
+    assert "descriptions" in episode.final_info and isinstance(episode.success, bool)
+    again = play(model, PlaygroundEnv(), "grasp red cat", seed=0)
+    np.testing.assert_array_equal(np.stack(again.actions), np.stack(episode.actions))
+    with pytest.raises(ValueError, match="unknown word"):
+        play(model, PlaygroundEnv(), "grasp red unicorn")
+
+
+def test_success_rates_are_judged_by_the_env():
+    model, _ = small_run(n_episodes=4, imagination=None)
+    rates = success_rates(model, PlaygroundEnv, ["go center", "grow red plant"], n_episodes=3)
+    assert set(rates) == {"go center", "grow red plant"} and all(0.0 <= r <= 1.0 for r in rates.values())
+    infos = run_episodes(model, PlaygroundEnv, ["go center"] * 3, [0, 1, 2], n_parallel=2)
+    assert len(infos) == 3 and all("oracle_descriptions" in info for info in infos)

@@ -1,0 +1,42 @@
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from playground_env import PlaygroundEnv
+from sb3_imagine import ImagineDDPG
+
+SCRIPT = Path(__file__).parent.parent / "examples" / "train_imagine.py"
+
+
+def test_train_imagine_runs_end_to_end(tmp_path):
+    out = tmp_path / "run"
+    command = [
+        sys.executable,
+        str(SCRIPT),
+        "--total-episodes",
+        "8",
+        "--n-envs",
+        "2",
+        "--eval-freq",
+        "4",
+        "--eval-episodes",
+        "1",
+    ]
+    command += ["--final-eval-episodes", "1", "--checkpoint-freq", "4", "--no-progress-bar", "--batch-size", "32"]
+    command += ["--gradient-steps", "2", "--imagination-onset", "2", "--torch-threads", "1", "--output-dir", str(out)]
+    result = subprocess.run(command, capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert "success rate on train" in result.stdout
+    final = json.loads((out / "final.json").read_text())
+    assert final["episodes"] == 8 and final["n_known"] > 0 and final["n_imagined"] > 0
+    assert set(final["sr"]) >= {"train", "test", "test_no_flower", "T1", "T2", "T3", "T4", "T5"}
+    assert len(final["sr_per_goal"]) == 255
+    eval_rows = (out / "eval.csv").read_text().splitlines()
+    assert eval_rows[0].startswith("episodes,") and len(eval_rows) == 3
+    assert (out / "checkpoints" / "model_8_episodes.zip").exists() and (out / "progress.csv").exists()
+    model = ImagineDDPG.load(out / "model.zip", env=PlaygroundEnv())
+    obs, _ = PlaygroundEnv().reset(seed=0)
+    assert np.all(np.abs(model.predict(obs, deterministic=True)[0]) <= 1)
