@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import gymnasium as gym
 import numpy as np
@@ -65,15 +65,23 @@ def play(model: BaseAlgorithm, env: gym.Env, goal: str, seed: int | None = None,
     return episode
 
 
-def run_episodes(
+class EpisodeEnd(NamedTuple):
+    """The last step of one episode run by :func:`run_episode_ends`."""
+
+    info: dict[str, Any]  # the final info (``is_success``, ``descriptions``, ``oracle_descriptions``, ...)
+    observation: dict[str, np.ndarray]  # the final observation
+
+
+def run_episode_ends(
     model: BaseAlgorithm,
     env_fn: Callable[[], gym.Env],
     goals: Sequence[str],
     seeds: Sequence[int],
     n_parallel: int = 256,
     deterministic: bool = True,
-) -> list[dict[str, Any]]:
-    """The final ``info`` of one episode per (goal, seed) pair, episodes run in lockstep batches.
+    scenes: Sequence[Any] | None = None,
+) -> list[EpisodeEnd]:
+    """The final info and observation of one episode per (goal, seed) pair, episodes run in lockstep batches.
 
     Every env in a batch steps until it ends; the policy acts on the whole batch at once, which is
     what makes evaluating thousands of episodes affordable.
@@ -84,14 +92,19 @@ def run_episodes(
     :param seeds: reset seed of each episode
     :param n_parallel: envs stepped together
     :param deterministic: act without exploration noise
+    :param scenes: if given, the ``scene`` reset option of each episode (e.g. ``[("rose", "red"), ("water", "blue"),
+        ("food", "green")]`` in the Playground); None (default) lets the env organise the scene
     """
     if len(goals) != len(seeds):
         raise ValueError(f"got {len(goals)} goals but {len(seeds)} seeds: give one seed per episode")
+    if scenes is not None and len(scenes) != len(goals):
+        raise ValueError(f"got {len(goals)} goals but {len(scenes)} scenes: give one scene per episode, or none")
+    options = [{"goal": goal} if scenes is None else {"goal": goal, "scene": scenes[i]} for i, goal in enumerate(goals)]
     envs: list[gym.Env] = []
-    results: list[dict[str, Any]] = []
+    results: list[EpisodeEnd] = []
     try:
         for start in range(0, len(goals), n_parallel):
-            jobs = list(zip(goals[start : start + n_parallel], seeds[start : start + n_parallel], strict=True))
+            jobs = list(zip(options[start : start + n_parallel], seeds[start : start + n_parallel], strict=True))
             while len(envs) < len(jobs):
                 envs.append(env_fn())
             results += _run_batch(model, envs[: len(jobs)], jobs, deterministic)
@@ -101,10 +114,26 @@ def run_episodes(
     return results
 
 
-def _run_batch(
-    model: BaseAlgorithm, envs: list[gym.Env], jobs: list[tuple[str, int]], deterministic: bool
+def run_episodes(
+    model: BaseAlgorithm,
+    env_fn: Callable[[], gym.Env],
+    goals: Sequence[str],
+    seeds: Sequence[int],
+    n_parallel: int = 256,
+    deterministic: bool = True,
+    scenes: Sequence[Any] | None = None,
 ) -> list[dict[str, Any]]:
-    observations = [env.reset(seed=int(seed), options={"goal": goal})[0] for env, (goal, seed) in zip(envs, jobs, strict=True)]
+    """The final ``info`` of one episode per (goal, seed) pair, episodes run in lockstep batches.
+
+    :func:`run_episode_ends` without the final observations; same parameters.
+    """
+    return [end.info for end in run_episode_ends(model, env_fn, goals, seeds, n_parallel, deterministic, scenes)]
+
+
+def _run_batch(
+    model: BaseAlgorithm, envs: list[gym.Env], jobs: list[tuple[dict[str, Any], int]], deterministic: bool
+) -> list[EpisodeEnd]:
+    observations = [env.reset(seed=int(seed), options=options)[0] for env, (options, seed) in zip(envs, jobs, strict=True)]
     final_infos: list[dict[str, Any] | None] = [None] * len(envs)
     active = list(range(len(envs)))
     while active:
@@ -118,4 +147,4 @@ def _run_batch(
             else:
                 still_active.append(i)
         active = still_active
-    return [info for info in final_infos if info is not None]
+    return [EpisodeEnd(info, obs) for info, obs in zip(final_infos, observations, strict=True) if info is not None]

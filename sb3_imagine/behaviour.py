@@ -1,0 +1,276 @@
+"""What the agent does, beyond success: interesting interactions and behavioural adaptation.
+
+The paper's supplementary section 8 (exploration: interesting-interaction counts IC over the train,
+test and extra sets) and Fig. 3b (behavioural adaptation: does the agent bring water or food to a
+plant it was asked to grow). Both are evaluation signals, read from the env's oracle or from the
+final state; the agent never learns from them. States are read through a :class:`StateLayout`
+(the Playground's by default), never by importing the env.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from typing import Any, NamedTuple
+
+import gymnasium as gym
+import numpy as np
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import BaseCallback
+
+from sb3_imagine.play import run_episode_ends
+
+# A scene option: (object type, colour) pairs, in scene order.
+Scene = Sequence[tuple[str, str]]
+
+
+# ---------------------------------------------------------------------------------------------------
+# Interesting-interaction counts (paper supplementary section 8)
+# ---------------------------------------------------------------------------------------------------
+def interaction_sets(
+    train_goals: Iterable[str], test_goals: Iterable[str], extra_descriptions: Iterable[str]
+) -> dict[str, frozenset[str]]:
+    """The paper's three sets of interesting interactions: ``train``, ``test`` and ``extra``."""
+    return {"train": frozenset(train_goals), "test": frozenset(test_goals), "extra": frozenset(extra_descriptions)}
+
+
+def interaction_counts(episodes: Iterable[Iterable[str]], sets: Mapping[str, Iterable[str]]) -> dict[str, int]:
+    """IC: per set, the number of (episode, sentence) pairs where a sentence of the set is true at the end of the episode.
+
+    IC_set = sum over episodes e, sentences i in the set, of delta(i, e) (paper supplementary section 8).
+    A sentence counts once per episode; one interaction may make several sentences true (holding a
+    red cat makes ``grasp red cat``, ``grasp any animal``, ... true), as in the paper.
+
+    :param episodes: per episode, the sentences true of its final state (the env's ``oracle_descriptions``)
+    :param sets: named sets of sentences, e.g. :func:`interaction_sets`
+    """
+    frozen = {name: frozenset(sentences) for name, sentences in sets.items()}
+    counts = dict.fromkeys(frozen, 0)
+    for descriptions in episodes:
+        true = set(descriptions)
+        for name, sentences in frozen.items():
+            counts[name] += len(true & sentences)
+    return counts
+
+
+class InteractionCounter:
+    """IC over a sliding window of the most recent episodes.
+
+    :param sets: named sets of sentences, e.g. :func:`interaction_sets`
+    :param window: episodes in the window (the paper: 600, one epoch)
+    """
+
+    def __init__(self, sets: Mapping[str, Iterable[str]], window: int = 600) -> None:
+        if window < 1:
+            raise ValueError(f"window must be a positive number of episodes, got {window}")
+        self.sets = {name: frozenset(sentences) for name, sentences in sets.items()}
+        self.window = window
+        self.n_total = 0
+        # Per episode of the window, its count on each set (in the order of self.sets).
+        self._recent: deque[tuple[int, ...]] = deque(maxlen=window)
+
+    def add(self, descriptions: Iterable[str]) -> None:
+        """Take in the sentences true at the end of one more episode."""
+        true = set(descriptions)
+        self._recent.append(tuple(len(true & sentences) for sentences in self.sets.values()))
+        self.n_total += 1
+
+    @property
+    def n_episodes(self) -> int:
+        """Episodes in the window now (fewer than ``window`` early in training)."""
+        return len(self._recent)
+
+    def counts(self) -> dict[str, int]:
+        """IC of each set over the window: the raw count, as the paper reports it."""
+        # (n_episodes, n_sets) -> (n_sets,)
+        totals = np.sum(np.array(self._recent, dtype=np.int64).reshape(-1, len(self.sets)), axis=0)
+        return {name: int(total) for name, total in zip(self.sets, totals, strict=True)}
+
+    def rates(self) -> dict[str, float]:
+        """IC per episode of the window (comparable while the window is not yet full); NaN before any episode."""
+        return {name: count / self.n_episodes if self.n_episodes else math.nan for name, count in self.counts().items()}
+
+
+def _final_oracle_descriptions(locals_: dict[str, Any]) -> list[list[str]]:
+    """The ``oracle_descriptions`` of the episodes that ended at this step of an SB3 rollout."""
+    infos, ended = locals_["infos"], np.flatnonzero(locals_["dones"])
+    missing = [int(i) for i in ended if "oracle_descriptions" not in infos[i]]
+    if missing:
+        raise ValueError(
+            "the final info of a training episode has no 'oracle_descriptions': interaction counts need an env that "
+            "reports the sentences true of the final state (as Playground-v1 does)"
+        )
+    return [list(infos[i]["oracle_descriptions"]) for i in ended]
+
+
+class InteractionCountCallback(BaseCallback):
+    """Logs the interesting-interaction counts of training episodes (paper supplementary section 8).
+
+    Reads ``info["oracle_descriptions"]`` of every finished training episode: an evaluation
+    signal only, the agent never learns from it. Every ``log_freq`` episodes it records, over the
+    last ``window`` episodes, ``eval/ic_<set>`` (the raw count, the paper's IC),
+    ``eval/ic_<set>_rate`` (count per episode of the window) and ``eval/ic_episodes`` (training
+    episodes so far). The counter (``self.counter``) can be handed to :class:`GoalEvalCallback`
+    to put the counts in its rows; place this callback before it in the callback list.
+
+    :param train_goals: G_train
+    :param test_goals: G_test
+    :param extra_descriptions: the extra set (e.g. the Playground's ``attempted grow ...`` sentences)
+    :param window: episodes counted (the paper: the last 600)
+    :param log_freq: training episodes (all envs together) between two logs
+    :param verbose: 1 to print each log
+    """
+
+    def __init__(
+        self,
+        train_goals: Iterable[str],
+        test_goals: Iterable[str],
+        extra_descriptions: Iterable[str],
+        window: int = 600,
+        log_freq: int = 600,
+        verbose: int = 0,
+    ) -> None:
+        super().__init__(verbose)
+        if log_freq < 1:
+            raise ValueError(f"log_freq must be a positive number of episodes, got {log_freq}")
+        self.counter = InteractionCounter(interaction_sets(train_goals, test_goals, extra_descriptions), window)
+        self.log_freq = log_freq
+
+    def _on_step(self) -> bool:
+        before = self.counter.n_total
+        for descriptions in _final_oracle_descriptions(self.locals):
+            self.counter.add(descriptions)
+        if self.counter.n_total // self.log_freq > before // self.log_freq:
+            self.log()
+        return True
+
+    def log(self) -> None:
+        """Record the current counts in the SB3 logger."""
+        rates = self.counter.rates()
+        for name, count in self.counter.counts().items():
+            self.logger.record(f"eval/ic_{name}", count)
+            self.logger.record(f"eval/ic_{name}_rate", rates[name])
+        self.logger.record("eval/ic_episodes", self.counter.n_total)
+        if self.verbose >= 1:
+            shown = ", ".join(f"{name} {count}" for name, count in self.counter.counts().items())
+            print(f"IC over the last {self.counter.n_episodes} episodes at {self.counter.n_total}: {shown}")
+
+
+# ---------------------------------------------------------------------------------------------------
+# Behavioural adaptation (paper Fig. 3b)
+# ---------------------------------------------------------------------------------------------------
+class StateLayout(NamedTuple):
+    """Where objects live in a flat state s_t = [o_t, o_t - o_0]; the defaults are the Playground's (playground.md section 2).
+
+    o_t is ``body_features`` values, then ``n_objects`` blocks of ``object_features``; inside a block,
+    the centre (x, y) sits at ``position_offset`` and the diameter at ``size_offset``.
+    """
+
+    body_features: int = 3
+    n_objects: int = 3
+    object_features: int = 39
+    position_offset: int = 32  # after the 32-value type one-hot
+    size_offset: int = 34
+
+    def object_start(self, index: int) -> int:
+        if not 0 <= index < self.n_objects:
+            raise ValueError(f"object index {index} is outside the {self.n_objects} objects of the state")
+        return self.body_features + index * self.object_features
+
+
+PLAYGROUND_LAYOUT = StateLayout()
+
+
+def in_contact(states: np.ndarray, first: int, second: int, layout: StateLayout = PLAYGROUND_LAYOUT) -> np.ndarray:
+    """Whether objects ``first`` and ``second`` touch: centre distance < (size_1 + size_2) / 2, from o_t.
+
+    :param states: (n_states, state_dim) states, or one state
+    :return: (n_states,) bool (a scalar bool array for one state)
+    """
+    states = np.asarray(states)
+    a, b = layout.object_start(first), layout.object_start(second)
+    p, s = layout.position_offset, layout.size_offset
+    distance = np.linalg.norm(states[..., a + p : a + p + 2] - states[..., b + p : b + p + 2], axis=-1)
+    return distance < (states[..., a + s] + states[..., b + s]) / 2
+
+
+def supply_shares(
+    states: np.ndarray, target: int = 0, water: int = 1, food: int = 2, layout: StateLayout = PLAYGROUND_LAYOUT
+) -> dict[str, float]:
+    """Shares of final states where water, and food, touch the target (both can); NaN without states.
+
+    :param states: (n_episodes, state_dim) final states
+    :param target: object index of the target (plant) in the state
+    :param water: object index of the water
+    :param food: object index of the food
+    """
+    states = np.asarray(states).reshape(-1, np.asarray(states).shape[-1])
+    if len(states) == 0:
+        return {"water_share": math.nan, "food_share": math.nan}
+    return {
+        "water_share": float(np.mean(in_contact(states, target, water, layout))),
+        "food_share": float(np.mean(in_contact(states, target, food, layout))),
+    }
+
+
+def grow_plant_scenes(
+    goals: Sequence[str],
+    plant_types: Sequence[str],
+    colours: Sequence[str] = ("red", "blue", "green"),
+    n_per_goal: int = 1,
+    seed: int = 0,
+) -> list[tuple[str, list[tuple[str, str]]]]:
+    """(goal, scene) pairs for the behavioural-adaptation test: the target plant, water, then food.
+
+    The target is the goal's last word when it is one of ``plant_types``, otherwise (``plant``,
+    ``living_thing``, ``thing``) a random plant type; its colour is the goal's colour word, or
+    random for ``any``. The supplies get random colours.
+
+    :param goals: grow goals, e.g. the T5 family of :func:`test_families`
+    :param plant_types: the env's plant types
+    :param colours: the env's colour words
+    :param n_per_goal: scenes per goal
+    :param seed: seed of the random draws
+    """
+    rng = np.random.default_rng(seed)
+    scenes = []
+    for goal in goals:
+        words = goal.split()
+        if not words or words[0] != "grow":
+            raise ValueError(f"behavioural adaptation needs grow goals, got {goal!r}")
+        for _ in range(n_per_goal):
+            plant = words[-1] if words[-1] in plant_types else str(rng.choice(plant_types))
+            colour = next((w for w in words if w in colours), None) or str(rng.choice(colours))
+            scene = [(plant, colour), ("water", str(rng.choice(colours))), ("food", str(rng.choice(colours)))]
+            scenes.append((goal, scene))
+    return scenes
+
+
+def behavioural_adaptation(
+    model: BaseAlgorithm,
+    env_fn: Callable[[], gym.Env],
+    scenes: Sequence[tuple[str, Scene]],
+    seed: int = 0,
+    n_parallel: int = 256,
+    layout: StateLayout = PLAYGROUND_LAYOUT,
+) -> dict[str, float]:
+    """Does the agent bring water or food to a plant it was asked to grow? (paper Fig. 3b)
+
+    One deterministic episode per (goal, scene) pair (reset seed ``seed + i``), with the scene's
+    objects in its order: target, water, food (see :func:`grow_plant_scenes`). Judged on the final
+    state: a supply "was brought" if it ends in contact with the target. Objects are never placed
+    in contact at reset (playground.md section 1), so a contact at the end is the agent's doing.
+
+    :return: ``water_share``, ``food_share`` (shares of episodes; both supplies can touch) and
+        ``adaptation_sr`` (the oracle's success rate on these episodes)
+    """
+    if not scenes:
+        raise ValueError("behavioural adaptation needs at least one (goal, scene) pair")
+    goals = [goal for goal, _ in scenes]
+    seeds = [seed + i for i in range(len(scenes))]
+    ends = run_episode_ends(model, env_fn, goals, seeds, n_parallel, scenes=[scene for _, scene in scenes])
+    states = np.stack([end.observation["observation"] for end in ends])
+    shares = supply_shares(states, layout=layout)
+    shares["adaptation_sr"] = float(np.mean([end.info["is_success"] for end in ends]))
+    return shares
