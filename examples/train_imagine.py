@@ -5,14 +5,18 @@
     python examples/train_imagine.py --imagination none               # the no-imagination baseline
     python examples/train_imagine.py --reward-source oracle --goal-family go  # sanity check on the 9 go goals
 
-Writes to ``--output-dir``: ``args.json``, ``progress.csv`` (SB3 logger: imagine/*, train/*, eval/*),
-``eval.csv`` (periodic success rates), ``checkpoints/``, ``model.zip`` and ``final.json`` (success
-rate per goal, judged by the oracle, and the run's figures).
+Writes to ``--output-dir``: ``args.json``, ``progress.csv`` (SB3 logger: imagine/*, train/*, eval/*,
+with the interesting-interaction counts eval/ic_* every 600 episodes), ``eval.csv`` (periodic
+evaluations: success rates, R vs the oracle, behavioural adaptation, imagined-set coverage and
+precision, IC), ``checkpoints/``, ``model.zip`` and ``final.json`` (success rate per goal, judged by
+the oracle, and the run's figures: the same measures on the final evaluation, IC over the last 600
+training episodes).
 """
 
 from __future__ import annotations
 
 import json
+import math
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -27,9 +31,10 @@ from stable_baselines3.common.logger import configure
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
 import playground_env
+from playground_env.objects import COLOURS, PLANTS
 from sb3_imagine import ImagineDDPG, LearnedRewardCallback
 from sb3_imagine.callbacks import EpisodeCheckpointCallback, FeedbackScheduleCallback, save_atomically
-from sb3_imagine.evaluation import GoalEvalCallback, goal_sets, mean_success, success_rates
+from sb3_imagine.evaluation import GoalEvalCallback, InteractionCountCallback, evaluate_agent, goal_sets, grow_plant_scenes
 
 
 @dataclass
@@ -108,15 +113,25 @@ def main(args: Args) -> dict:
     if args.feedback_episodes is not None:
         callbacks.append(FeedbackScheduleCallback(args.feedback_episodes))
     evaluated = goal_sets(train_goals, test_goals) if allowed is None else {"train": allowed}
+    # Evaluation only (imagine.md section 7): IC from the env's oracle, R scored against the oracle,
+    # behavioural adaptation on the grow-plant test goals (T5) with both supplies in the scene.
+    ic_callback = InteractionCountCallback(train_goals, test_goals, playground_env.EXTRA_DESCRIPTIONS, window=600)
+    full = allowed is None
+    plants = [p for p in PLANTS if p != "flower"]
+    reward_sets = ["train", "test", "test_no_flower"] if full else ["train"]
     eval_callback = GoalEvalCallback(
         lambda: gym.make("Playground-v1"),
         evaluated,
         eval_freq=args.eval_freq or args.total_episodes + 1,
         n_episodes=args.eval_episodes,
         csv_path=args.output_dir / "eval.csv",
+        interaction_counter=ic_callback.counter,
+        adaptation_scenes=grow_plant_scenes(evaluated["T5"], plants, COLOURS, args.eval_episodes) if full else None,
+        reward_sets=reward_sets,
+        score_imagination=full,
         verbose=1,
     )
-    callbacks.append(eval_callback)
+    callbacks += [ic_callback, eval_callback]
     if args.checkpoint_freq:
         callbacks.append(EpisodeCheckpointCallback(args.checkpoint_freq, args.output_dir / "checkpoints"))
 
@@ -126,12 +141,18 @@ def main(args: Args) -> dict:
     train_seconds = time.perf_counter() - start
     save_atomically(model, args.output_dir / "model")
 
-    rates = success_rates(
+    final = evaluate_agent(
         model,
         lambda: gym.make("Playground-v1"),
-        sorted({g for s in evaluated.values() for g in s}),
+        evaluated,
         n_episodes=args.final_eval_episodes,
         seed=1,
+        adaptation_scenes=grow_plant_scenes(evaluated["T5"], plants, COLOURS, args.final_eval_episodes, seed=1)
+        if full
+        else None,
+        reward_sets=reward_sets,
+        vocabulary=playground_env.VOCABULARY,
+        imagined_goals=reward_callback.imagined_goals if full else None,
     )
     summary = {
         "episodes": reward_callback.n_episodes,
@@ -141,9 +162,16 @@ def main(args: Args) -> dict:
         "n_known": len(reward_callback.known_goals),
         "n_imagined": len(reward_callback.imagined_goals),
         "reward_f1": None if reward_callback.last_reward_metrics is None else reward_callback.last_reward_metrics.f1,
-        "sr": {name: mean_success(rates, goals) for name, goals in evaluated.items()},
-        "sr_per_goal": rates,
+        "sr": final.sr,
+        "sr_per_goal": final.success_rates,
         "imagined_goals": reward_callback.imagined_goals,
+        # IC over the last 600 training episodes (raw counts, the paper's), and per episode
+        "ic": ic_callback.counter.counts(),
+        "ic_rate": ic_callback.counter.rates(),
+        "ic_n_episodes": ic_callback.counter.n_episodes,
+        "reward_vs_oracle": {name: {k: _finite(v) for k, v in m._asdict().items()} for name, m in final.reward.items()},
+        "behaviour": final.behaviour,
+        "imagination": final.imagination,
     }
     (args.output_dir / "final.json").write_text(json.dumps(summary, indent=2))
     report(summary)
@@ -161,9 +189,25 @@ def report(summary: dict) -> None:
     )
     for name, rate in summary["sr"].items():
         print(f"  success rate on {name:15s} {rate:.2f}")
+    print("interesting interactions (last 600 episodes): " + ", ".join(f"{k} {v}" for k, v in summary["ic"].items()))
+    for name, scores in summary["reward_vs_oracle"].items():
+        print(f"  reward vs oracle on {name:15s} " + ", ".join(f"{k} {_shown(v)}" for k, v in scores.items()))
+    if summary["behaviour"]:
+        shares = summary["behaviour"]
+        print(f"grow-plant test goals: water brought in {shares['water_share']:.2f}, food in {shares['food_share']:.2f}")
+    if summary["imagination"]:
+        print("imagined set: " + ", ".join(f"{k} {v:.3g}" for k, v in summary["imagination"].items()))
     ranked = sorted(summary["sr_per_goal"].items(), key=lambda item: -item[1])
     print("best goals:  " + ", ".join(f"{g} ({r:.2f})" for g, r in ranked[:5]))
     print("worst goals: " + ", ".join(f"{g} ({r:.2f})" for g, r in ranked[-5:]))
+
+
+def _finite(value: float) -> float | None:
+    return None if math.isnan(value) else value
+
+
+def _shown(value: float | None) -> str:
+    return "n/a" if value is None else f"{value:.3f}"
 
 
 if __name__ == "__main__":
