@@ -1,0 +1,202 @@
+import importlib
+import json
+import os
+import sys
+from pathlib import Path
+
+import pytest
+import tyro
+
+EXAMPLES = Path(__file__).parent.parent / "examples"
+
+FAKE_TRAINER = """
+import os, sys, pathlib
+args = sys.argv[1:]
+out = pathlib.Path(args[args.index("--output-dir") + 1])
+with open(os.environ["FAKE_CALLS"], "a") as calls:
+    calls.write(" ".join(args) + "\\n")
+print("training in", out)
+if os.environ.get("FAKE_FAIL"):
+    sys.exit(3)
+(out / "final.json").write_text('{"sr": {"test": 0.5}}')
+"""
+
+
+@pytest.fixture(scope="module")
+def runner():
+    sys.path.insert(0, str(EXAMPLES))
+    try:
+        yield importlib.import_module("run_experiments")
+    finally:
+        sys.path.remove(str(EXAMPLES))
+
+
+@pytest.fixture
+def fake(tmp_path, monkeypatch):
+    script = tmp_path / "fake_train.py"
+    script.write_text(FAKE_TRAINER)
+    calls = tmp_path / "calls.txt"
+    calls.touch()
+    monkeypatch.setenv("FAKE_CALLS", str(calls))
+    return script, calls
+
+
+def flags_of(runner, experiment, condition, total=1002, scale=True):
+    return runner.EXPERIMENTS[experiment].conditions[condition].flags(total, scale)
+
+
+def test_conditions_give_the_papers_flags(runner):
+    assert flags_of(runner, "onset", "early") == [
+        "--imagination",
+        "cgh",
+        "--architecture",
+        "modular",
+        "--imagination-onset",
+        "60",
+    ]
+    assert flags_of(runner, "onset", "half_way")[-1] == "480"  # 48,000 of 100,200 episodes, scaled to 1,002
+    assert flags_of(runner, "onset", "half_way", scale=False)[-1] == "48000"
+    assert flags_of(runner, "onset", "early", total=100_200)[-1] == "6000"
+    assert flags_of(runner, "onset", "never") == ["--imagination", "none", "--architecture", "modular"]
+    assert flags_of(runner, "architecture", "fa_imagination")[:4] == ["--imagination", "cgh", "--architecture", "flat"]
+    assert flags_of(runner, "architecture", "fa_no_imagination") == ["--imagination", "none", "--architecture", "flat"]
+    for mechanism in ("cgh", "low_coverage", "low_precision", "oracle", "random"):
+        assert flags_of(runner, "mechanisms", mechanism)[:2] == ["--imagination", mechanism]
+    assert flags_of(runner, "relaxations", "presence_10")[-2:] == ["--sp-presence", "0.1"]
+    assert flags_of(runner, "relaxations", "first_10_percent")[-2:] == ["--feedback-episodes", "100"]
+    assert flags_of(runner, "relaxations", "one_pos_one_neg")[-2:] == ["--sp-mode", "one_pos_one_neg"]
+    assert flags_of(runner, "relaxations", "one_pos_one_neg_presence_50")[-4:] == [
+        "--sp-presence",
+        "0.5",
+        "--sp-mode",
+        "one_pos_one_neg",
+    ]
+    assert runner.EXPERIMENTS["mechanisms"].pairs()[0] == ("cgh", "no_imagination")
+    assert ("fa_imagination", "fa_no_imagination") in runner.EXPERIMENTS["architecture"].pairs()
+
+
+def test_every_command_is_accepted_by_train_imagine(runner, tmp_path):
+    train = importlib.import_module("train_imagine")
+    args = runner.Args(runs_dir=tmp_path, total_episodes=1002, max_parallel=1, torch_threads=2, n_envs=2, eval_freq=100)
+    plan = runner.plan_runs(args)
+    assert len(plan.runs) == 19 * 3  # every condition of the four experiments, three seeds
+    for run in plan.runs:
+        assert run.command[:2] == [sys.executable, str(runner.TRAIN_SCRIPT)]
+        parsed = tyro.cli(train.Args, args=run.command[2:])
+        condition = runner.EXPERIMENTS[run.experiment].conditions[run.condition]
+        assert parsed.output_dir == tmp_path / run.experiment / run.condition / f"seed_{run.seed}"
+        assert (parsed.seed, parsed.total_episodes, parsed.torch_threads, parsed.progress_bar) == (run.seed, 1002, 2, False)
+        assert (parsed.n_envs, parsed.eval_freq) == (2, 100)
+        assert (parsed.imagination, parsed.architecture, parsed.sp_mode) == (
+            condition.imagination,
+            condition.architecture,
+            condition.sp_mode,
+        )
+        assert parsed.sp_presence == condition.sp_presence
+        assert parsed.feedback_episodes == (None if condition.feedback_fraction is None else 100)
+
+
+def test_threads_share_the_cores(runner):
+    cores = os.cpu_count() or 1
+    assert runner.threads_per_run(runner.Args(max_parallel=1)) == cores
+    assert runner.threads_per_run(runner.Args(max_parallel=cores * 4)) == 1
+    assert runner.threads_per_run(runner.Args(max_parallel=1, torch_threads=3)) == 3
+
+
+def test_identical_runs_are_trained_once_and_linked(runner, tmp_path):
+    args = runner.Args(runs_dir=tmp_path, seeds=(0,), dry_run=True)
+    plan = runner.plan_runs(args)
+    linked = {(r.experiment, r.condition): r.link_to for r in plan.with_status("link")}
+    assert linked[("mechanisms", "cgh")] == tmp_path / "onset" / "early" / "seed_0"
+    assert linked[("relaxations", "full_no_imagination")] == tmp_path / "onset" / "never" / "seed_0"
+    assert len(plan.with_status("run")) == 13 and len(linked) == 6
+    unshared = runner.plan_runs(runner.Args(runs_dir=tmp_path, seeds=(0,), share_identical=False))
+    assert len(unshared.with_status("run")) == 19
+
+
+def test_condition_selection(runner, tmp_path):
+    plan = runner.plan_runs(runner.Args(runs_dir=tmp_path, conditions=("cgh", "random"), seeds=(1, 2)))
+    assert [(r.experiment, r.condition, r.seed) for r in plan.runs] == [
+        ("mechanisms", "cgh", 1),
+        ("mechanisms", "cgh", 2),
+        ("mechanisms", "random", 1),
+        ("mechanisms", "random", 2),
+    ]
+    with pytest.raises(ValueError, match="unknown conditions"):
+        runner.plan_runs(runner.Args(experiments=("onset",), conditions=("cgh",)))
+
+
+def test_dry_run_lists_commands_and_touches_nothing(runner, tmp_path, capsys):
+    runs_dir = tmp_path / "runs"
+    plan = runner.main(
+        runner.Args(runs_dir=runs_dir, experiments=("onset",), seeds=(0, 1), dry_run=True, train_args="--n-envs 3")
+    )
+    out = capsys.readouterr().out
+    assert not runs_dir.exists() and len(plan.runs) == 6
+    assert out.count("--output-dir") == 6 and "--n-envs 3" in out and "6 runs to train" in out
+
+
+def test_runs_resume_rerun_crashes_and_follow_links(runner, fake, tmp_path):
+    script, calls = fake
+    runs_dir = tmp_path / "runs"
+    args = runner.Args(
+        runs_dir=runs_dir, conditions=("early", "never", "cgh"), seeds=(0, 1), train_script=script, max_parallel=2
+    )
+    plan = runner.main(args)
+    assert len(calls.read_text().splitlines()) == 4  # onset/early and onset/never, two seeds; mechanisms/cgh is a link
+    assert all(run.done for run in plan.runs)
+    link = runs_dir / "mechanisms" / "cgh" / "seed_1"
+    assert link.is_symlink() and link.resolve() == (runs_dir / "onset" / "early" / "seed_1").resolve()
+    assert json.loads((link / "final.json").read_text()) == {"sr": {"test": 0.5}}
+    assert (runs_dir / "onset" / "never" / "seed_0" / "train.log").read_text().startswith("training in")
+
+    again = runner.main(args)  # everything is done: nothing runs
+    assert len(calls.read_text().splitlines()) == 4 and {r.status for r in again.runs} == {"done"}
+
+    crashed = runs_dir / "onset" / "never" / "seed_0"
+    (crashed / "final.json").unlink()  # as if the run had died before the end
+    plan = runner.main(args)
+    assert [r.status for r in plan.runs if r.status != "done"] == ["rerun"]
+    assert len(calls.read_text().splitlines()) == 5 and (crashed / "final.json").exists()
+    assert (crashed.parent / "seed_0.failed-1" / "train.log").exists()  # the failed attempt is kept aside
+
+
+def test_failed_runs_are_reported_and_rerun(runner, fake, tmp_path, monkeypatch, capsys):
+    script, _ = fake
+    args = runner.Args(runs_dir=tmp_path / "runs", conditions=("never",), seeds=(0,), train_script=script)
+    monkeypatch.setenv("FAKE_FAIL", "1")
+    plan = runner.main(args)
+    assert plan.runs[0].returncode == 3 and not plan.runs[0].done
+    assert "1 runs failed" in capsys.readouterr().err
+    monkeypatch.delenv("FAKE_FAIL")
+    plan = runner.main(args)
+    assert plan.runs[0].status == "rerun" and plan.runs[0].done
+
+
+def test_the_ray_backend_without_ray_says_how_to_install_it(runner, tmp_path, monkeypatch):
+    monkeypatch.setitem(sys.modules, "ray", None)  # makes `import ray` fail even where Ray is installed
+    with pytest.raises(SystemExit, match=r"pip install \"sb3-imagine\[ray\]\""):
+        runner.main(runner.Args(runs_dir=tmp_path / "runs", backend="ray", conditions=("never",), seeds=(0,)))
+    assert not (tmp_path / "runs").exists()
+
+
+def test_a_real_tiny_run_and_its_resume(runner, tmp_path):
+    args = runner.Args(
+        runs_dir=tmp_path / "runs",
+        conditions=("early",),
+        experiments=("onset",),
+        seeds=(0,),
+        total_episodes=4,
+        n_envs=2,
+        eval_freq=0,
+        checkpoint_freq=0,
+        final_eval_episodes=1,
+        torch_threads=1,
+    )
+    plan = runner.main(args)
+    run_dir = tmp_path / "runs" / "onset" / "early" / "seed_0"
+    assert plan.runs[0].returncode == 0, (run_dir / "train.log").read_text()[-3000:]
+    final = json.loads((run_dir / "final.json").read_text())
+    assert final["episodes"] == 4 and set(final["ic"]) == {"train", "test", "extra"}
+    assert json.loads((run_dir / "args.json").read_text())["imagination_onset"] == 0  # 6,000 x 4 / 100,200, rounded
+    assert runner.main(args).runs[0].status == "done"
