@@ -99,8 +99,8 @@ EXPERIMENTS: dict[str, Experiment] = {
     "onset": Experiment(
         "Fig. 3a, 3c, 6",
         {
-            "early": Condition("early onset (6k)"),
-            "half_way": Condition("half-way onset (48k)", onset="half_way"),
+            "early": Condition("early onset"),
+            "half_way": Condition("half-way onset", onset="half_way"),
             "never": NO_IMAGINATION,
         },
         baseline="never",

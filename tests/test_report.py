@@ -1,0 +1,163 @@
+import csv
+import importlib
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy import stats
+
+EXAMPLES = Path(__file__).parent.parent / "examples"
+PNG_HEADER = b"\x89PNG\r\n\x1a\n"
+SETS = ("train", "test", "test_no_flower", "T1", "T2", "T3", "T4", "T5")
+SR_TEST = {"early": [0.70, 0.80, 0.75], "never": [0.50, 0.55, 0.45]}
+
+
+@pytest.fixture(scope="module")
+def report():
+    sys.path.insert(0, str(EXAMPLES))
+    try:
+        yield importlib.import_module("report")
+    finally:
+        sys.path.remove(str(EXAMPLES))
+
+
+def write_run(run_dir: Path, sr_test: float, ic_test: int, with_ic=True, with_behaviour=True, finished=True):
+    """A run folder with train_imagine.py's files: args.json, eval.csv, progress.csv and final.json."""
+    run_dir.mkdir(parents=True)
+    imagination = "none" if "never" in str(run_dir) else "cgh"
+    (run_dir / "args.json").write_text(json.dumps({"imagination": imagination, "imagination_onset": 60}))
+    columns = ["episodes", "timesteps", "seconds", *(f"sr_{s}" for s in SETS), "ic_train", "ic_test", "ic_extra"]
+    with (run_dir / "eval.csv").open("w", newline="") as file:
+        writer = csv.writer(file)
+        writer.writerow(columns)
+        for k, episodes in enumerate((100, 200, 300)):
+            sr = sr_test * (k + 1) / 3
+            writer.writerow([episodes, episodes * 50, k, *([sr] * len(SETS)), 10 * k, ic_test * (k + 1) / 3, k])
+    with (run_dir / "progress.csv").open("w", newline="") as file:
+        writer = csv.writer(file)
+        writer.writerow(["eval/ic_episodes", "eval/ic_test", "time/episodes"])
+        writer.writerow([150, 1, 150])
+        writer.writerow(["", "", 200])  # a row without IC, as SB3 writes between two IC logs
+        writer.writerow([300, ic_test, 300])
+    if not finished:
+        return
+    final = {
+        "episodes": 300,
+        "sr": {s: sr_test for s in SETS} | {"train": 0.9},
+        "sr_per_goal": {},
+        "reward_vs_oracle": {"train": {"f1": 0.99, "precision": 1.0, "recall": 0.98}, "test": {"f1": None}},
+        "imagination": {"coverage": 0.875, "precision": 0.45, "n_imagined": 124},
+    }
+    if with_ic:
+        final["ic"] = {"train": 1000, "test": ic_test, "extra": 5}
+    if with_behaviour:
+        final["behaviour"] = {"water_share": 0.6, "food_share": 0.3, "adaptation_sr": 0.5}
+    (run_dir / "final.json").write_text(json.dumps(final))
+
+
+@pytest.fixture
+def runs(tmp_path):
+    runs_dir = tmp_path / "runs"
+    for condition, values in SR_TEST.items():
+        for seed, sr in enumerate(values):
+            # early seed_2 lacks IC in final.json (read from eval.csv); never runs lack the behaviour test
+            write_run(
+                runs_dir / "onset" / condition / f"seed_{seed}",
+                sr,
+                ic_test=100 * (seed + 1) if condition == "early" else 10,
+                with_ic=(condition, seed) != ("early", 2),
+                with_behaviour=condition == "early",
+            )
+    write_run(runs_dir / "onset" / "never" / "seed_7", 0.0, 0, finished=False)  # still running
+    write_run(runs_dir / "onset" / "never" / "seed_0.failed-1", 0.0, 0)  # a failed attempt kept aside
+    return runs_dir
+
+
+def row_of(markdown: str, first_cell: str) -> list[str]:
+    for line in markdown.splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if cells[0] == first_cell:
+            return cells
+    raise AssertionError(f"no row {first_cell!r} in\n{markdown}")
+
+
+def test_runs_are_found_and_read(report, runs):
+    found = report.find_runs(runs)
+    onset = found["onset"]
+    assert list(onset.conditions) == ["early", "never"]  # run_experiments' order
+    assert [run.seed for run in onset.conditions["never"]] == [0, 1, 2]  # seed_7 unfinished, .failed-1 ignored
+    assert onset.unfinished == [runs / "onset" / "never" / "seed_7"]
+    early_2 = onset.conditions["early"][2]
+    assert early_2.metrics["ic_test"] == 300 and early_2.from_eval_csv == {"ic_train", "ic_test", "ic_extra"}
+    assert "reward_f1_test" not in early_2.metrics  # None in final.json and absent from eval.csv: missing, not 0
+    episodes, values = report.run_curve(early_2, "ic_test")
+    assert episodes.tolist() == [150, 300] and values.tolist() == [1, 300]  # IC from progress.csv
+    episodes, values = report.run_curve(early_2, "sr_test")
+    assert episodes.tolist() == [100, 200, 300]
+    np.testing.assert_allclose(values, [0.25, 0.5, 0.75])
+
+
+def test_tables_and_welch_tests(report, runs, tmp_path):
+    markdown = report.main(report.Args(runs_dir=runs, output_dir=tmp_path / "out"))
+    assert (tmp_path / "out" / "report.md").read_text() == markdown
+    early, never = SR_TEST["early"], SR_TEST["never"]
+    sr_row = row_of(markdown.split("### Exploration")[0], "early onset")
+    assert sr_row[1] == "3"
+    assert sr_row[3] == f"{np.mean(early):.2f} ± {np.std(early, ddof=1):.2f}" == "0.75 ± 0.05"
+    assert sr_row[2] == "0.90 ± 0.00"  # SR train
+    other = markdown.split("### Exploration")[1].split("### Welch")[0]
+    early_other, never_other = row_of(other, "early onset"), row_of(other, "no imagination")
+    # IC test: 100 and 200 from final.json, 300 from eval.csv's last row (marked)
+    assert early_other[3] == "200 ± 100 †"
+    assert never_other[3] == "10 ± 0" and never_other[8] == "—"  # no behaviour measured for the baseline
+    assert early_other[8] == "0.60 ± 0.00" and early_other[7] == "—"  # R F1 on test: None everywhere
+    p_value = stats.ttest_ind(early, never, equal_var=False).pvalue
+    assert p_value < 0.05
+    ttests = markdown.split("### Welch")[1]
+    assert row_of(ttests, "early onset vs no imagination")[1] == f"{p_value:.3g} *"
+    assert "half-way" not in ttests  # a condition without runs is not compared
+    assert str(runs / "onset" / "never" / "seed_7") in markdown
+
+
+def test_summaries_and_p_values(report):
+    summary = report.summarise([1.0, 2.0, 4.0])
+    assert summary.n == 3 and summary.mean == pytest.approx(7 / 3) and summary.std == pytest.approx(np.std([1, 2, 4], ddof=1))
+    assert math.isnan(report.summarise([0.5]).std) and report.summarise([]) is None
+    assert report.format_summary(report.summarise([0.5]), "sr_test", 1, False) == "0.50"
+    assert report.format_summary(report.summarise([0.5, 0.7]), "sr_test", 3, False) == "0.60 ± 0.14 (n=2)"
+    assert math.isnan(report.welch_p_value([0.1], [0.2, 0.3])) and math.isnan(report.welch_p_value([1, 1], [2, 2]))
+    assert report.welch_p_value([0.1, 0.2, 0.4], [0.5, 0.6]) == pytest.approx(
+        stats.ttest_ind([0.1, 0.2, 0.4], [0.5, 0.6], equal_var=False).pvalue
+    )
+
+
+def test_figures_are_png_files_and_missing_groups_are_noted(report, runs, tmp_path):
+    out = tmp_path / "out"
+    markdown = report.main(report.Args(runs_dir=runs, output_dir=out))
+    for name in ("onset_fig3a_sr_test.png", "onset_fig3b_behaviour.png", "onset_fig6_ic.png"):
+        data = (out / name).read_bytes()
+        assert data.startswith(PNG_HEADER) and len(data) > 1000, name
+        assert f"- {name}" in markdown
+    for figure in ("Fig. 4 (architecture)", "Fig. 9, Table 3 (mechanisms)", "Fig. 8 (relaxations)"):
+        assert f"{figure}: skipped, no runs" in markdown
+    assert not list(out.glob("architecture_*.png"))
+
+
+def test_mean_curves_cover_the_episodes_common_to_all_seeds(report, runs):
+    early = report.find_runs(runs)["onset"].conditions["early"]
+    episodes, mean, std = report.mean_curve(early, "sr_test")
+    assert episodes.tolist() == [100, 200, 300]
+    np.testing.assert_allclose(mean[-1], np.mean(SR_TEST["early"]))
+    np.testing.assert_allclose(std[-1], np.std(SR_TEST["early"], ddof=1))
+
+
+def test_an_unknown_experiment_and_an_explicit_baseline(report, runs, tmp_path):
+    (runs / "onset").rename(runs / "pilot")
+    markdown = report.main(report.Args(runs_dir=runs, output_dir=tmp_path / "out", baseline="never"))
+    assert "## pilot" in markdown and row_of(markdown.split("### Welch")[1], "early vs never")[1].endswith("*")
+    assert (tmp_path / "out" / "pilot_sr_test.png").read_bytes().startswith(PNG_HEADER)
+    with pytest.raises(SystemExit, match="no runs folder"):
+        report.main(report.Args(runs_dir=tmp_path / "nowhere"))
