@@ -2,6 +2,7 @@ import csv
 import importlib
 import json
 import math
+import subprocess
 import sys
 from pathlib import Path
 
@@ -161,3 +162,11 @@ def test_an_unknown_experiment_and_an_explicit_baseline(report, runs, tmp_path):
     assert (tmp_path / "out" / "pilot_sr_test.png").read_bytes().startswith(PNG_HEADER)
     with pytest.raises(SystemExit, match="no runs folder"):
         report.main(report.Args(runs_dir=tmp_path / "nowhere"))
+
+
+def test_the_command_line(runs, tmp_path):
+    command = [sys.executable, str(EXAMPLES / "report.py"), "--runs-dir", str(runs), "--output-dir", str(tmp_path / "out")]
+    result = subprocess.run([*command, "--experiments", "onset"], capture_output=True, text=True, timeout=60, check=False)
+    assert result.returncode == 0, result.stderr
+    assert "## onset" in result.stdout and (tmp_path / "out" / "report.md").exists()
+    assert "architecture" not in result.stdout  # only the experiments asked for

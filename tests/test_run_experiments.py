@@ -1,6 +1,7 @@
 import importlib
 import json
 import os
+import subprocess
 import sys
 from pathlib import Path
 
@@ -173,6 +174,16 @@ def test_failed_runs_are_reported_and_rerun(runner, fake, tmp_path, monkeypatch,
     assert plan.runs[0].status == "rerun" and plan.runs[0].done
 
 
+def test_a_run_claimed_by_a_live_process_is_left_alone(runner, tmp_path):
+    run_dir = tmp_path / "runs" / "onset" / "never" / "seed_0"
+    run_dir.mkdir(parents=True)
+    args = runner.Args(runs_dir=tmp_path / "runs", conditions=("never",), seeds=(0,))
+    (run_dir / "running.pid").write_text(str(os.getppid()))  # alive, and not this process
+    assert runner.plan_runs(args).runs[0].status == "running"
+    (run_dir / "running.pid").write_text("not a pid")
+    assert runner.plan_runs(args).runs[0].status == "rerun"
+
+
 def test_the_ray_backend_without_ray_says_how_to_install_it(runner, tmp_path, monkeypatch):
     monkeypatch.setitem(sys.modules, "ray", None)  # makes `import ray` fail even where Ray is installed
     with pytest.raises(SystemExit, match=r"pip install \"sb3-imagine\[ray\]\""):
@@ -200,3 +211,13 @@ def test_a_real_tiny_run_and_its_resume(runner, tmp_path):
     assert final["episodes"] == 4 and set(final["ic"]) == {"train", "test", "extra"}
     assert json.loads((run_dir / "args.json").read_text())["imagination_onset"] == 0  # 6,000 x 4 / 100,200, rounded
     assert runner.main(args).runs[0].status == "done"
+
+
+def test_the_command_line(tmp_path):
+    command = [sys.executable, str(EXAMPLES / "run_experiments.py"), "--dry-run", "--experiments", "onset", "relaxations"]
+    command += ["--seeds", "0", "1", "--total-episodes", "1002", "--runs-dir", str(tmp_path), "--max-parallel", "2"]
+    result = subprocess.run(command, capture_output=True, text=True, timeout=60, check=False)
+    assert result.returncode == 0, result.stderr
+    # 9 conditions x 2 seeds; relaxations' full_(no_)imagination are onset's early and never
+    assert "--feedback-episodes 100" in result.stdout and "14 runs to train, 0 done, 4 links" in result.stdout
+    assert not any(tmp_path.iterdir())
