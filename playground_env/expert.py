@@ -51,6 +51,9 @@ def expert_action(state: np.ndarray, goal: str) -> np.ndarray:
     state = np.asarray(state, dtype=np.float64)
     position = state[:2]
     if goal.startswith("go "):
+        # An imagined sentence such as "go bottom center" names no zone: nothing to act on.
+        if goal[3:] not in ZONE_TARGETS:
+            return np.array([0.0, 0.0, -1.0])
         return _move_towards(position, np.array(ZONE_TARGETS[goal[3:]]), close=False)
     predicate, colour, noun = parse_goal(goal) if goal else (None, None, None)
     objects = _read_objects(state)

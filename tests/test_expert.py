@@ -35,3 +35,12 @@ def test_expert_is_still_without_a_goal():
     env = PlaygroundEnv()
     obs, _ = env.reset(seed=0, options={"goal": ""})
     np.testing.assert_array_equal(expert_action(obs["observation"], ""), [0.0, 0.0, -1.0])
+
+
+@pytest.mark.parametrize("goal", ["go bottom center", "grow red door", "grasp blue fly"])
+def test_expert_is_still_for_goals_it_cannot_act_on(goal):
+    # Imagined sentences (CGH) reach the expert too: a zone that does not exist, a thing that cannot grow,
+    # an object absent from the scene.
+    env = PlaygroundEnv()
+    obs, _ = env.reset(seed=0, options={"scene": [("door", "red"), ("cat", "green"), ("water", "blue")]})
+    np.testing.assert_array_equal(expert_action(obs["observation"], goal), [0.0, 0.0, -1.0])
