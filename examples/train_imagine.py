@@ -63,6 +63,9 @@ class Args:
     feedback_episodes: int | None = None
     """if set, the social partner speaks only during the first this-many episodes"""
     reward_update_freq: int = 1_200
+    """episodes between two fits of the learned reward (and of the language encoder the policy reads)"""
+    first_reward_update: int = 600
+    """episodes before the first fit; above --total-episodes, R and the encoder keep their initial weights"""
     eval_freq: int = 6_000
     """episodes between periodic evaluations (0: none)"""
     eval_episodes: int = 5
@@ -106,6 +109,7 @@ def main(args: Args) -> dict:
         imagination=args.imagination,
         imagination_onset=args.imagination_onset,
         reward_update_freq=args.reward_update_freq,
+        first_reward_update=args.first_reward_update,
         allowed_goals=allowed,
         verbose=1,
     )
