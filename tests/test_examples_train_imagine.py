@@ -40,3 +40,18 @@ def test_train_imagine_runs_end_to_end(tmp_path):
     model = ImagineDDPG.load(out / "model.zip", env=PlaygroundEnv())
     obs, _ = PlaygroundEnv().reset(seed=0)
     assert np.all(np.abs(model.predict(obs, deterministic=True)[0]) <= 1)
+
+
+def test_train_imagine_go_family_with_oracle_and_reward_schedule(tmp_path):
+    out = tmp_path / "go"
+    command = [sys.executable, str(SCRIPT), "--total-episodes", "8", "--n-envs", "2", "--eval-freq", "0"]
+    command += ["--final-eval-episodes", "1", "--checkpoint-freq", "0", "--no-progress-bar", "--batch-size", "32"]
+    command += ["--gradient-steps", "2", "--reward-source", "oracle", "--goal-family", "go", "--imagination", "none"]
+    command += ["--first-reward-update", "4", "--torch-threads", "1", "--output-dir", str(out)]
+    result = subprocess.run(command, capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert "reward update at 4 episodes" in result.stdout
+    final = json.loads((out / "final.json").read_text())
+    assert final["reward_f1"] is not None and final["n_imagined"] == 0
+    assert set(final["sr"]) == {"train"} and all(goal.startswith("go ") for goal in final["sr_per_goal"])
+    assert len(final["sr_per_goal"]) == 9
