@@ -37,6 +37,7 @@ import tyro
 import playground_env
 from playground_env.expert import expert_action
 from playground_env.grammar import true_sentences
+from sb3_imagine.evaluation import oracle_labels, reward_predictions
 from sb3_imagine.imagination import GoalImagination
 from sb3_imagine.language import Vocabulary
 from sb3_imagine.reward import RewardMemory, RewardNetwork, RewardTrainer, macro_f1, per_goal_metrics
@@ -124,20 +125,6 @@ def collect_for_goals(goals: list[str], args: Args, seed: int) -> np.ndarray:
     return np.stack([play_episode(env, goal, args, rng)[0] for goal in goals])
 
 
-def predict(trainer: RewardTrainer, states: np.ndarray, goals: list[str], chunk: int = 256) -> np.ndarray:
-    """(n_states, n_goals) bool: R > 0.5, in chunks of states to bound memory."""
-    return np.concatenate([trainer.predict(states[i : i + chunk], goals) > 0.5 for i in range(0, len(states), chunk)])
-
-
-def oracle_labels(states: np.ndarray, goals: list[str]) -> np.ndarray:
-    """(n_states, n_goals) int8: +1 where the oracle says the goal holds, else -1."""
-    column = {goal: j for j, goal in enumerate(goals)}
-    labels = -np.ones((len(states), len(goals)), dtype=np.int8)
-    for i, state in enumerate(states):
-        labels[i, [column[s] for s in true_sentences(state) if s in column]] = 1
-    return labels
-
-
 def main(args: Args) -> dict:
     th.set_num_threads(args.threads)
     th.manual_seed(args.seed)
@@ -188,7 +175,8 @@ def main(args: Args) -> dict:
     }
     results, worst = {}, {}
     for name, (goals, scored) in goal_sets.items():
-        predictions, labels = predict(trainer, scored, goals), oracle_labels(scored, goals)
+        predictions = reward_predictions(network, vocabulary.encode_batch, scored, goals)
+        labels = oracle_labels([true_sentences(state) for state in scored], goals)
         results[name] = macro_f1(predictions, labels)._asdict()
         f1 = per_goal_metrics(predictions, labels)[0]
         # Goals without a positive (NaN) are left out of the macro average and of this list.
