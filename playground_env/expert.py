@@ -53,23 +53,28 @@ def expert_action(state: np.ndarray, goal: str) -> np.ndarray:
     if goal.startswith("go "):
         # An imagined sentence such as "go bottom center" names no zone: nothing to act on.
         if goal[3:] not in ZONE_TARGETS:
-            return np.array([0.0, 0.0, -1.0])
+            return _still()
         return _move_towards(position, np.array(ZONE_TARGETS[goal[3:]]), close=False)
     predicate, colour, noun = parse_goal(goal) if goal else (None, None, None)
     objects = _read_objects(state)
     if predicate == "grasp":
         target = _find(objects, colour, noun)
         if target is None:
-            return np.array([0.0, 0.0, -1.0])
+            return _still()
         return _fetch(position, objects, target)
     if predicate == "grow":
         pair = _grow_pair(objects, colour, noun)
         if pair is None:
-            return np.array([0.0, 0.0, -1.0])
+            return _still()
         living, supply = pair
         if not objects[supply]["held"]:
             return _fetch(position, objects, supply)
         return _move_towards(position, objects[living]["position"], close=True)
+    return _still()
+
+
+def _still() -> np.ndarray:
+    """No move, hand open: the action for a goal the expert cannot act on."""
     return np.array([0.0, 0.0, -1.0])
 
 
@@ -122,7 +127,7 @@ def _fetch(position: np.ndarray, objects: list[dict], target: int) -> np.ndarray
     if objects[target]["held"]:
         return np.array([0.0, 0.0, 1.0])
     if any(obj["held"] for obj in objects):
-        return np.array([0.0, 0.0, -1.0])
+        return _still()
     action = _move_towards(position, objects[target]["position"], close=False)
     # Close only on arrival at the centre: there the agent touches nothing else, since centres start
     # at least 0.3 apart and touch distance is at most (0.34 + 0.05) / 2.
