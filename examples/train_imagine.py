@@ -66,6 +66,12 @@ class Args:
     """episodes between two fits of the learned reward (and of the language encoder the policy reads)"""
     first_reward_update: int = 600
     """episodes before the first fit; above --total-episodes, R and the encoder keep their initial weights"""
+    reward_learning_rate: float = 1e-3
+    """Adam's learning rate of the reward fits (the reference's 1e-3; examples/train_reward.py uses 3e-3)"""
+    reward_weight_decay: float = 0.0
+    """AdamW weight decay of the reward fits (the reference: 0; examples/train_reward.py uses 0.5)"""
+    reward_lr_drops: int = 0
+    """held-out plateaus met by a tenfold learning-rate drop in each reward fit (the reference: 0; train_reward.py: 1)"""
     eval_freq: int = 6_000
     """episodes between periodic evaluations (0: none)"""
     eval_episodes: int = 5
@@ -111,6 +117,11 @@ def main(args: Args) -> dict:
         reward_update_freq=args.reward_update_freq,
         first_reward_update=args.first_reward_update,
         allowed_goals=allowed,
+        reward_trainer_kwargs={
+            "learning_rate": args.reward_learning_rate,
+            "weight_decay": args.reward_weight_decay,
+            "lr_drops": args.reward_lr_drops,
+        },
         verbose=1,
     )
     callbacks = [reward_callback]

@@ -12,7 +12,8 @@ expert pursues it, with random actions mixed in (and some episodes acted entirel
 that the final states also show near-misses and accidents. The SP describes each final state in
 train sentences only; the reward memory stores it as the agent's does (positives: what was said;
 negatives: every other goal heard, inferred from the exhaustive SP's silence) and the reward
-function is fitted on it (imagine.md section 3).
+function is fitted on it (imagine.md section 3), with three departures from the reference's fit that the README
+measures: AdamW weight decay, a tenfold learning-rate drop at the first held-out plateau, and 1,000 held-out states.
 
 The score is the macro F1 over goals against the oracle on fresh episodes collected the same way
 (another seed), plus episodes whose scenes the SP organised for each test goal, so that test
@@ -61,10 +62,14 @@ class Args:
     n_batches_per_epoch: int = 200
     max_epochs: int = 100
     patience: int = 15
-    n_held_out: int = 120
-    """most recent states held out of a fit for early stopping (the reference's 120)"""
+    n_held_out: int = 1_000
+    """most recent states held out of a fit for early stopping (the reference: 120, too few to show most goals' errors)"""
     learning_rate: float = 3e-3
-    """Adam's learning rate (the reference's 1e-3 needs several times more epochs offline)"""
+    """Adam's learning rate at the start of a fit (the reference's 1e-3 needs several times more epochs offline)"""
+    weight_decay: float = 0.5
+    """AdamW's decoupled weight decay (the reference: 0); it keeps the goal gates from saturating"""
+    lr_drops: int = 1
+    """held-out plateaus met by dividing the learning rate by 10 before stopping (the reference: 0)"""
     n_eval_episodes: int = 5_000
     """fresh episodes, collected like the training ones, to score the reward function on"""
     n_test_episodes_per_goal: int = 20
@@ -141,6 +146,8 @@ def main(args: Args) -> dict:
         patience=args.patience,
         n_held_out=args.n_held_out,
         learning_rate=args.learning_rate,
+        weight_decay=args.weight_decay,
+        lr_drops=args.lr_drops,
         seed=args.seed,
     )
 

@@ -168,6 +168,13 @@ class RewardTrainer:
     and the sampling generator persist across fits. Goal embeddings used by :meth:`predict` are
     cached until the next fit.
 
+    Two departures from the reference, both off by default: ``weight_decay`` makes the optimiser
+    AdamW (decoupled decay of every trained weight), which keeps the goal gates away from the
+    saturated sigmoid where they stop learning; ``lr_drops`` turns the first plateaus into
+    learning-rate drops: when ``patience`` runs out, training goes on from the best weights at a
+    tenth of the learning rate, and stops at the plateau after the last drop. Each fit starts at
+    ``learning_rate``. ``examples/train_reward.py`` uses both (README, "Learning the reward function").
+
     :param network: the reward network (its encoder, cast and object MLP are trained, the OR is not)
     :param memory: labelled final states
     :param encode: turns goal sentences into (n_goals, max_length) word ids
@@ -177,7 +184,9 @@ class RewardTrainer:
     :param max_epochs: epochs per fit at most
     :param patience: epochs without held-out improvement before stopping
     :param n_held_out: most recent states held out of training for early stopping
-    :param learning_rate: Adam learning rate
+    :param learning_rate: Adam learning rate at the start of every fit
+    :param weight_decay: AdamW's decoupled weight decay (0: plain Adam, the reference)
+    :param lr_drops: plateaus at which the learning rate is divided by 10 instead of stopping
     :param seed: seed of the batch sampling
     """
 
@@ -193,6 +202,8 @@ class RewardTrainer:
         patience: int = 15,
         n_held_out: int = 120,
         learning_rate: float = 1e-3,
+        weight_decay: float = 0.0,
+        lr_drops: int = 0,
         seed: int = 0,
     ) -> None:
         for name, value in (
@@ -206,6 +217,11 @@ class RewardTrainer:
             raise ValueError(f"positive_ratio must lie in (0, 1), got {positive_ratio}")
         if patience < 1 or n_held_out < 0:
             raise ValueError(f"patience must be >= 1 and n_held_out >= 0, got {patience} and {n_held_out}")
+        if not learning_rate > 0.0 or not weight_decay >= 0.0 or lr_drops < 0:
+            raise ValueError(
+                "learning_rate must be positive, weight_decay and lr_drops non-negative, got "
+                f"{learning_rate}, {weight_decay} and {lr_drops}"
+            )
         self.network = network
         self.memory = memory
         self.encode = encode
@@ -215,7 +231,11 @@ class RewardTrainer:
         self.max_epochs = max_epochs
         self.patience = patience
         self.n_held_out = n_held_out
-        self.optimizer = th.optim.Adam([p for p in network.parameters() if p.requires_grad], lr=learning_rate)
+        self.learning_rate = learning_rate
+        self.lr_drops = lr_drops
+        # With weight_decay=0 AdamW's update is Adam's.
+        trained = [p for p in network.parameters() if p.requires_grad]
+        self.optimizer = th.optim.AdamW(trained, lr=learning_rate, weight_decay=weight_decay)
         self._rng = np.random.default_rng(seed)
         self._embeddings: dict[str, th.Tensor] = {}
 
@@ -310,8 +330,17 @@ class RewardTrainer:
         goal_ids = self._goal_ids(goals)
         trainable_ids = goal_ids[th.as_tensor(samples.trainable, device=self.device)]
         best_score, best_metrics, best_weights = -np.inf, nan_metrics, None
-        n_epochs, epochs_since_best = 0, 0
-        while n_epochs < self.max_epochs and epochs_since_best < self.patience:
+        n_epochs, epochs_since_best, drops_left = 0, 0, self.lr_drops
+        self._set_learning_rate(self.learning_rate)
+        while n_epochs < self.max_epochs:
+            if epochs_since_best >= self.patience:
+                if drops_left == 0 or best_weights is None:
+                    break
+                # A plateau with a drop left: go on from the best weights at a tenth of the learning rate.
+                drops_left -= 1
+                self.network.load_state_dict(best_weights)
+                self._set_learning_rate(self.optimizer.param_groups[0]["lr"] / 10)
+                epochs_since_best = 0
             for _ in range(self.n_batches_per_epoch):
                 slots, state_ids, is_positive = self._sample_batch(samples)
                 # (n_trainable, embedding_dim) -> (batch, embedding_dim): the LSTM runs once per goal
@@ -333,8 +362,13 @@ class RewardTrainer:
         # Without any defined held-out F1 the last weights stay.
         if best_weights is not None:
             self.network.load_state_dict(best_weights)
+        self._set_learning_rate(self.learning_rate)
         n_trainable = len(samples.trainable)
         return RewardMetrics(*best_metrics, n_epochs, n_trainable, len(train_ids), time.perf_counter() - start_time)
+
+    def _set_learning_rate(self, learning_rate: float) -> None:
+        for group in self.optimizer.param_groups:
+            group["lr"] = learning_rate
 
     def state_dict(self) -> dict[str, Any]:
         """Network weights, optimiser state and sampling generator state (the memory pickles on its own)."""

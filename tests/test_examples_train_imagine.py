@@ -48,6 +48,8 @@ def test_train_imagine_go_family_with_oracle_and_reward_schedule(tmp_path):
     command += ["--final-eval-episodes", "1", "--checkpoint-freq", "0", "--no-progress-bar", "--batch-size", "32"]
     command += ["--gradient-steps", "2", "--reward-source", "oracle", "--goal-family", "go", "--imagination", "none"]
     command += ["--first-reward-update", "4", "--torch-threads", "1", "--output-dir", str(out)]
+    # The reward-fit settings reach RewardTrainer (a misnamed keyword would fail the fit).
+    command += ["--reward-learning-rate", "3e-3", "--reward-weight-decay", "0.5", "--reward-lr-drops", "1"]
     result = subprocess.run(command, capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr[-3000:]
     assert "reward update at 4 episodes" in result.stdout

@@ -346,6 +346,52 @@ def test_trainer_state_round_trip_continues_identically(train_states: np.ndarray
     assert_same_weights(weights(restored.network), weights(original.network))
 
 
+def test_zero_weight_decay_is_plain_adam_and_decay_shrinks_the_trained_weights(train_states: np.ndarray) -> None:
+    memory = filled_memory(train_states[:300])
+    adam, no_decay, decay = small_trainer(memory), small_trainer(memory), small_trainer(memory, weight_decay=50.0)
+    adam.optimizer = th.optim.Adam([p for p in adam.network.parameters() if p.requires_grad], lr=adam.learning_rate)
+    or_weights = weights(decay.network.or_net)
+    for trainer in (adam, no_decay, decay):
+        trainer.fit()
+    assert_same_weights(weights(no_decay.network), weights(adam.network))
+
+    def trained_norm(trainer: RewardTrainer) -> float:
+        return float(th.linalg.vector_norm(th.cat([p.flatten() for p in trainer.network.parameters() if p.requires_grad])))
+
+    assert trained_norm(decay) < 0.8 * trained_norm(no_decay)  # (1 - 1e-3 * 50) ** 10 = 0.6
+    assert_same_weights(weights(decay.network.or_net), or_weights)
+
+
+@pytest.mark.parametrize("lr_drops", [0, 1, 2])
+def test_each_lr_drop_meets_a_plateau_at_a_tenth_of_the_learning_rate(
+    train_states: np.ndarray, lr_drops: int, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # A learning rate too small to change any prediction: every epoch after the first is a plateau.
+    trainer = small_trainer(
+        filled_memory(train_states[:300]), learning_rate=1e-9, patience=1, max_epochs=10, lr_drops=lr_drops
+    )
+    epoch_lrs, evaluate = [], trainer._evaluate
+
+    def evaluate_and_record(*args):
+        epoch_lrs.append(trainer.optimizer.param_groups[0]["lr"])
+        return evaluate(*args)
+
+    monkeypatch.setattr(trainer, "_evaluate", evaluate_and_record)
+    metrics = trainer.fit()
+    assert metrics.n_epochs == 2 + lr_drops
+    np.testing.assert_allclose(epoch_lrs, [1e-9, 1e-9] + [1e-9 / 10**k for k in range(1, lr_drops + 1)], rtol=1e-12)
+    assert trainer.optimizer.param_groups[0]["lr"] == 1e-9, "the next fit starts at the learning rate again"
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [({"weight_decay": -0.1}, "weight_decay"), ({"lr_drops": -1}, "lr_drops"), ({"learning_rate": 0.0}, "learning_rate")],
+)
+def test_trainer_rejects_bad_optimiser_settings(kwargs: dict, match: str) -> None:
+    with pytest.raises(ValueError, match=match):
+        RewardTrainer(network(), RewardMemory(), encode, **kwargs)
+
+
 def test_held_out_states_and_one_sided_goals_are_not_trained() -> None:
     memory = RewardMemory()
     for i in range(10):
