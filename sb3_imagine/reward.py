@@ -217,11 +217,10 @@ class RewardTrainer:
             raise ValueError(f"positive_ratio must lie in (0, 1), got {positive_ratio}")
         if patience < 1 or n_held_out < 0:
             raise ValueError(f"patience must be >= 1 and n_held_out >= 0, got {patience} and {n_held_out}")
-        if not learning_rate > 0.0 or not weight_decay >= 0.0 or lr_drops < 0:
-            raise ValueError(
-                "learning_rate must be positive, weight_decay and lr_drops non-negative, got "
-                f"{learning_rate}, {weight_decay} and {lr_drops}"
-            )
+        if not learning_rate > 0.0:
+            raise ValueError(f"learning_rate must be positive, got {learning_rate}")
+        if not weight_decay >= 0.0 or lr_drops < 0:
+            raise ValueError(f"weight_decay and lr_drops must be non-negative, got {weight_decay} and {lr_drops}")
         self.network = network
         self.memory = memory
         self.encode = encode

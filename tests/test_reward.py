@@ -385,7 +385,12 @@ def test_each_lr_drop_meets_a_plateau_at_a_tenth_of_the_learning_rate(
 
 @pytest.mark.parametrize(
     ("kwargs", "match"),
-    [({"weight_decay": -0.1}, "weight_decay"), ({"lr_drops": -1}, "lr_drops"), ({"learning_rate": 0.0}, "learning_rate")],
+    [
+        ({"weight_decay": -0.1}, r"non-negative, got -0.1 and 0$"),
+        ({"lr_drops": -1}, r"non-negative, got 0.0 and -1$"),
+        ({"learning_rate": 0.0}, r"learning_rate must be positive, got 0.0$"),
+        ({"learning_rate": float("nan")}, r"learning_rate must be positive, got nan$"),
+    ],
 )
 def test_trainer_rejects_bad_optimiser_settings(kwargs: dict, match: str) -> None:
     with pytest.raises(ValueError, match=match):
