@@ -50,6 +50,8 @@ class Args:
     imagination_onset: int = 6_000
     """episodes before imagination starts (paper: 6,000 early, 48,000 half-way)"""
     architecture: Literal["modular", "flat"] = "modular"
+    goal_encoder: Literal["reward", "own"] = "reward"
+    """the actor and critic read the reward's language encoder (the paper) or train their own"""
     reward_source: Literal["learned", "oracle"] = "learned"
     """hindsight rewards from the learned R, or from the env's oracle (a baseline)"""
     goal_family: Literal["all", "go", "grasp", "grow"] = "all"
@@ -106,7 +108,7 @@ def main(args: Args) -> dict:
         batch_size=args.batch_size,
         gradient_steps=args.gradient_steps,
         replay_buffer_kwargs={"reward_source": args.reward_source, "seed": args.seed},
-        policy_kwargs={"architecture": args.architecture},
+        policy_kwargs={"architecture": args.architecture, "goal_encoder": args.goal_encoder},
         seed=args.seed,
         device=args.device,
     )

@@ -25,7 +25,14 @@ from playground_env.grammar import (
     true_sentences,
     validate_goal,
 )
-from playground_env.objects import EPISODE_LENGTH, OBS_FEATURES, STATE_FEATURES, SceneObject, observe
+from playground_env.objects import (
+    EPISODE_CONSTANT_FEATURES,
+    EPISODE_LENGTH,
+    OBS_FEATURES,
+    STATE_FEATURES,
+    SceneObject,
+    observe,
+)
 from playground_env.physics import PlaygroundWorld
 from playground_env.social_partner import SP_MODES, SocialPartner, check_presence, custom_scene
 
@@ -59,7 +66,8 @@ class PlaygroundEnv(gym.Env):
     - ``observation``: Box(240,) float32, s_t = [o_t, o_t - o_0], where o_t (120) is the body (x, y,
       gripper +1 closed / -1 open) and 3 objects of 39 features each (type one-hot in
       ``OBJECT_TYPES`` order, x, y, size, r, g, b, held +1 / -1); see ``playground_env.objects`` for
-      the layout constants.
+      the layout constants. ``env.episode_constant_features`` lists the 210 indices (object types and
+      colours, and their zero changes) that keep one value for a whole episode.
     - ``achieved_goal``: the same 240 values, what a reward function reads.
     - ``desired_goal``: MultiDiscrete([51] * 4), the goal's word ids in ``VOCABULARY``, padded with 0.
 
@@ -126,6 +134,8 @@ class PlaygroundEnv(gym.Env):
         )
         # What an agent may know about the language: the words, never the split.
         self.vocabulary = VOCABULARY
+        # Indices of the state that never change within an episode (object types and colours).
+        self.episode_constant_features = EPISODE_CONSTANT_FEATURES
         self.world = PlaygroundWorld()
         self._goal_pool: tuple[str, ...] = TRAIN_GOALS
         self._goal_weights: np.ndarray | None = None

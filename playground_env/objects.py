@@ -106,6 +106,18 @@ def object_slice(index: int) -> slice:
     return slice(start, start + OBJECT_FEATURES)
 
 
+def _episode_constant_features() -> tuple[int, ...]:
+    # An object's type and colour never change: in o_t they keep their reset values, in o_t - o_0 they are 0.
+    per_object = [*range(TYPE_SLICE.start, TYPE_SLICE.stop), *range(RGB_SLICE.start, RGB_SLICE.stop)]
+    in_obs = [object_slice(i).start + offset for i in range(N_OBJECTS) for offset in per_object]
+    return tuple(in_obs + [OBS_FEATURES + index for index in in_obs])
+
+
+# Indices of s_t that hold the same value at every step of an episode (210 of 240): a replay buffer may
+# store them once per episode.
+EPISODE_CONSTANT_FEATURES = _episode_constant_features()
+
+
 @dataclass
 class SceneObject:
     """One object of a scene: what it is and where it is.

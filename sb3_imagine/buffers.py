@@ -1,6 +1,7 @@
 """IMAGINE's replay buffer: whole episodes, goal-balanced sampling, and hindsight goals scored by the learned reward.
 
-imagine.md section 5 ("HER goal substitution", "episode sampling", "reward timing") and sb3.md.
+Paper section 3.2 (Hindsight Replay, modular batch generator) and supplementary section 11.2; the
+layout and the decision cache are described in the README ("The learner's speed").
 """
 
 from __future__ import annotations
@@ -19,6 +20,10 @@ from sb3_imagine.reward import RewardNetwork
 
 REWARD_SOURCES = ("learned", "oracle")
 REWARD_STATES = ("current", "next")
+# Goal columns of the decision cache are allocated in blocks of this many (one byte holds 8).
+_COLUMN_BLOCK = 64
+# Episodes scored per pass when the decision cache is refreshed.
+_SCORE_CHUNK_EPISODES = 40
 
 
 class RelabelStats(NamedTuple):
@@ -33,14 +38,14 @@ class ImagineReplayBuffer(HerReplayBuffer):
     """Replay memory of IMAGINE's policy: whole episodes, relabelled with goals scored by a reward function.
 
     Karch, Lair, Colas et al. (2020), section 3.2 (Hindsight Replay, modular batch generator) and
-    imagine.md section 5. Sampling a batch:
+    supplementary section 11.2. Sampling a batch:
 
     1. episodes are balanced across goals: a goal is drawn uniformly among the goals that some
        stored episode reached (by the social partner's descriptions of its final state), then an
        episode that reached it, then a step (uniformly over stored episodes while none is labelled);
     2. up to ``n_candidate_goals`` candidate goals are drawn from the known goals, half of them
        from the imagined goals once there are some;
-    3. the reward function scores every (transition, candidate) pair in one batched pass;
+    3. the reward function's verdict on every (transition, candidate) pair is read;
     4. each transition gets a candidate goal: positives for half of the batch where possible,
        negatives for the rest; rewards are 0 (positive) or -1 (negative).
 
@@ -51,15 +56,27 @@ class ImagineReplayBuffer(HerReplayBuffer):
     ``reward_state="next"`` to score s_{t+1} instead. Every transition bootstraps (``dones`` are 0):
     episodes end by time limit only.
 
-    Each episode's states are stored once, T + 1 of them for T steps (the env's ``achieved_goal``
-    must equal its ``observation``, as in Playground-v1), so a million transitions of the 240-value
-    state take about 0.98 GB, against 3.9 GB in SB3's ``HerReplayBuffer``.
+    **Decision cache.** R changes only when it is refitted (every 1,200 episodes), so its verdict
+    "R(s, g) > 0.5" on every stored state and every candidate goal is computed once and kept as
+    bits; a batch reads bits instead of running R on batch x candidates pairs. The cache follows
+    the reward network's ``version`` (bumped by every fit and load): after a fit, the first
+    sample rescores the stored states; new episodes and new goals are scored when first needed.
+    Decisions equal those of running R on the sampled pairs (up to float rounding at exactly 0.5).
+
+    **Layout.** Each episode's T + 1 states are stored once (the env's ``achieved_goal`` must
+    equal its ``observation``, as in Playground-v1); the state features that the env lists in
+    ``episode_constant_features`` (Playground-v1: object types and colours, 210 of 240) are stored
+    once per episode, the others per step. A million transitions take about 0.14 GB with the
+    decision bits of 315 goals (``benchmarks/buffer_memory.py``), against 3.9 GB in SB3's
+    ``HerReplayBuffer``. Everything sampled lives on ``device``: with ``device="cuda"`` a batch is
+    drawn and relabelled on the GPU.
 
     :param buffer_size: capacity in transitions (all envs together)
     :param observation_space: the goal-env ``Dict`` space
     :param action_space: the action space
-    :param env: the training VecEnv (SB3 injects it); used for ``reward_source="oracle"``
-    :param device: torch device of the sampled batches
+    :param env: the training VecEnv (SB3 injects it); read for ``episode_constant_features`` and
+        used for ``reward_source="oracle"``
+    :param device: torch device of the storage and of the sampled batches
     :param n_envs: number of parallel envs
     :param optimize_memory_usage: not supported (the layout is already compact)
     :param handle_timeout_termination: ignored: every transition bootstraps
@@ -70,9 +87,12 @@ class ImagineReplayBuffer(HerReplayBuffer):
     :param reward_source: ``"learned"`` (R) or ``"oracle"`` (the env's ``compute_reward``)
     :param reward_state: ``"current"`` (s_t, the reference) or ``"next"`` (s_{t+1})
     :param goal_balanced: balance episodes across reached goals (else uniform over episodes)
-    :param seed: seed of the buffer's sampling generator (default: drawn from NumPy's global generator,
+    :param seed: seed of the buffer's sampling generators (default: drawn from NumPy's global generator,
         which the algorithm seeds with its own seed)
     """
+
+    actions: th.Tensor  # type: ignore[assignment]  # (n_slots, T, action_dim), on the buffer's device
+    _n_columns_allocated: int
 
     def __init__(
         self,
@@ -108,7 +128,8 @@ class ImagineReplayBuffer(HerReplayBuffer):
             )
         if buffer_size < max_episode_steps:
             raise ValueError(f"buffer_size ({buffer_size}) must hold at least one episode of {max_episode_steps} steps")
-        # Skip DictReplayBuffer's allocation of observations and next observations: episodes are stored below.
+        # Why subclass HerReplayBuffer but skip its __init__: SB3 injects the env into HerReplayBuffer
+        # subclasses (and rl-zoo3 tests for one), but its per-transition arrays are what this layout replaces.
         BaseBuffer.__init__(self, buffer_size, observation_space, action_space, device, n_envs=n_envs)
         state_space, goal_space = observation_space["observation"], observation_space["desired_goal"]
         assert isinstance(state_space, spaces.Box) and isinstance(goal_space, spaces.MultiDiscrete)
@@ -123,53 +144,81 @@ class ImagineReplayBuffer(HerReplayBuffer):
         self.reward_state = reward_state
         self.goal_balanced = goal_balanced
         self.n_slots = buffer_size // max_episode_steps
-        state_dim = state_space.shape[0]
-        self.states = np.zeros((self.n_slots, max_episode_steps + 1, state_dim), dtype=np.float32)
-        self.actions = np.zeros((self.n_slots, max_episode_steps, self.action_dim), dtype=np.float32)
-        self.goals = np.zeros((self.n_slots, len(goal_space.nvec)), dtype=np.int64)
+        self.state_dim = int(state_space.shape[0])
+        self.goal_length = len(goal_space.nvec)
+        constant = _episode_constant_features(env, self.state_dim)
+        self.constant_features = constant
+        self.varying_features = np.setdiff1d(np.arange(self.state_dim), constant)
+        # [constant, varying] columns -> state order
+        self._state_order = th.as_tensor(np.argsort(np.concatenate([constant, self.varying_features])), device=self.device)
+        self.constants = th.zeros((self.n_slots, len(constant)), device=self.device)
+        self.varying = th.zeros((self.n_slots, max_episode_steps + 1, len(self.varying_features)), device=self.device)
+        self.actions = th.zeros((self.n_slots, max_episode_steps, self.action_dim), device=self.device)
+        self.goals = np.zeros((self.n_slots, self.goal_length), dtype=np.int64)
         self.lengths = np.zeros(self.n_slots, dtype=np.int64)  # 0 until the episode is complete
         self.n_allocated = 0  # episodes started so far; episode e lives in slot e % n_slots
         self._env_episode = np.full(n_envs, -1, dtype=np.int64)  # episode each env is writing, -1 = none yet
         self._env_step = np.zeros(n_envs, dtype=np.int64)
+        self._env_constants = np.zeros((n_envs, len(constant)), dtype=np.float32)
         # Goal-balanced sampling: per reached goal (the sentence heard), the episodes that reached it, in order.
         self._reached: dict[str, list[int]] = {}
         self._reached_start: dict[str, int] = {}
-        self._known_ids = np.zeros((0, goal_space.shape[0]), dtype=np.int64)
-        self._imagined_ids = np.zeros((0, goal_space.shape[0]), dtype=np.int64)
+        self._known_ids = np.zeros((0, self.goal_length), dtype=np.int64)
+        self._imagined_ids = np.zeros((0, self.goal_length), dtype=np.int64)
         self._reward_network: RewardNetwork | None = None
-        self._embeddings: th.Tensor | None = None  # of known then imagined goals, refreshed after each reward fit
+        self._reset_cache()
         # Without a seed, draw one from NumPy's global generator, which SB3 seeds from the model's seed.
-        self.rng = np.random.default_rng(seed if seed is not None else int(np.random.randint(2**31)))  # noqa: NPY002
-        self.last_stats = RelabelStats(0, 0, 0.0)
+        seed = seed if seed is not None else int(np.random.randint(2**31))  # noqa: NPY002
+        self.rng = np.random.default_rng(seed)
+        self._generator = th.Generator(device=self.device).manual_seed(seed)
+        self._last_stats: tuple[int, int, th.Tensor | float] = (0, 0, 0.0)
 
     # ------------------------------------------------------------------------------------------------
     # Wiring (done by LearnedRewardCallback)
     # ------------------------------------------------------------------------------------------------
     def attach_reward_network(self, network: RewardNetwork) -> None:
         """Use ``network`` to score relabelled goals (the policy's, attached by ``LearnedRewardCallback``)."""
-        self._reward_network = network
-        self.refresh_goal_embeddings()
+        if network is not self._reward_network:
+            self._reward_network = network
+            self._scored_version[:] = -1
 
     def set_goals(self, known_ids: np.ndarray, imagined_ids: np.ndarray) -> None:
         """The candidate goals for relabelling, as word ids: (n_known, L) and (n_imagined, L)."""
-        self._known_ids = np.asarray(known_ids, dtype=np.int64).reshape(-1, self.goals.shape[1])
-        self._imagined_ids = np.asarray(imagined_ids, dtype=np.int64).reshape(-1, self.goals.shape[1])
-        self.refresh_goal_embeddings()
+        self._known_ids = np.asarray(known_ids, dtype=np.int64).reshape(-1, self.goal_length)
+        self._imagined_ids = np.asarray(imagined_ids, dtype=np.int64).reshape(-1, self.goal_length)
+        candidates = np.concatenate([self._known_ids, self._imagined_ids])
+        new = [row for row in dict.fromkeys(map(tuple, candidates.tolist())) if row not in self._column_of]
+        if len(self._column_goals) + len(new) > self._n_columns_allocated:
+            if len(self._column_goals) + len(new) > 2 * len(candidates) + _COLUMN_BLOCK:
+                # Many columns of goals that are no longer candidates: start over with today's goals.
+                self._reset_cache()
+                new = list(dict.fromkeys(map(tuple, candidates.tolist())))
+            self._grow_cache(len(self._column_goals) + len(new))
+        for row in new:
+            self._column_of[row] = len(self._column_goals)
+            self._column_goals.append(row)
+        self._candidate_columns = np.array([self._column_of[row] for row in map(tuple, candidates.tolist())], dtype=np.int64)
 
-    def refresh_goal_embeddings(self) -> None:
-        """Recompute the candidate goals' embeddings: after every change of goals or of the reward network."""
-        if self._reward_network is None:
-            self._embeddings = None
-            return
-        ids = np.concatenate([self._known_ids, self._imagined_ids])
-        with th.no_grad():
-            self._embeddings = self._reward_network.embed(th.as_tensor(ids, device=self.device))
+    @property
+    def last_stats(self) -> RelabelStats:
+        """Candidates and positive share of the last sampled batch (reading it waits for the device)."""
+        n_candidates, n_imagined, ratio = self._last_stats
+        return RelabelStats(n_candidates, n_imagined, float(ratio))
 
     def __getstate__(self) -> dict[str, Any]:
         state = super().__getstate__()
         # The reward network lives in the policy (saved with the model) and is re-attached at training start.
-        state["_reward_network"] = state["_embeddings"] = None
+        state["_reward_network"] = None
+        state["_generator"] = self._generator.get_state()
+        state["_last_stats"] = tuple(self.last_stats)
         return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        generator_state = state.pop("_generator")
+        self.__dict__.update(state)
+        self._generator = th.Generator(device=self.device)
+        self._generator.set_state(generator_state)
+        self._scored_version[:] = -1  # decisions are recomputed by the network attached next
 
     # ------------------------------------------------------------------------------------------------
     # Storage
@@ -184,31 +233,39 @@ class ImagineReplayBuffer(HerReplayBuffer):
         infos: list[dict[str, Any]],
     ) -> None:
         # The env's reward is deliberately ignored: rewards come from the agent's own reward function.
-        for env_index in range(self.n_envs):
-            if self._env_episode[env_index] < 0:
-                self._start_episode(env_index, obs["desired_goal"][env_index])
-            episode, step = self._env_episode[env_index], self._env_step[env_index]
-            slot = episode % self.n_slots
-            if step >= self.max_episode_steps:
-                raise ValueError(
-                    f"an episode ran past max_episode_steps={self.max_episode_steps}; pass the env's episode length"
-                )
-            if step == 0:
-                self.states[slot, 0] = obs["observation"][env_index]
-            self.states[slot, step + 1] = next_obs["observation"][env_index]
-            self.actions[slot, step] = np.asarray(action[env_index]).reshape(self.action_dim)
-            self._env_step[env_index] += 1
-            if done[env_index]:
-                self._finish_episode(env_index, infos[env_index].get("descriptions", []))
+        states = np.asarray(obs["observation"], dtype=np.float32).reshape(self.n_envs, self.state_dim)
+        next_states = np.asarray(next_obs["observation"], dtype=np.float32).reshape(self.n_envs, self.state_dim)
+        for env_index in np.flatnonzero(self._env_episode < 0):
+            self._start_episode(int(env_index), obs["desired_goal"][env_index], states[env_index])
+        if self._env_step.max() >= self.max_episode_steps:
+            raise ValueError(f"an episode ran past max_episode_steps={self.max_episode_steps}; pass the env's episode length")
+        if not np.array_equal(next_states[:, self.constant_features], self._env_constants):
+            raise ValueError(
+                "a state feature listed in the env's episode_constant_features changed within an episode; "
+                "the env must only list features that keep their reset value"
+            )
+        slots = th.as_tensor(self._env_episode % self.n_slots)
+        steps = th.as_tensor(self._env_step)
+        self.varying[slots, steps + 1] = th.as_tensor(next_states[:, self.varying_features]).to(self.device)
+        self.actions[slots, steps] = th.as_tensor(np.asarray(action, dtype=np.float32).reshape(self.n_envs, -1)).to(
+            self.device
+        )
+        self._env_step += 1
+        for env_index in np.flatnonzero(done):
+            self._finish_episode(int(env_index), infos[env_index].get("descriptions", []))
         self.pos = self.n_allocated % self.n_slots
         self.full = self.n_allocated > self.n_slots
 
-    def _start_episode(self, env_index: int, goal_ids: np.ndarray) -> None:
+    def _start_episode(self, env_index: int, goal_ids: np.ndarray, state: np.ndarray) -> None:
         episode = self.n_allocated
         self.n_allocated += 1
         slot = episode % self.n_slots
         self.lengths[slot] = 0  # overwrites the oldest episode: it can no longer be sampled
+        self._scored_version[slot] = -1
         self.goals[slot] = goal_ids
+        self._env_constants[env_index] = state[self.constant_features]
+        self.constants[slot] = th.as_tensor(state[self.constant_features]).to(self.device)
+        self.varying[slot, 0] = th.as_tensor(state[self.varying_features]).to(self.device)
         self._env_episode[env_index] = episode
         self._env_step[env_index] = 0
 
@@ -220,6 +277,23 @@ class ImagineReplayBuffer(HerReplayBuffer):
             self._reached_start.setdefault(goal, 0)
         self._env_episode[env_index] = -1
 
+    def episode_states(self, slot: int) -> np.ndarray:
+        """The (T + 1, state_dim) states of the episode in ``slot``, as the env emitted them."""
+        steps = th.arange(self.max_episode_steps + 1, device=self.device)
+        return self._states(th.full_like(steps, slot), steps).cpu().numpy()
+
+    def _states(self, slots: th.Tensor, steps: th.Tensor) -> th.Tensor:
+        """(n, state_dim) states of step ``steps`` of the episodes in ``slots`` (both (n,) on the device)."""
+        # (n, n_constant) and (n, n_varying) -> (n, state_dim) in the env's feature order
+        return th.cat([self.constants[slots], self.varying[slots, steps]], dim=1)[:, self._state_order]
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes held by the storage and the decision cache (everything that grows with ``buffer_size``)."""
+        tensors: tuple[th.Tensor, ...] = (self.constants, self.varying, self.actions, self._decisions)
+        arrays: tuple[np.ndarray, ...] = (self.goals, self.lengths, self._scored_version, self._scored_columns)
+        return sum(t.nelement() * t.element_size() for t in tensors) + sum(int(a.nbytes) for a in arrays)
+
     def size(self) -> int:
         """Transitions stored in complete episodes."""
         return int(self.lengths.sum())
@@ -230,7 +304,80 @@ class ImagineReplayBuffer(HerReplayBuffer):
         self._env_episode[:] = -1
         self._reached.clear()
         self._reached_start.clear()
+        self._scored_version[:] = -1
         super().reset()
+
+    # ------------------------------------------------------------------------------------------------
+    # The decision cache: bit (slot, step, column) = the reward function holds for that state and goal
+    # ------------------------------------------------------------------------------------------------
+    def _reset_cache(self) -> None:
+        self._column_of: dict[tuple[int, ...], int] = {}
+        self._column_goals: list[tuple[int, ...]] = []
+        self._candidate_columns = np.zeros(0, dtype=np.int64)
+        self._n_columns_allocated = 0
+        self._decisions = th.zeros((self.n_slots, self.max_episode_steps + 1, 0), dtype=th.uint8, device=self.device)
+        # Per slot: the scorer version its bits were computed at (-1: never) and how many columns they cover.
+        self._scored_version = np.full(self.n_slots, -1, dtype=np.int64)
+        self._scored_columns = np.zeros(self.n_slots, dtype=np.int64)
+
+    def _grow_cache(self, n_columns: int) -> None:
+        n_bytes = -(-max(n_columns, 1) // _COLUMN_BLOCK) * _COLUMN_BLOCK // 8
+        grown = th.zeros((self.n_slots, self.max_episode_steps + 1, n_bytes), dtype=th.uint8, device=self.device)
+        grown[:, :, : self._decisions.shape[2]] = self._decisions
+        self._decisions = grown
+        self._n_columns_allocated = n_bytes * 8
+
+    def _scorer_version(self) -> int:
+        if self.reward_source == "oracle":
+            return 0  # the oracle never changes
+        if self._reward_network is None:
+            raise RuntimeError(
+                "no reward network attached to ImagineReplayBuffer: train with LearnedRewardCallback (which attaches the "
+                "policy's), or use reward_source='oracle'"
+            )
+        return self._reward_network.version
+
+    def _refresh_decisions(self, slots: np.ndarray) -> None:
+        """Score, for the episodes in ``slots``, every state against the goal columns it lacks."""
+        version, n_columns = self._scorer_version(), len(self._column_goals)
+        stale = np.unique(slots[(self._scored_version[slots] != version) | (self._scored_columns[slots] < n_columns)])
+        if len(stale) == 0:
+            return
+        # Slots scored at this version only lack the newest columns; the others are scored from column 0.
+        first_column = np.where(self._scored_version[stale] == version, self._scored_columns[stale], 0)
+        for start in np.unique(first_column):
+            group = stale[first_column == start]
+            for chunk in np.array_split(group, -(-len(group) // _SCORE_CHUNK_EPISODES)):
+                self._score_slots(chunk, int(start), n_columns)
+        self._scored_version[stale] = version
+        self._scored_columns[stale] = n_columns
+
+    def _score_slots(self, slots: np.ndarray, first_column: int, n_columns: int) -> None:
+        # Whole bytes: a byte holding both old and new columns is recomputed whole.
+        first_byte = first_column // 8
+        goal_ids = np.array(self._column_goals[first_byte * 8 : n_columns], dtype=np.int64).reshape(-1, self.goal_length)
+        n_rows = self.max_episode_steps + 1
+        slot_tensor = th.as_tensor(slots, device=self.device).repeat_interleave(n_rows)
+        step_tensor = th.arange(n_rows, device=self.device).repeat(len(slots))
+        # (len(slots) * (T + 1), state_dim) -> (len(slots) * (T + 1), n_goals) bool
+        holds = self._holds(self._states(slot_tensor, step_tensor), goal_ids)
+        packed = _pack_bits(holds).view(len(slots), n_rows, -1)
+        slot_index = th.as_tensor(slots, device=self.device)
+        self._decisions[slot_index, :, first_byte : first_byte + packed.shape[2]] = packed
+
+    def _holds(self, states: th.Tensor, goal_ids: np.ndarray) -> th.Tensor:
+        """Whether each goal holds in each state: (n_states, state_dim), (n_goals, L) -> (n_states, n_goals) bool."""
+        if self.reward_source == "oracle":
+            assert self.env is not None, "reward_source='oracle' needs the env: pass it to the buffer"
+            n_states, n_goals = len(states), len(goal_ids)
+            pair_states = np.repeat(states.cpu().numpy(), n_goals, axis=0)
+            pair_goals = np.tile(goal_ids, (n_states, 1))
+            rewards = self.env.env_method("compute_reward", pair_states, pair_goals, None, indices=[0])[0]
+            return th.as_tensor(np.asarray(rewards) == 0, device=self.device).reshape(n_states, n_goals)
+        assert self._reward_network is not None
+        with th.no_grad():
+            embeddings = self._reward_network.embed(th.as_tensor(goal_ids, device=self.device))
+            return self._reward_network.pairwise(states, embeddings) > 0.5
 
     # ------------------------------------------------------------------------------------------------
     # Sampling
@@ -239,17 +386,20 @@ class ImagineReplayBuffer(HerReplayBuffer):
         if env is not None:
             raise ValueError("ImagineReplayBuffer does not normalise observations (the reference does not either)")
         slots, steps = self._sample_transitions(batch_size)
-        states = self.states[slots, steps]
-        next_states = self.states[slots, steps + 1]
-        goals, rewards = self._relabel(states if self.reward_state == "current" else next_states, self.goals[slots])
-        goal_tensor = self.to_torch(goals)
+        slot_tensor, step_tensor = th.as_tensor(slots).to(self.device), th.as_tensor(steps).to(self.device)
+        states = self._states(slot_tensor, step_tensor)
+        next_states = self._states(slot_tensor, step_tensor + 1)
+        scored_steps = step_tensor if self.reward_state == "current" else step_tensor + 1
+        goals, rewards = self._relabel(
+            slots, slot_tensor, scored_steps, states if self.reward_state == "current" else next_states
+        )
         return DictReplayBufferSamples(
             # The same goal tensor for both, so the policy embeds it once per gradient step.
-            observations={"observation": self.to_torch(states), "desired_goal": goal_tensor},
-            actions=self.to_torch(self.actions[slots, steps]),
-            next_observations={"observation": self.to_torch(next_states), "desired_goal": goal_tensor},
+            observations={"observation": states, "desired_goal": goals},
+            actions=self.actions[slot_tensor, step_tensor],
+            next_observations={"observation": next_states, "desired_goal": goals},
             dones=th.zeros((batch_size, 1), device=self.device),
-            rewards=self.to_torch(rewards.reshape(-1, 1)),
+            rewards=rewards.reshape(-1, 1),
         )
 
     def _sample_transitions(self, batch_size: int) -> tuple[np.ndarray, np.ndarray]:
@@ -285,15 +435,25 @@ class ImagineReplayBuffer(HerReplayBuffer):
         self._reached_start[goal] = start
         return start < len(episodes)
 
-    def _relabel(self, states: np.ndarray, goals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """New goals and their rewards in {-1, 0} for a batch of states (imagine.md section 5)."""
+    def _relabel(
+        self, slots: np.ndarray, slot_tensor: th.Tensor, steps: th.Tensor, states: th.Tensor
+    ) -> tuple[th.Tensor, th.Tensor]:
+        """New goals (batch, L) and their rewards (batch,) in {-1, 0} for a batch of transitions."""
         n_known, n_imagined = len(self._known_ids), len(self._imagined_ids)
         if n_known == 0:
             # Nothing known yet: keep the episodes' own goals, scored like any other.
-            candidates = np.arange(0)
-            positive = self._score(states, goals[:, None, :]).reshape(-1, 1)
-            self.last_stats = RelabelStats(0, 0, float(positive.mean()))
-            return goals, np.where(positive[:, 0], 0.0, -1.0).astype(np.float32)
+            own_goals = th.as_tensor(self.goals[slots], device=self.device)
+            if self.reward_source == "oracle":
+                assert self.env is not None, "reward_source='oracle' needs the env: pass it to the buffer"
+                rewards = self.env.env_method("compute_reward", states.cpu().numpy(), self.goals[slots], None, indices=[0])[0]
+                positive = th.as_tensor(np.asarray(rewards) == 0, device=self.device)
+            else:
+                self._scorer_version()  # says what to do when no network is attached
+                assert self._reward_network is not None
+                with th.no_grad():
+                    positive = self._reward_network(states, own_goals) > 0.5
+            self._last_stats = (0, 0, positive.float().mean())
+            return own_goals, th.where(positive, 0.0, -1.0)
         n_from_imagined = min(n_imagined, round(self.n_candidate_goals * self.imagined_fraction)) if n_imagined else 0
         n_from_known = min(n_known, self.n_candidate_goals - n_from_imagined)
         candidates = np.concatenate(
@@ -302,49 +462,52 @@ class ImagineReplayBuffer(HerReplayBuffer):
                 n_known + self.rng.choice(n_imagined, size=n_from_imagined, replace=False),
             ]
         ).astype(np.int64)
-        candidate_ids = np.concatenate([self._known_ids, self._imagined_ids])[candidates]
-        positive = self._score(states, candidate_ids[None, :, :], candidates)  # (batch, n_candidates)
+        self._refresh_decisions(slots)
+        columns = th.as_tensor(self._candidate_columns[candidates], device=self.device)
+        # (batch, n_bytes) -> (batch, n_candidates): the bits of the candidates' columns
+        packed = self._decisions[slot_tensor, steps]
+        positive = ((packed[:, columns // 8] >> (columns % 8).to(th.uint8)) & 1).bool()
         choice, is_positive = self._assign(positive)
-        self.last_stats = RelabelStats(len(candidates), n_from_imagined, float(is_positive.mean()))
-        return candidate_ids[choice], np.where(is_positive, 0.0, -1.0).astype(np.float32)
+        candidate_ids = th.as_tensor(np.concatenate([self._known_ids, self._imagined_ids])[candidates], device=self.device)
+        self._last_stats = (len(candidates), n_from_imagined, is_positive.float().mean())
+        return candidate_ids[choice], th.where(is_positive, 0.0, -1.0)
 
-    def _score(self, states: np.ndarray, goal_ids: np.ndarray, candidates: np.ndarray | None = None) -> np.ndarray:
-        """Whether each goal holds in each state: goal_ids (batch or 1, n_goals, L) -> (batch, n_goals) bool."""
-        batch, n_goals = len(states), goal_ids.shape[1]
-        if self.reward_source == "oracle":
-            assert self.env is not None, "reward_source='oracle' needs the env: pass it to the buffer"
-            pair_goals = np.broadcast_to(goal_ids, (batch, n_goals, goal_ids.shape[2])).reshape(batch * n_goals, -1)
-            pair_states = np.repeat(states, n_goals, axis=0)
-            rewards = self.env.env_method("compute_reward", pair_states, pair_goals, None, indices=[0])[0]
-            return (np.asarray(rewards) == 0).reshape(batch, n_goals)
-        if self._reward_network is None:
-            raise RuntimeError(
-                "no reward network attached to ImagineReplayBuffer: train with LearnedRewardCallback (which attaches the "
-                "policy's), or use reward_source='oracle'"
-            )
-        with th.no_grad():
-            state_tensor = th.as_tensor(states, device=self.device)
-            if candidates is not None and self._embeddings is not None:
-                probabilities = self._reward_network.pairwise(state_tensor, self._embeddings[th.as_tensor(candidates)])
-            else:
-                # Each state with its own goal: (batch, 1, L) -> (batch,)
-                ids = th.as_tensor(goal_ids.reshape(batch, -1), device=self.device)
-                probabilities = self._reward_network(state_tensor, ids).reshape(batch, 1)
-        return (probabilities > 0.5).cpu().numpy()
-
-    def _assign(self, positive: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _assign(self, positive: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
         """For each transition a candidate index, positive for up to ``positive_fraction`` of the batch."""
         batch = len(positive)
-        has_positive = np.any(positive, axis=1)
-        has_negative = np.any(~positive, axis=1)
-        # The transitions to relabel positively: a random subset of those that can be.
-        order = self.rng.permutation(batch)
-        eligible = order[np.asarray(has_positive)[order]]
-        wants_positive = np.zeros(batch, dtype=bool)
-        wants_positive[eligible[: round(self.positive_fraction * batch)]] = True
+        has_positive, has_negative = positive.any(dim=1), (~positive).any(dim=1)
+        # The transitions to relabel positively: a random subset of those that can be (random keys, eligible first).
+        keys = th.rand(batch, generator=self._generator, device=self.device) - has_positive.float()
+        rank = th.empty(batch, dtype=th.long, device=self.device)
+        rank[th.argsort(keys)] = th.arange(batch, device=self.device)
+        wants_positive = has_positive & (rank < round(self.positive_fraction * batch))
         wants_positive |= ~has_negative  # nothing negative to give: all candidates hold
         # A uniform random candidate of the wanted sign: argmax of random keys masked by the sign.
-        keys = self.rng.random(positive.shape)
-        wanted = np.where(wants_positive[:, None], positive, ~positive)
-        choice = np.argmax(np.where(wanted, keys, -1.0), axis=1)
+        wanted = th.where(wants_positive[:, None], positive, ~positive)
+        candidate_keys = th.rand(positive.shape, generator=self._generator, device=self.device)
+        choice = th.argmax(th.where(wanted, candidate_keys, -1.0), dim=1)
         return choice, wants_positive
+
+
+def _episode_constant_features(env: VecEnv | None, state_dim: int) -> np.ndarray:
+    """The env's ``episode_constant_features`` (indices of the state fixed within an episode), or none."""
+    if env is None:
+        return np.zeros(0, dtype=np.int64)
+    try:
+        features = env.get_attr("episode_constant_features", indices=[0])[0]
+    except AttributeError:
+        return np.zeros(0, dtype=np.int64)
+    features = np.unique(np.asarray(features, dtype=np.int64))
+    if len(features) and (features.min() < 0 or features.max() >= state_dim):
+        raise ValueError(f"the env's episode_constant_features must be indices of the {state_dim}-value state")
+    return features
+
+
+def _pack_bits(bits: th.Tensor) -> th.Tensor:
+    """(n, n_bits) bool -> (n, ceil(n_bits / 8)) uint8, bit j of byte k holding column 8k + j."""
+    n, n_bits = bits.shape
+    padded = th.zeros((n, -(-n_bits // 8) * 8), dtype=th.uint8, device=bits.device)
+    padded[:, :n_bits] = bits
+    weights = (2 ** th.arange(8, device=bits.device)).to(th.uint8)
+    # (n, n_bytes, 8) * (8,) summed over the bits -> (n, n_bytes)
+    return (padded.view(n, -1, 8) * weights).sum(dim=2, dtype=th.uint8)

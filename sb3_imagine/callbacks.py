@@ -187,12 +187,6 @@ class LearnedRewardCallback(BaseCallback):
     def _update_reward(self) -> None:
         metrics = self.trainer.fit()
         self.last_reward_metrics = metrics
-        policy = self.model.policy
-        assert isinstance(policy, ImaginePolicy)
-        policy.goal_embedder.invalidate()
-        buffer = getattr(self.model, "replay_buffer", None)
-        if isinstance(buffer, ImagineReplayBuffer):
-            buffer.refresh_goal_embeddings()
         for name in ("f1", "precision", "recall", "n_epochs", "n_goals", "n_states", "seconds"):
             self.logger.record(f"imagine/reward_{name}", getattr(metrics, name))
         if self.verbose >= 1:

@@ -18,6 +18,7 @@ from sb3_imagine.reward import RewardNetwork
 from sb3_imagine.torch_layers import GatedDeepSet, GatedFlat, LanguageEncoder, split_objects
 
 ARCHITECTURES = ("modular", "flat")
+GOAL_ENCODERS = ("reward", "own")
 # Reference sizes (imagine.md section 4): per-object encoders [256, 3 * 84] and [256, 3 * 87], heads [256];
 # the flat baseline uses an MLP [256, 256].
 MODULAR_ACTOR_ENCODER = (256, 252)
@@ -31,37 +32,80 @@ def object_slot_size(state_dim: int, n_objects: int, body_features: int) -> int:
     return 2 * (body_features + (state_dim // 2 - body_features) // n_objects)
 
 
+def embed_goals(encoder: LanguageEncoder, goal_ids: th.Tensor) -> th.Tensor:
+    """Run ``encoder`` once per distinct goal of the batch and spread the embeddings back.
+
+    A batch of 1,536 transitions holds at most a few hundred distinct goals, so the LSTM runs on
+    those only; gradients flow through the gather as through a direct call.
+
+    :param encoder: the language encoder
+    :param goal_ids: (batch, max_length) word ids
+    :return: (batch, embedding_dim)
+    """
+    unique_ids, inverse = th.unique(goal_ids, dim=0, return_inverse=True)
+    # (n_unique, max_length) -> (n_unique, embedding_dim) -> (batch, embedding_dim)
+    return encoder(unique_ids)[inverse]
+
+
 class GoalEmbedder:
-    """Goal embeddings for the actor and the critic: the language encoder's output, without gradient.
+    """Goal embeddings for the actor and the critic: the reward network's language encoder, without gradient.
 
     Deliberately not an ``nn.Module``: the encoder belongs to the reward network (it is trained by
-    the reward loss only, imagine.md section 2), so it must stay out of the actor and critic
+    the reward loss only, paper section 3.2), so it must stay out of the actor and critic
     parameters, their optimisers and their polyak averaging. The last result is cached: within a
     gradient step the actor, critic and their targets embed the same goal tensor up to five times.
+    The cache is keyed on the reward network's ``version``, which every fit and every load bump, so
+    nobody has to invalidate it.
 
-    :param encoder: the language encoder of the reward network
+    :param reward_network: the reward network whose encoder embeds the goals
     """
 
-    def __init__(self, encoder: LanguageEncoder) -> None:
-        self.encoder = encoder
+    def __init__(self, reward_network: RewardNetwork) -> None:
+        self.reward_network = reward_network
         self._last_ids: th.Tensor | None = None
         self._last_key: tuple[int, int] | None = None
         self._last_embeddings: th.Tensor | None = None
-        self._weights_version = 0
+
+    @property
+    def encoder(self) -> LanguageEncoder:
+        return self.reward_network.encoder
 
     def __call__(self, goal_ids: th.Tensor) -> th.Tensor:
-        key = (goal_ids._version, self._weights_version)
+        key = (goal_ids._version, self.reward_network.version)
         if goal_ids is self._last_ids and key == self._last_key and self._last_embeddings is not None:
             return self._last_embeddings
         with th.no_grad():
-            embeddings = self.encoder(goal_ids)
+            embeddings = embed_goals(self.encoder, goal_ids)
         self._last_ids, self._last_key, self._last_embeddings = goal_ids, key, embeddings
         return embeddings
 
-    def invalidate(self) -> None:
-        """Forget the cached embeddings: call it whenever the encoder's weights change."""
-        self._weights_version += 1
-        self._last_ids = self._last_embeddings = None
+
+class OwnGoalEncoder(nn.Module):
+    """A language encoder of the actor's or the critic's own, trained by that network's loss.
+
+    A departure from the paper (README, "Where this implementation departs"): the policy reads its
+    own encoder instead of the reward network's, so reward fits do not move the goal embeddings
+    under it. Same architecture and initialisation as the reward's encoder (:class:`LanguageEncoder`).
+
+    :param vocab_size: number of word ids, padding included
+    :param embedding_dim: LSTM units
+    :param max_length: words per sentence
+    """
+
+    def __init__(self, vocab_size: int, embedding_dim: int, max_length: int) -> None:
+        super().__init__()
+        self.encoder = LanguageEncoder(vocab_size, embedding_dim, max_length)
+        self.embedding_dim = embedding_dim
+
+    def forward(self, goal_ids: th.Tensor) -> th.Tensor:
+        return embed_goals(self.encoder, goal_ids)
+
+
+def _goal_encoder(goal_embedder: GoalEmbedder, goal_encoder: str) -> GoalEmbedder | OwnGoalEncoder:
+    if goal_encoder == "reward":
+        return goal_embedder
+    encoder = goal_embedder.encoder
+    return OwnGoalEncoder(encoder.vocab_size, encoder.embedding_dim, encoder.max_length)
 
 
 class ImagineActor(BasePolicy):
@@ -73,6 +117,8 @@ class ImagineActor(BasePolicy):
     :param architecture: ``"modular"`` (MA) or ``"flat"`` (FA)
     :param n_objects: objects in the state
     :param body_features: body features at the start of o_t
+    :param goal_encoder: ``"reward"`` (read the reward network's encoder, the paper) or ``"own"``
+        (an encoder trained by the actor's loss)
     """
 
     def __init__(
@@ -83,9 +129,11 @@ class ImagineActor(BasePolicy):
         architecture: str = "modular",
         n_objects: int = 3,
         body_features: int = 3,
+        goal_encoder: str = "reward",
     ) -> None:
         super().__init__(observation_space, action_space, squash_output=True)
         self.goal_embedder = goal_embedder
+        self.goals = _goal_encoder(goal_embedder, goal_encoder)
         self.architecture = architecture
         self.n_objects = n_objects
         self.body_features = body_features
@@ -100,7 +148,7 @@ class ImagineActor(BasePolicy):
 
     def forward(self, obs: PyTorchObs) -> th.Tensor:  # type: ignore[override]
         assert isinstance(obs, dict)
-        states, goals = obs["observation"].float(), self.goal_embedder(obs["desired_goal"])
+        states, goals = obs["observation"].float(), self.goals(obs["desired_goal"])
         if self.architecture == "modular":
             # (batch, 240) -> (batch, n_objects, 84)
             return self.net(split_objects(states, self.n_objects, self.body_features), goals)
@@ -124,6 +172,8 @@ class ImagineCritic(BaseModel):
     :param n_objects: objects in the state
     :param body_features: body features at the start of o_t
     :param n_critics: number of critic networks
+    :param goal_encoder: ``"reward"`` (read the reward network's encoder, the paper) or ``"own"``
+        (one encoder trained by the critics' loss)
     """
 
     def __init__(
@@ -135,9 +185,11 @@ class ImagineCritic(BaseModel):
         n_objects: int = 3,
         body_features: int = 3,
         n_critics: int = 1,
+        goal_encoder: str = "reward",
     ) -> None:
         super().__init__(observation_space, action_space)
         self.goal_embedder = goal_embedder
+        self.goals = _goal_encoder(goal_embedder, goal_encoder)
         self.architecture = architecture
         self.n_objects = n_objects
         self.body_features = body_features
@@ -155,7 +207,7 @@ class ImagineCritic(BaseModel):
 
     def _inputs(self, obs: PyTorchObs, actions: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
         assert isinstance(obs, dict)
-        states, goals = obs["observation"].float(), self.goal_embedder(obs["desired_goal"])
+        states, goals = obs["observation"].float(), self.goals(obs["desired_goal"])
         if self.architecture == "modular":
             objects = split_objects(states, self.n_objects, self.body_features)
             # (batch, action_dim) -> (batch, n_objects, action_dim); then (batch, n_objects, 84 + action_dim)
@@ -195,6 +247,9 @@ class ImaginePolicy(TD3Policy):
     :param optimizer_class: optimiser of the actor and critic
     :param optimizer_kwargs: its keyword arguments, excluding the learning rate
     :param n_critics: number of critics (DDPG sets 1)
+    :param goal_encoder: where the actor and critic get goal embeddings: ``"reward"``, the reward
+        network's encoder without gradient (the paper), or ``"own"``, an encoder in each of them
+        trained by its loss, which reward fits leave alone (README, "Goal embeddings that stay put")
     """
 
     actor: ImagineActor  # type: ignore[assignment]
@@ -217,10 +272,14 @@ class ImaginePolicy(TD3Policy):
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
         optimizer_kwargs: dict[str, Any] | None = None,
         n_critics: int = 2,
+        goal_encoder: str = "reward",
         **kwargs: Any,
     ) -> None:
         if architecture not in ARCHITECTURES:
             raise ValueError(f"unknown architecture {architecture!r}; choose one of {ARCHITECTURES}")
+        if goal_encoder not in GOAL_ENCODERS:
+            raise ValueError(f"unknown goal_encoder {goal_encoder!r}; choose one of {GOAL_ENCODERS}")
+        self.goal_encoder = goal_encoder
         _check_goal_space(observation_space)
         self.architecture = architecture
         self.n_objects = n_objects
@@ -254,7 +313,7 @@ class ImaginePolicy(TD3Policy):
             hidden_dim=self.reward_hidden_dim,
             max_length=len(goal_space.nvec),
         )
-        self.goal_embedder = GoalEmbedder(self.reward_network.encoder)
+        self.goal_embedder = GoalEmbedder(self.reward_network)
         super()._build(lr_schedule)
 
     def make_actor(self, features_extractor: Any = None) -> ImagineActor:  # type: ignore[override]
@@ -266,6 +325,7 @@ class ImaginePolicy(TD3Policy):
             self.architecture,
             self.n_objects,
             self.body_features,
+            goal_encoder=self.goal_encoder,
         ).to(self.device)
 
     def make_critic(self, features_extractor: Any = None) -> ImagineCritic:  # type: ignore[override]
@@ -278,6 +338,7 @@ class ImaginePolicy(TD3Policy):
             self.n_objects,
             self.body_features,
             n_critics=int(self.critic_kwargs["n_critics"]),  # type: ignore[call-overload]
+            goal_encoder=self.goal_encoder,
         ).to(self.device)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
@@ -288,6 +349,7 @@ class ImaginePolicy(TD3Policy):
             body_features=self.body_features,
             embedding_dim=self.embedding_dim,
             reward_hidden_dim=self.reward_hidden_dim,
+            goal_encoder=self.goal_encoder,
         )
         return data
 

@@ -15,18 +15,21 @@ VOCAB = Vocabulary(VOCABULARY)
 
 
 def make_buffer(n_envs=1, buffer_size=1_000, env=None, **kwargs):
+    """A buffer for hand-built episodes: their objects' colours vary from state to state, so the buffer is
+    built without the env (which would declare colours constant) and gets it afterwards for the oracle."""
     space = PlaygroundEnv().observation_space
-    return ImagineReplayBuffer(
+    buffer = ImagineReplayBuffer(
         buffer_size,
         space,
         PlaygroundEnv().action_space,
-        env=env,
         device="cpu",
         n_envs=n_envs,
         max_episode_steps=T,
         seed=0,
         **kwargs,
     )
+    buffer.env = env
+    return buffer
 
 
 def add_episode(buffer, states, goal, descriptions, actions=None):
@@ -39,6 +42,11 @@ def add_episode(buffer, states, goal, descriptions, actions=None):
         done = np.array([t == T - 1])
         info = [{"descriptions": descriptions}] if t == T - 1 else [{}]
         buffer.add(obs, nxt, action, np.array([-1.0]), done, info)
+
+
+def episode_tags(buffer, slots):
+    """Feature 0 of the first state of each slot's episode (the tests tag episodes with it)."""
+    return np.array([buffer.episode_states(slot)[0, 0] for slot in slots])
 
 
 def cat_states(held: bool):
@@ -54,19 +62,53 @@ def test_episodes_are_stored_once_per_state():
     buffer = make_buffer()
     states = cat_states(held=True)
     add_episode(buffer, states, "grasp red cat", ["grasp red cat"])
-    np.testing.assert_array_equal(buffer.states[0], states)
+    np.testing.assert_array_equal(buffer.episode_states(0), states)
     assert buffer.lengths[0] == T and buffer.size() == T
-    # Memory per transition: (T + 1) / T states of 240 float32, an action, and a goal.
-    per_transition = (buffer.states.nbytes + buffer.actions.nbytes + buffer.goals.nbytes) / (buffer.n_slots * T)
-    assert per_transition < 1_200 * (T + 1) / T
 
 
-def test_memory_per_million_transitions_is_under_1_2_gb():
-    space, action_space = PlaygroundEnv().observation_space, PlaygroundEnv().action_space
-    buffer = ImagineReplayBuffer(1_000_000, space, action_space, device="cpu", max_episode_steps=50)
-    total = buffer.states.nbytes + buffer.actions.nbytes + buffer.goals.nbytes + buffer.lengths.nbytes
-    assert total < 1.2e9
-    assert buffer.n_slots * 50 == 1_000_000
+def test_memory_per_million_transitions_is_under_half_a_gigabyte():
+    env = make_vec_env(PlaygroundEnv, n_envs=1)
+    space, action_space = env.observation_space, env.action_space
+    buffer = ImagineReplayBuffer(1_000_000, space, action_space, env=env, device="cpu", max_episode_steps=50)
+    assert len(buffer.constant_features) == 210 and buffer.n_slots * 50 == 1_000_000
+    # The decision bits of 320 candidate goals (191 train goals and CGH's 124 imagined ones, and a few more).
+    goals = np.random.default_rng(0).integers(1, len(VOCABULARY), size=(320, 4))
+    buffer.set_goals(goals[:191], goals[191:])
+    assert buffer.nbytes < 0.5e9
+    # Without the env's constant features every state is stored whole, still once per step.
+    whole = ImagineReplayBuffer(1_000_000, space, action_space, device="cpu", max_episode_steps=50)
+    assert whole.nbytes < 1.0e9
+
+
+def test_constant_features_are_stored_once_and_states_come_back_exactly():
+    env = make_vec_env(PlaygroundEnv, n_envs=2, seed=0)
+    buffer = ImagineReplayBuffer(1_000, env.observation_space, env.action_space, env=env, device="cpu", n_envs=2)
+    obs, emitted = env.reset(), [[], []]
+    for index in range(2):
+        emitted[index].append(obs["observation"][index])
+    for _ in range(50):
+        actions = np.random.default_rng(0).uniform(-1, 1, (2, 3)).astype(np.float32)
+        next_obs, _, dones, infos = env.step(actions)
+        real_next = {key: value.copy() for key, value in next_obs.items()}
+        for index in np.flatnonzero(dones):
+            for key in real_next:
+                real_next[key][index] = infos[index]["terminal_observation"][key]
+        buffer.add(obs, real_next, actions, np.zeros(2), dones, infos)
+        for index in range(2):
+            emitted[index].append(real_next["observation"][index])
+        obs = next_obs
+    for index in range(2):
+        np.testing.assert_array_equal(buffer.episode_states(index), np.array(emitted[index]))
+
+
+def test_a_changing_constant_feature_is_refused():
+    env = make_vec_env(PlaygroundEnv, n_envs=1)
+    buffer = ImagineReplayBuffer(1_000, env.observation_space, env.action_space, env=env, device="cpu")
+    obs = env.reset()
+    changed = {key: value.copy() for key, value in obs.items()}
+    changed["observation"][0, buffer.constant_features[0]] += 1.0
+    with pytest.raises(ValueError, match="episode_constant_features"):
+        buffer.add(obs, changed, np.zeros((1, 3)), np.zeros(1), np.array([False]), [{}])
 
 
 def test_sampled_transitions_pair_each_state_with_its_successor_and_action():
@@ -132,7 +174,7 @@ def test_reward_state_next_scores_the_successor():
     buffer.reward_state = "current"
     batch = buffer.sample(2000)
     states = batch.observations["observation"].numpy()
-    first = np.array([np.array_equal(s, buffer.states[0, 0]) for s in states])
+    first = np.array([np.array_equal(s, buffer.episode_states(0)[0]) for s in states])
     assert 0 < first.sum() < len(first)
     assert (batch.rewards[first] == -1).all() and (batch.rewards[~first] == 0).all()
 
@@ -147,11 +189,11 @@ def test_episodes_are_balanced_across_reached_goals():
         add_episode(buffer, states, "go left", ["go top"] if i == 9 else ["go left"])
     buffer.attach_reward_network(RewardNetwork(len(VOCABULARY)))
     slots, _ = buffer._sample_transitions(20_000)
-    share_of_rare = np.mean(buffer.states[slots, 0, 0] == 9)
+    share_of_rare = np.mean(episode_tags(buffer, slots) == 9)
     assert share_of_rare == pytest.approx(0.5, abs=0.02)
     buffer.goal_balanced = False
     slots, _ = buffer._sample_transitions(20_000)
-    assert np.mean(buffer.states[slots, 0, 0] == 9) == pytest.approx(0.1, abs=0.01)
+    assert np.mean(episode_tags(buffer, slots) == 9) == pytest.approx(0.1, abs=0.01)
 
 
 def test_overwritten_episodes_are_never_sampled():
@@ -163,7 +205,7 @@ def test_overwritten_episodes_are_never_sampled():
         states[:, 0] = i
         add_episode(buffer, states, "go left", ["go left"] if i < 5 else ["go top"])
     slots, _ = buffer._sample_transitions(5_000)
-    assert set(np.unique(buffer.states[slots, 0, 0]).tolist()) == {4.0, 5.0, 6.0}
+    assert set(np.unique(episode_tags(buffer, slots)).tolist()) == {4.0, 5.0, 6.0}
     assert buffer.full and buffer.size() == 3 * T
 
 
@@ -183,8 +225,8 @@ def test_parallel_envs_write_their_own_episodes():
             np.array([t == T - 1] * 2),
             infos,
         )
-    np.testing.assert_array_equal(buffer.states[0, :, 0], np.arange(T + 1))
-    np.testing.assert_array_equal(buffer.states[1, :, 0], np.arange(T + 1) + 100)
+    np.testing.assert_array_equal(buffer.episode_states(0)[:, 0], np.arange(T + 1))
+    np.testing.assert_array_equal(buffer.episode_states(1)[:, 0], np.arange(T + 1) + 100)
     assert VOCAB.decode_batch(buffer.goals[:2]) == ["go left", "go top"]
 
 

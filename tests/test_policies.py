@@ -11,11 +11,16 @@ from playground_env.objects import BODY_FEATURES, N_OBJECTS, OBJECT_FEATURES, OB
 from sb3_imagine.policies import ImaginePolicy
 
 
-def make_policy(architecture="modular", n_critics=1, seed=0):
+def make_policy(architecture="modular", n_critics=1, seed=0, **kwargs):
     th.manual_seed(seed)
     env = PlaygroundEnv()
     return ImaginePolicy(
-        env.observation_space, env.action_space, ConstantSchedule(1e-3), architecture=architecture, n_critics=n_critics
+        env.observation_space,
+        env.action_space,
+        ConstantSchedule(1e-3),
+        architecture=architecture,
+        n_critics=n_critics,
+        **kwargs,
     )
 
 
@@ -130,9 +135,38 @@ def test_goal_embeddings_carry_no_gradient_and_follow_encoder_changes():
     with th.no_grad():
         for p in policy.reward_network.encoder.parameters():
             p.add_(0.5)
-    # Same tensor object: the cached embedding must not hide the new weights once invalidated.
-    policy.goal_embedder.invalidate()
+    # Same tensor object: the cached embedding hides in-place edits until the reward network's version moves.
+    th.testing.assert_close(before, policy.actor(obs).detach())
+    policy.reward_network.bump_version()
     assert not th.allclose(before, policy.actor(obs))
+
+
+def test_loading_reward_weights_refreshes_the_policy_goal_embeddings():
+    policy, other = make_policy(), make_policy(seed=1)
+    obs = random_obs()
+    before = policy.actor(obs).detach()
+    policy.reward_network.load_state_dict(other.reward_network.state_dict())
+    assert not th.allclose(before, policy.actor(obs))
+
+
+def test_own_goal_encoder_is_trained_by_actor_and_critic_and_ignores_reward_fits():
+    policy = make_policy(goal_encoder="own")
+    obs = random_obs()
+    loss = policy.actor(obs).sum() + policy.critic.q1_forward(obs, th.zeros(16, 3)).sum()
+    loss.backward()
+    for network in (policy.actor, policy.critic):
+        assert all(p.grad is not None for p in network.goals.parameters())
+        optimizer_params = {id(p) for group in network.optimizer.param_groups for p in group["params"]}
+        assert {id(p) for p in network.goals.parameters()} <= optimizer_params
+    assert all(p.grad is None for p in policy.reward_network.encoder.parameters())
+    before = policy.actor(obs).detach()
+    with th.no_grad():
+        for p in policy.reward_network.encoder.parameters():
+            p.add_(0.5)
+    policy.reward_network.bump_version()
+    th.testing.assert_close(before, policy.actor(obs).detach())
+    with pytest.raises(ValueError, match="goal_encoder"):
+        make_policy(goal_encoder="lstm")
 
 
 def test_bad_observation_space_is_rejected():
