@@ -50,15 +50,18 @@ class Args:
     imagination_onset: int = 6_000
     """episodes before imagination starts (paper: 6,000 early, 48,000 half-way)"""
     architecture: Literal["modular", "flat"] = "modular"
-    goal_encoder: Literal["reward", "own"] = "reward"
-    """the actor and critic read the reward's language encoder (the paper) or train their own"""
+    goal_encoder: Literal["reward", "own"] = "own"
+    """the actor and critic train their own language encoder, or read the reward's (the paper)"""
     reward_source: Literal["learned", "oracle"] = "learned"
     """hindsight rewards from the learned R, or from the env's oracle (a baseline)"""
     goal_family: Literal["all", "go", "grasp", "grow"] = "all"
     """restrict the goals the agent can learn to one family (e.g. go, with the oracle, as a sanity check)"""
-    batch_size: int = 256
+    batch_size: int = 1536
+    """transitions per gradient step (the reference: 6 workers x 256)"""
     gradient_steps: int = 50
     """gradient steps per round of 2 episodes per env"""
+    mixed_precision: Literal["auto", "bf16", "fp32"] = "auto"
+    """bf16 autocast of the updates where the hardware runs it fast (auto), always, or never"""
     sp_presence: float = 1.0
     """probability that the social partner speaks in an episode"""
     sp_mode: Literal["exhaustive", "one_pos_one_neg"] = "exhaustive"
@@ -68,12 +71,12 @@ class Args:
     """episodes between two fits of the learned reward (and of the language encoder the policy reads)"""
     first_reward_update: int = 600
     """episodes before the first fit; above --total-episodes, R and the encoder keep their initial weights"""
-    reward_learning_rate: float = 1e-3
-    """Adam's learning rate of the reward fits (the reference's 1e-3; examples/train_reward.py uses 3e-3)"""
-    reward_weight_decay: float = 0.0
-    """AdamW weight decay of the reward fits (the reference: 0; examples/train_reward.py uses 0.5)"""
-    reward_lr_drops: int = 0
-    """held-out plateaus met by a tenfold learning-rate drop in each reward fit (the reference: 0; train_reward.py: 1)"""
+    reward_learning_rate: float = 3e-3
+    """learning rate of the reward fits (the reference: 1e-3)"""
+    reward_weight_decay: float = 0.5
+    """AdamW weight decay of the reward fits (the reference: 0, plain Adam)"""
+    reward_lr_drops: int = 1
+    """held-out plateaus met by a tenfold learning-rate drop in each reward fit (the reference: 0)"""
     eval_freq: int = 6_000
     """episodes between periodic evaluations (0: none)"""
     eval_episodes: int = 5
@@ -106,6 +109,7 @@ def main(args: Args) -> dict:
         "ImaginePolicy",
         env,
         batch_size=args.batch_size,
+        mixed_precision=args.mixed_precision,
         gradient_steps=args.gradient_steps,
         replay_buffer_kwargs={"reward_source": args.reward_source, "seed": args.seed},
         policy_kwargs={"architecture": args.architecture, "goal_encoder": args.goal_encoder},

@@ -22,6 +22,9 @@ from sb3_imagine.reward import RewardMemory, RewardMetrics, RewardTrainer
 
 # Where the goal repertoire is kept on the model, so that model.save() / load() keep it.
 STATE_ATTRIBUTE = "imagine_state"
+# The agent's reward fit (README, "Learning the reward function"): AdamW with decoupled weight decay 0.5 and
+# one tenfold learning-rate drop, from 3e-3. RewardTrainer's own defaults are the reference's (Adam 1e-3).
+REWARD_TRAINER_DEFAULTS: dict[str, Any] = {"learning_rate": 3e-3, "weight_decay": 0.5, "lr_drops": 1}
 
 
 class LearnedRewardCallback(BaseCallback):
@@ -55,7 +58,9 @@ class LearnedRewardCallback(BaseCallback):
     :param reward_update_freq: episodes between two reward updates
     :param first_reward_update: episodes before the first reward update
     :param memory_capacity: final states kept in the reward memory
-    :param reward_trainer_kwargs: forwarded to :class:`RewardTrainer` (batch size, epochs, patience, ...)
+    :param reward_trainer_kwargs: forwarded to :class:`RewardTrainer` (batch size, epochs, patience, ...), over
+        :data:`REWARD_TRAINER_DEFAULTS` (AdamW 3e-3, weight decay 0.5, one learning-rate drop); pass
+        ``{"learning_rate": 1e-3, "weight_decay": 0.0, "lr_drops": 0}`` for the reference's fit
     :param test_goals: G_test for the ``oracle`` and ``low_precision`` variants (default: the env's
         ``test_goals`` attribute); the other methods never look at it
     :param train_goals: G_train for the ``oracle`` variant (default: the env's ``train_goals``)
@@ -91,7 +96,7 @@ class LearnedRewardCallback(BaseCallback):
         self.reward_update_freq = reward_update_freq
         self.first_reward_update = first_reward_update
         self.memory_capacity = memory_capacity
-        self.reward_trainer_kwargs = reward_trainer_kwargs or {}
+        self.reward_trainer_kwargs = {**REWARD_TRAINER_DEFAULTS, **(reward_trainer_kwargs or {})}
         self.test_goals = test_goals
         self.train_goals = train_goals
         self.seed = seed

@@ -25,6 +25,21 @@ from sb3_imagine.buffers import ImagineReplayBuffer
 from sb3_imagine.policies import ImaginePolicy
 
 SelfImagineDDPG = TypeVar("SelfImagineDDPG", bound="ImagineDDPG")
+MIXED_PRECISION = ("auto", "bf16", "fp32")
+
+
+def bf16_is_fast(device: th.device) -> bool:
+    """Whether bf16 matrix products beat fp32 on ``device``: a CUDA GPU with bf16, or a CPU with AMX or AVX512-BF16.
+
+    On CPUs without them bf16 is emulated and slower than fp32, so this is detected, not assumed.
+    """
+    if device.type == "cuda":
+        return th.cuda.is_bf16_supported()
+    if device.type == "cpu":
+        return any(
+            bool(getattr(th.cpu, name, lambda: False)()) for name in ("_is_amx_tile_supported", "_is_avx512_bf16_supported")
+        )
+    return False
 
 
 class ImagineDDPG(DDPG):
@@ -33,7 +48,7 @@ class ImagineDDPG(DDPG):
     Karch, Lair, Colas et al. (2020), supplementary section 11.2 (the reference ran 6 MPI workers;
     here ``n_envs`` envs in one process share one learner). Defaults are the reference's: 2
     episodes per env between rounds of 50 gradient steps (``train_freq=100`` env steps of a
-    50-step env), batches of 256, Adam 1e-3, gamma 0.98, polyak 0.95 once per round
+    50-step env), batches of 1,536 (the reference's 6 workers x 256, averaged), Adam 1e-3, gamma 0.98, polyak 0.95 once per round
     (``tau=0.05``), action L2 1.0, exploration noise 0.2 with 30% random actions and 10%
     noise-free rounds, targets clipped to [-50, 0], and no terminal masking.
 
@@ -42,7 +57,7 @@ class ImagineDDPG(DDPG):
     :param learning_rate: Adam learning rate of the actor and the critic
     :param buffer_size: replay capacity in transitions
     :param learning_starts: env steps of uniform random actions before learning
-    :param batch_size: transitions per gradient step
+    :param batch_size: transitions per gradient step (the reference's effective batch: 6 x 256)
     :param tau: polyak coefficient of the once-per-round target update (1 - 0.95)
     :param gamma: discount factor
     :param train_freq: env steps per env between two rounds of updates
@@ -54,6 +69,9 @@ class ImagineDDPG(DDPG):
     :param random_action_prob: probability of a uniform random action instead
     :param noise_free_fraction: probability that a whole round of rollouts uses the plain policy
     :param clip_target: clip critic targets to [-1 / (1 - gamma), 0] (rewards are in {-1, 0})
+    :param mixed_precision: ``"auto"`` (bf16 autocast of the updates' matrix products where the device
+        runs bf16 fast: a GPU with bf16, or a CPU with AMX or AVX512-BF16; fp32 elsewhere), ``"bf16"``
+        or ``"fp32"``. Weights, optimiser states, losses and targets stay fp32 in every case.
     :param policy_kwargs: forwarded to the policy (e.g. ``architecture="flat"``)
     :param tensorboard_log: tensorboard log folder
     :param verbose: verbosity level
@@ -69,7 +87,7 @@ class ImagineDDPG(DDPG):
         learning_rate: float | Schedule = 1e-3,
         buffer_size: int = 1_000_000,
         learning_starts: int = 0,
-        batch_size: int = 256,
+        batch_size: int = 1536,
         tau: float = 0.05,
         gamma: float = 0.98,
         train_freq: int | tuple[int, str] = 100,
@@ -81,6 +99,7 @@ class ImagineDDPG(DDPG):
         random_action_prob: float = 0.3,
         noise_free_fraction: float = 0.1,
         clip_target: bool = True,
+        mixed_precision: str = "auto",
         policy_kwargs: dict[str, Any] | None = None,
         tensorboard_log: str | None = None,
         verbose: int = 0,
@@ -91,6 +110,8 @@ class ImagineDDPG(DDPG):
         for name, value in (("random_action_prob", random_action_prob), ("noise_free_fraction", noise_free_fraction)):
             if not 0.0 <= value <= 1.0:
                 raise ValueError(f"{name} must be a probability, got {value}")
+        if mixed_precision not in MIXED_PRECISION:
+            raise ValueError(f"unknown mixed_precision {mixed_precision!r}; choose one of {MIXED_PRECISION}")
         if noise_std < 0 or action_l2 < 0:
             raise ValueError(f"noise_std and action_l2 must be non-negative, got {noise_std} and {action_l2}")
         super().__init__(
@@ -118,6 +139,7 @@ class ImagineDDPG(DDPG):
         self.random_action_prob = random_action_prob
         self.noise_free_fraction = noise_free_fraction
         self.clip_target = clip_target
+        self.mixed_precision = mixed_precision
         self._noise_free_round = False
         if _init_setup_model:
             self._setup_model()
@@ -160,40 +182,59 @@ class ImagineDDPG(DDPG):
         self.policy.set_training_mode(True)
         self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
         assert self.replay_buffer is not None
+        # Losses stay on the device and are read once per round: no host sync per gradient step.
         actor_losses, critic_losses, q_values = [], [], []
         for _ in range(gradient_steps):
             self._n_updates += 1
             data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[arg-type]
-            with th.no_grad():
-                next_actions = self.actor_target(data.next_observations)
-                next_q = th.cat(self.critic_target(data.next_observations, next_actions), dim=1).min(dim=1, keepdim=True)[0]
-                targets = data.rewards + (1 - data.dones) * self.gamma * next_q
-                if self.clip_target:
-                    targets = targets.clamp(-1.0 / (1.0 - self.gamma), 0.0)
-            current_q = self.critic(data.observations, data.actions)
-            critic_loss = sum(F.mse_loss(q, targets) for q in current_q)
+            # Matrix products in bf16 where the hardware has it (mixed_precision); weights, losses and targets in fp32.
+            with th.autocast(self.device.type, dtype=th.bfloat16, enabled=self.use_bf16):
+                with th.no_grad():
+                    next_actions = self.actor_target(data.next_observations)
+                    next_q = th.cat(self.critic_target(data.next_observations, next_actions), dim=1).min(dim=1, keepdim=True)[
+                        0
+                    ]
+                    targets = data.rewards + (1 - data.dones) * self.gamma * next_q.float()
+                    if self.clip_target:
+                        targets = targets.clamp(-1.0 / (1.0 - self.gamma), 0.0)
+                current_q = self.critic(data.observations, data.actions)
+                critic_loss = sum(F.mse_loss(q.float(), targets) for q in current_q)
             assert isinstance(critic_loss, th.Tensor)
             self.critic.optimizer.zero_grad()
             critic_loss.backward()
             self.critic.optimizer.step()
 
-            actions = self.actor(data.observations)
-            actor_loss = -self.critic.q1_forward(data.observations, actions).mean() + self.action_l2 * actions.pow(2).mean()
+            # The actor's gradient flows through the critic's inputs; the critic's own weight gradients are not needed.
+            self.critic.requires_grad_(False)
+            with th.autocast(self.device.type, dtype=th.bfloat16, enabled=self.use_bf16):
+                actions = self.actor(data.observations)
+                q_of_actions = self.critic.q1_forward(data.observations, actions).float()
+                actor_loss = -q_of_actions.mean() + self.action_l2 * actions.float().pow(2).mean()
             self.actor.optimizer.zero_grad()
             actor_loss.backward()
             self.actor.optimizer.step()
-            critic_losses.append(critic_loss.item())
-            actor_losses.append(actor_loss.item())
-            q_values.append(current_q[0].mean().item())
+            self.critic.requires_grad_(True)
+            critic_losses.append(critic_loss.detach())
+            actor_losses.append(actor_loss.detach())
+            q_values.append(current_q[0].detach().float().mean())
         # One target update per round (the reference), not per gradient step.
         polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
         polyak_update(self.actor.parameters(), self.actor_target.parameters(), self.tau)
+        if gradient_steps == 0:
+            return
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
-        self.logger.record("train/actor_loss", np.mean(actor_losses))
-        self.logger.record("train/critic_loss", np.mean(critic_losses))
-        self.logger.record("train/q_mean", np.mean(q_values))
+        self.logger.record("train/actor_loss", th.stack(actor_losses).mean().item())
+        self.logger.record("train/critic_loss", th.stack(critic_losses).mean().item())
+        self.logger.record("train/q_mean", th.stack(q_values).mean().item())
         if isinstance(self.replay_buffer, ImagineReplayBuffer):
             self.logger.record("train/positive_ratio", self.replay_buffer.last_stats.positive_ratio)
+
+    @property
+    def use_bf16(self) -> bool:
+        """Whether updates run their matrix products in bf16 (``mixed_precision`` resolved for this device)."""
+        if self.mixed_precision == "bf16":
+            return True
+        return self.mixed_precision == "auto" and bf16_is_fast(self.device)
 
     def learn(
         self: SelfImagineDDPG,

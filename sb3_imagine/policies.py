@@ -35,13 +35,16 @@ def object_slot_size(state_dim: int, n_objects: int, body_features: int) -> int:
 def embed_goals(encoder: LanguageEncoder, goal_ids: th.Tensor) -> th.Tensor:
     """Run ``encoder`` once per distinct goal of the batch and spread the embeddings back.
 
-    A batch of 1,536 transitions holds at most a few hundred distinct goals, so the LSTM runs on
-    those only; gradients flow through the gather as through a direct call.
+    A batch of 1,536 transitions holds at most a few hundred distinct goals, so on a CPU the LSTM runs
+    on those only; gradients flow through the gather as through a direct call.
 
     :param encoder: the language encoder
     :param goal_ids: (batch, max_length) word ids
     :return: (batch, embedding_dim)
     """
+    if goal_ids.device.type != "cpu":
+        # On a GPU the whole batch is cheap, and unique's data-dependent size would sync with the host.
+        return encoder(goal_ids)
     unique_ids, inverse = th.unique(goal_ids, dim=0, return_inverse=True)
     # (n_unique, max_length) -> (n_unique, embedding_dim) -> (batch, embedding_dim)
     return encoder(unique_ids)[inverse]
@@ -272,7 +275,7 @@ class ImaginePolicy(TD3Policy):
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
         optimizer_kwargs: dict[str, Any] | None = None,
         n_critics: int = 2,
-        goal_encoder: str = "reward",
+        goal_encoder: str = "own",
         **kwargs: Any,
     ) -> None:
         if architecture not in ARCHITECTURES:

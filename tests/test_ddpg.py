@@ -10,6 +10,7 @@ import playground_env  # noqa: F401 (registers Playground-v1 for the subprocess 
 from playground_env import PlaygroundEnv
 from sb3_imagine import ImagineDDPG, ImagineReplayBuffer, LearnedRewardCallback
 from sb3_imagine.callbacks import save_atomically
+from sb3_imagine.ddpg import bf16_is_fast
 from sb3_imagine.evaluation import success_rates
 from sb3_imagine.play import play, run_episodes
 
@@ -176,3 +177,32 @@ def test_success_rates_are_judged_by_the_env():
     assert set(rates) == {"go center", "grow red plant"} and all(0.0 <= r <= 1.0 for r in rates.values())
     infos = run_episodes(model, PlaygroundEnv, ["go center"] * 3, [0, 1, 2], n_parallel=2)
     assert len(infos) == 3 and all("oracle_descriptions" in info for info in infos)
+
+
+def test_mixed_precision_resolves_per_device_and_bad_values_are_refused():
+    env = make_vec_env("playground_env:Playground-v1", n_envs=2, seed=0)
+    assert not ImagineDDPG("ImaginePolicy", env, mixed_precision="fp32", **SMALL).use_bf16
+    assert ImagineDDPG("ImaginePolicy", env, mixed_precision="bf16", **SMALL).use_bf16
+    auto = ImagineDDPG("ImaginePolicy", env, **SMALL)
+    assert auto.use_bf16 == bf16_is_fast(auto.device)
+    with pytest.raises(ValueError, match="mixed_precision"):
+        ImagineDDPG("ImaginePolicy", env, mixed_precision="fp16", **SMALL)
+
+
+def test_fp32_updates_are_deterministic_and_differ_from_bf16():
+    first, _ = small_run(n_episodes=8, seed=5, mixed_precision="fp32")
+    again, _ = small_run(n_episodes=8, seed=5, mixed_precision="fp32")
+    bf16, _ = small_run(n_episodes=8, seed=5, mixed_precision="bf16")
+    reference = parameters(first)
+    assert all(th.equal(value, reference[name]) for name, value in parameters(again).items())
+    assert any(not th.equal(value, reference[name]) for name, value in parameters(bf16).items())
+
+
+@pytest.mark.skipif(not th.cuda.is_available(), reason="needs a CUDA GPU")
+def test_the_loop_runs_on_the_gpu():
+    model, callback = small_run(n_episodes=16, seed=0, device="cuda")
+    buffer = model.replay_buffer
+    assert isinstance(buffer, ImagineReplayBuffer) and buffer.varying.is_cuda and buffer._decisions.is_cuda
+    batch = buffer.sample(64)
+    assert batch.observations["observation"].is_cuda and batch.rewards.is_cuda
+    assert next(model.policy.reward_network.parameters()).is_cuda and callback.last_reward_metrics is not None

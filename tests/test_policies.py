@@ -112,8 +112,8 @@ def test_critic_gates_object_and_action_features_per_object():
         th.testing.assert_close(policy.critic.q1_forward(obs, actions_a), policy.critic.q1_forward(obs, actions_b))
 
 
-def test_encoder_is_shared_with_the_reward_and_kept_out_of_actor_and_critic():
-    policy = make_policy()
+def test_paper_mode_reads_the_reward_encoder_and_keeps_it_out_of_actor_and_critic():
+    policy = make_policy(goal_encoder="reward")
     encoder = policy.reward_network.encoder
     assert policy.actor.goal_embedder.encoder is encoder and policy.critic.goal_embedder.encoder is encoder
     encoder_params = {id(p) for p in encoder.parameters()}
@@ -126,7 +126,7 @@ def test_encoder_is_shared_with_the_reward_and_kept_out_of_actor_and_critic():
 
 
 def test_goal_embeddings_carry_no_gradient_and_follow_encoder_changes():
-    policy = make_policy()
+    policy = make_policy(goal_encoder="reward")
     obs = random_obs()
     loss = policy.actor(obs).sum() + policy.critic.q1_forward(obs, th.zeros(16, 3)).sum()
     loss.backward()
@@ -142,7 +142,7 @@ def test_goal_embeddings_carry_no_gradient_and_follow_encoder_changes():
 
 
 def test_loading_reward_weights_refreshes_the_policy_goal_embeddings():
-    policy, other = make_policy(), make_policy(seed=1)
+    policy, other = make_policy(goal_encoder="reward"), make_policy(seed=1, goal_encoder="reward")
     obs = random_obs()
     before = policy.actor(obs).detach()
     policy.reward_network.load_state_dict(other.reward_network.state_dict())
