@@ -121,7 +121,8 @@ def main() -> None:
     device = model.device
     precision = "bf16 autocast" if model.use_bf16 else "fp32"
     print(
-        f"machine: {platform.machine()} ({platform.processor() or 'cpu'}), {th.get_num_threads()} torch threads, device {device}"
+        f"machine: {platform.machine()} ({platform.processor() or 'cpu'}), {th.get_num_threads()} torch threads, "
+        f"device {device}"
     )
     print(f"bf16 fast on this device: {bf16_is_fast(device)}; updates in {precision}")
     print(
@@ -145,7 +146,8 @@ def main() -> None:
         print(f"  {name:45s} {value / args.rounds * 1e3:8.0f}")
     print(
         f"one reward fit ({len(callback.memory)} states, {fit_metrics.n_epochs} epochs): {fit_metrics.seconds:.1f} s; then "
-        f"rescoring the buffer ({n_pairs:,} state-goal pairs): {rescore_seconds:.1f} s ({pairs_per_second / 1e6:.1f} M pairs/s)"
+        f"rescoring the buffer ({n_pairs:,} state-goal pairs): {rescore_seconds:.1f} s "
+        f"({pairs_per_second / 1e6:.1f} M pairs/s)"
     )
     for episodes in (7_200, 20_000):
         transitions = min(episodes * 50, buffer.buffer_size)
