@@ -49,8 +49,9 @@ class ImagineDDPG(DDPG):
     here ``n_envs`` envs in one process share one learner). Defaults are the reference's: 2
     episodes per env between rounds of 50 gradient steps (``train_freq=100`` env steps of a
     50-step env), batches of 1,536 (the reference's 6 workers x 256, averaged), Adam 1e-3,
-    gamma 0.98, polyak 0.95 once per round (``tau=0.05``), action L2 1.0, exploration noise 0.2 with 30% random actions and 10%
-    noise-free rounds, targets clipped to [-50, 0], and no terminal masking.
+    gamma 0.98, polyak 0.95 once per round (``tau=0.05``), action L2 1.0, exploration noise 0.2
+    with 30% random actions and 10% noise-free rounds, targets clipped to [-50, 0], and no
+    terminal masking. Updates run in bf16 autocast where the hardware supports it (``mixed_precision``).
 
     :param policy: the policy (``"ImaginePolicy"`` by default)
     :param env: the env (a goal env with word-id goals, such as ``Playground-v1``)
