@@ -15,6 +15,12 @@ training episodes).
 
 from __future__ import annotations
 
+import os
+
+# OpenMP threads that spin while waiting slow torch about tenfold when another busy process shares the cores
+# (README, "The learner's speed"); passive waiting costs little on a quiet machine. Set before torch loads.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
 import json
 import math
 import time

@@ -6,6 +6,7 @@ layout and the decision cache are described in the README ("The learner's speed"
 
 from __future__ import annotations
 
+import warnings
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -136,6 +137,7 @@ class ImagineReplayBuffer(HerReplayBuffer):
         if observation_space["achieved_goal"].shape != state_space.shape:
             raise ValueError("ImagineReplayBuffer stores one state per step: achieved_goal must be the observation")
         self.env = env
+        self.handle_timeout_termination = False  # read by SB3's load_replay_buffer; episodes end by time limit only
         self.max_episode_steps = max_episode_steps
         self.n_candidate_goals = n_candidate_goals
         self.imagined_fraction = imagined_fraction
@@ -211,14 +213,42 @@ class ImagineReplayBuffer(HerReplayBuffer):
         state["_reward_network"] = None
         state["_generator"] = self._generator.get_state()
         state["_last_stats"] = tuple(self.last_stats)
+        # Only the slots written so far travel (SB3's save_replay_buffer pickles the buffer); the decision
+        # bits are recomputed by the network attached next.
+        n_stored = min(self.n_allocated, self.n_slots)
+        for name in ("constants", "varying", "actions"):
+            state[name] = getattr(self, name)[:n_stored].cpu().clone()
+        state["_decisions"] = None
+        state["_n_slots_stored"] = n_stored
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
-        generator_state = state.pop("_generator")
+        generator_state, n_stored = state.pop("_generator"), state.pop("_n_slots_stored")
         self.__dict__.update(state)
+        self.env = None  # as in HerReplayBuffer: call set_env() (SB3's load_replay_buffer does)
+        for name in ("constants", "varying", "actions"):
+            stored = getattr(self, name)
+            full = th.zeros((self.n_slots, *stored.shape[1:]), dtype=stored.dtype, device=self.device)
+            full[:n_stored] = stored.to(self.device)
+            setattr(self, name, full)
+        n_bytes = self._n_columns_allocated // 8
+        self._decisions = th.zeros((self.n_slots, self.max_episode_steps + 1, n_bytes), dtype=th.uint8, device=self.device)
+        self._scored_version[:] = -1
         self._generator = th.Generator(device=self.device)
         self._generator.set_state(generator_state)
-        self._scored_version[:] = -1  # decisions are recomputed by the network attached next
+
+    def truncate_last_trajectory(self) -> None:
+        """Drop the episodes that were being written (SB3 calls it after ``load_replay_buffer``).
+
+        They were never complete, so they were never sampled; the next ``add`` starts new episodes.
+        """
+        if (self._env_episode >= 0).any():
+            warnings.warn(
+                "The episodes in progress when the replay buffer was saved are dropped; their transitions are not "
+                "sampled. Use truncate_last_trajectory=False to go on with them in the same episodes.",
+                stacklevel=2,
+            )
+        self._env_episode[:] = -1
 
     # ------------------------------------------------------------------------------------------------
     # Storage

@@ -252,3 +252,30 @@ def test_sampling_without_a_reward_function_says_what_to_do():
 def test_bad_arguments(kwargs, message):
     with pytest.raises(ValueError, match=message):
         make_buffer(**kwargs)
+
+
+def test_sb3_save_and_load_replay_buffer_round_trip(tmp_path):
+    from sb3_imagine import ImagineDDPG, LearnedRewardCallback
+
+    env = make_vec_env(PlaygroundEnv, n_envs=2, seed=0)
+    model = ImagineDDPG("ImaginePolicy", env, buffer_size=50_000, batch_size=32, gradient_steps=2, seed=0)
+    model.learn(8 * 50, callback=LearnedRewardCallback(imagination=None, first_reward_update=10**6))
+    buffer = model.replay_buffer
+    model.save_replay_buffer(tmp_path / "buffer")
+    # Only the episodes written so far are pickled, not the preallocated capacity (1,000 slots here).
+    assert (tmp_path / "buffer.pkl").stat().st_size < 0.1 * buffer.n_slots * 51 * buffer.varying.shape[2] * 4
+    loaded_model = ImagineDDPG("ImaginePolicy", env, buffer_size=50_000, batch_size=32, gradient_steps=2, seed=0)
+    loaded_model.load_replay_buffer(tmp_path / "buffer")
+    loaded = loaded_model.replay_buffer
+    assert isinstance(loaded, ImagineReplayBuffer) and loaded.env is env and loaded.size() == buffer.size()
+    for slot in range(8):
+        np.testing.assert_array_equal(loaded.episode_states(slot), buffer.episode_states(slot))
+    loaded.attach_reward_network(model.policy.reward_network)
+    first, again = buffer.sample(64), loaded.sample(64)  # the generators travel too: the same batch
+    for name in ("actions", "rewards"):
+        assert th.equal(getattr(first, name), getattr(again, name))
+    assert th.equal(first.observations["observation"], again.observations["observation"])
+    assert th.equal(first.observations["desired_goal"], again.observations["desired_goal"])
+    # Training goes on from the loaded buffer.
+    loaded_model.learn(4 * 50, callback=LearnedRewardCallback(imagination=None, first_reward_update=10**6))
+    assert loaded.size() == buffer.size() + 4 * 50
