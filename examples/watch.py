@@ -1,0 +1,88 @@
+"""Watch a trained IMAGINE agent pursue a sentence: a GIF, or a window.
+
+    python examples/watch.py "grasp red cat"                                   # the shipped agent -> grasp_red_cat.gif
+    python examples/watch.py "grow any plant" --model runs/imagine/model.zip   # an agent of yours
+    python examples/watch.py "go left" --human                                 # a pygame window
+    python examples/watch.py "grasp red tree" --episodes 3                     # a test goal, three scenes
+
+The frames show the scene, the goal and, on the last frame, what the social partner said. Any
+sentence made of the agent's words works: train goals, test goals and imagined ones; the social
+partner organises a scene where the sentence can come true when the grammar knows it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import tyro
+from PIL import Image
+from stable_baselines3.common.env_util import make_vec_env
+
+import playground_env  # registers Playground-v1
+from playground_env.objects import EPISODE_LENGTH
+from sb3_imagine import ImagineDDPG
+from sb3_imagine.language import Vocabulary
+from sb3_imagine.play import play
+
+SHIPPED_MODEL = Path(__file__).resolve().parent.parent / "pretrained" / "imagine.zip"
+
+
+@dataclass
+class Args:
+    goal: tyro.conf.Positional[str]
+    """the sentence to pursue, e.g. "grasp red cat" """
+    model: Path = SHIPPED_MODEL
+    """the agent to load (a model.zip written by examples/train_imagine.py)"""
+    output: Path | None = None
+    """where to write the GIF (default: the sentence with underscores, .gif, in the current folder)"""
+    human: bool = False
+    """open a window instead of writing a GIF (needs pygame: pip install "sb3-imagine[render]")"""
+    episodes: int = 1
+    """episodes to play, one after another, each in a new scene"""
+    seed: int = 0
+    """seed of the first scene (the next ones use seed + 1, ...)"""
+    fps: int = 10
+    """frames per second of the GIF"""
+
+
+def main(args: Args) -> list[bool]:
+    if not args.model.is_file():
+        raise SystemExit(
+            f"no model at {args.model}: train one with `python examples/train_imagine.py` and pass "
+            "--model runs/imagine/model.zip"
+        )
+    if args.episodes < 1 or args.fps < 1:
+        raise SystemExit(f"--episodes and --fps must be positive, got {args.episodes} and {args.fps}")
+    goal = " ".join(args.goal.split())
+    try:
+        Vocabulary(playground_env.VOCABULARY).encode(goal)
+    except ValueError as error:
+        raise SystemExit(str(error)) from None
+    env = gym.make("Playground-v1", render_mode="human" if args.human else "rgb_array")
+    # Watching needs no replay memory: a buffer of one episode instead of the saved capacity (SB3 builds
+    # the buffer at load time, and a HerReplayBuffer needs the env).
+    vec_env = make_vec_env("playground_env:Playground-v1", n_envs=1)
+    model = ImagineDDPG.load(args.model, env=vec_env, device="cpu", buffer_size=EPISODE_LENGTH)
+    frames: list[np.ndarray] = []
+    successes = []
+    for index in range(args.episodes):
+        episode = play(model, env, goal, seed=args.seed + index)
+        successes.append(episode.success)
+        frames += episode.frames + [episode.frames[-1]] * args.fps  # hold the last frame for a second
+        said = ", ".join(episode.descriptions) or "nothing"
+        print(f"episode {index + 1}: {'success' if episode.success else 'failure'}; the social partner said: {said}")
+    env.close()
+    if not args.human:
+        output = args.output or Path(goal.replace(" ", "_") + ".gif")
+        output.parent.mkdir(parents=True, exist_ok=True)
+        images = [Image.fromarray(frame) for frame in frames]
+        images[0].save(output, save_all=True, append_images=images[1:], duration=1000 // args.fps, loop=0)
+        print(f"wrote {output} ({len(images)} frames)")
+    return successes
+
+
+if __name__ == "__main__":
+    main(tyro.cli(Args))
