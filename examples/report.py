@@ -13,6 +13,8 @@ printed) and the figures to ``--output-dir``:
   the oracle, behavioural adaptation and the imagined set's coverage and precision. A metric
   missing from ``final.json`` is read from the last row of ``eval.csv`` (marked †) or shown as —;
   no number is made up;
+- the interquartile mean (IQM) of SR train / test with its 95% percentile-bootstrap interval over
+  seeds, the aggregate rliable popularised (Agarwal et al., 2021);
 - Welch's t-tests (``scipy.stats.ttest_ind(equal_var=False)``) of each condition against the
   baseline of its experiment (MA vs FA pairs for ``architecture``), p-values starred below ``--alpha`` (0.05);
 - figures: ``onset_fig3a_sr_test.png`` (SR on G_test over episodes, mean ± std bands),
@@ -50,6 +52,7 @@ SR_METRICS = {
     "sr_test_no_flower": "SR test (no flower)",
     **{f"sr_T{i}": f"SR T{i}" for i in range(1, 6)},
 }
+IQM_METRICS = {key: SR_METRICS[key] for key in ("sr_train", "sr_test", "sr_test_no_flower")}
 OTHER_METRICS = {
     "ic_train": "IC train",
     "ic_test": "IC test",
@@ -231,6 +234,46 @@ def metric_table(data: ExperimentData, metrics: dict[str, str]) -> str:
     return "\n".join(lines)
 
 
+def iqm_with_interval(values: Sequence[float], n_resamples: int = 2_000, seed: int = 0) -> tuple[float, float, float]:
+    """Interquartile mean and its 95% percentile-bootstrap interval (rliable's aggregate for few seeds).
+
+    Agarwal et al. (2021), "Deep RL at the Edge of the Statistical Precipice": the IQM is the mean of
+    the middle 50% of runs (``scipy.stats.trim_mean`` with 25% cut on each side, as rliable computes it),
+    and the interval comes from resampling runs. scipy's ``bootstrap`` does the resampling; the
+    rliable package itself would bring arch, pandas and seaborn for these two lines. NaN bounds for
+    fewer than two values.
+    """
+    array = np.asarray(values, dtype=float)
+    iqm = float(stats.trim_mean(array, 0.25))
+    if len(array) < 2 or np.all(array == array[0]):
+        return iqm, (math.nan if len(array) < 2 else iqm), (math.nan if len(array) < 2 else iqm)
+    result = stats.bootstrap(
+        (array,),
+        lambda sample, axis: stats.trim_mean(sample, 0.25, axis=axis),
+        n_resamples=n_resamples,
+        confidence_level=0.95,
+        method="percentile",
+        rng=np.random.default_rng(seed),
+    )
+    return iqm, float(result.confidence_interval.low), float(result.confidence_interval.high)
+
+
+def iqm_table(data: ExperimentData, metrics: dict[str, str]) -> str:
+    header = ["condition", "seeds", *metrics.values()]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for condition, runs in data.conditions.items():
+        cells = [data.label(condition), str(len(runs))]
+        for key in metrics:
+            values = values_of(runs, key)
+            if not values:
+                cells.append("—")
+                continue
+            iqm, low, high = iqm_with_interval(values)
+            cells.append(f"{iqm:.2f}" + ("" if math.isnan(low) else f" [{low:.2f}, {high:.2f}]"))
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def welch_p_value(a: Sequence[float], b: Sequence[float]) -> float:
     """Welch's t-test p-value; NaN with fewer than two values on a side or no variance at all."""
     if len(a) < 2 or len(b) < 2 or (np.ptp(a) == 0 and np.ptp(b) == 0):
@@ -390,6 +433,7 @@ def experiment_section(data: ExperimentData, baseline: str | None, alpha: float)
         parts.append("No finished runs.")
     else:
         parts += ["### Success rates (final evaluation)", metric_table(data, SR_METRICS)]
+        parts += ["### Success rates: IQM [95% bootstrap CI] over seeds", iqm_table(data, IQM_METRICS)]
         parts += ["### Exploration, reward function, behaviour, imagination", metric_table(data, OTHER_METRICS)]
         pairs = comparisons(data, baseline)
         if pairs:

@@ -170,3 +170,17 @@ def test_the_command_line(runs, tmp_path):
     assert result.returncode == 0, result.stderr
     assert "## onset" in result.stdout and (tmp_path / "out" / "report.md").exists()
     assert "architecture" not in result.stdout  # only the experiments asked for
+
+
+def test_iqm_and_its_bootstrap_interval(report, runs, tmp_path):
+    # The IQM drops the top and bottom quarter: one wild seed out of five does not move it.
+    iqm, low, high = report.iqm_with_interval([0.1, 0.2, 0.3, 0.4, 10.0])
+    assert iqm == pytest.approx(0.3) and low <= iqm <= high and high < 10.0
+    assert report.iqm_with_interval([0.1, 0.2, 0.3, 0.4, 10.0]) == (iqm, low, high)  # seeded resampling
+    single = report.iqm_with_interval([0.5])
+    assert single[0] == 0.5 and math.isnan(single[1]) and math.isnan(single[2])
+    markdown = report.main(report.Args(runs_dir=runs, output_dir=tmp_path / "out"))
+    table = markdown.split("### Success rates: IQM")[1].split("###")[0]
+    early = SR_TEST["early"]
+    expected, low, high = report.iqm_with_interval(early)
+    assert row_of(table, "early onset")[3] == f"{expected:.2f} [{low:.2f}, {high:.2f}]"
