@@ -233,9 +233,17 @@ def sentence_index(sentences: list[str] | tuple[str, ...]) -> np.ndarray:
 
 def goal_ids_index(goal_ids: np.ndarray) -> np.ndarray:
     """Index in :data:`ALL_SENTENCES` of word-id rows (batch, 4); :data:`NEVER_TRUE` for the rest."""
-    goal_ids = np.asarray(goal_ids, dtype=np.int64)
-    if goal_ids.ndim != 2 or goal_ids.shape[1] != MAX_SENTENCE_LENGTH:
-        raise ValueError(f"goal ids must have shape (batch, {MAX_SENTENCE_LENGTH}), got {goal_ids.shape}")
+    raw = np.asarray(goal_ids)
+    if raw.ndim != 2 or raw.shape[1] != MAX_SENTENCE_LENGTH:
+        raise ValueError(f"goal ids must have shape (batch, {MAX_SENTENCE_LENGTH}), got {raw.shape}")
+    if raw.dtype.kind == "f" and not np.array_equal(raw, np.round(raw)):
+        raise ValueError("goal ids must be whole numbers (word ids); got fractional values")
+    goal_ids = raw.astype(np.int64)
+    if goal_ids.size and (goal_ids.min() < 0 or goal_ids.max() >= VOCABULARY_SIZE):
+        # Out-of-range ids would alias real sentences through the base-V code below.
+        raise ValueError(
+            f"goal ids must lie in [0, {VOCABULARY_SIZE}) (the vocabulary), got values in [{goal_ids.min()}, {goal_ids.max()}]"
+        )
     codes = goal_ids @ (VOCABULARY_SIZE ** np.arange(MAX_SENTENCE_LENGTH))
     unique, inverse = np.unique(codes, return_inverse=True)
     return np.array([_ID_CODE_TO_INDEX.get(int(c), NEVER_TRUE) for c in unique], dtype=np.int64)[inverse]

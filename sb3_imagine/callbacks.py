@@ -89,8 +89,16 @@ class LearnedRewardCallback(BaseCallback):
             imagination = None
         if imagination is not None and imagination not in IMAGINATION_METHODS:
             raise ValueError(f"unknown imagination {imagination!r}; choose one of {IMAGINATION_METHODS} or None")
-        if reward_update_freq < 1 or first_reward_update < 1 or imagination_onset < 0:
-            raise ValueError("reward_update_freq and first_reward_update must be positive, imagination_onset non-negative")
+        for name, value, smallest in (
+            ("imagination_onset", imagination_onset, 0),
+            ("reward_update_freq", reward_update_freq, 1),
+            ("first_reward_update", first_reward_update, 1),
+            ("memory_capacity", memory_capacity, 1),
+        ):
+            if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < smallest:
+                raise ValueError(f"{name} must be an integer >= {smallest} (a number of episodes or states), got {value!r}")
+        if isinstance(allowed_goals, str):
+            raise ValueError(f"allowed_goals must be a list of sentences, got the string {allowed_goals!r}; wrap it in a list")
         self.imagination = imagination
         self.imagination_onset = imagination_onset
         self.reward_update_freq = reward_update_freq
@@ -115,6 +123,13 @@ class LearnedRewardCallback(BaseCallback):
         policy = self.model.policy
         if not isinstance(policy, ImaginePolicy):
             raise ValueError(f"LearnedRewardCallback needs a model with ImaginePolicy, got {type(policy).__name__}")
+        buffer = getattr(self.model, "replay_buffer", None)
+        if not isinstance(buffer, ImagineReplayBuffer):
+            raise ValueError(
+                f"LearnedRewardCallback needs the model's replay buffer to be ImagineReplayBuffer, got {type(buffer).__name__}: "
+                "any other buffer would train the policy on the env's reward; pass replay_buffer_class=ImagineReplayBuffer "
+                "(ImagineDDPG does)"
+            )
         env = self.training_env
         self.vocabulary = Vocabulary(env.get_attr("vocabulary", indices=[0])[0])
         if self.vocabulary.size != policy.reward_network.encoder.vocab_size:
@@ -122,6 +137,9 @@ class LearnedRewardCallback(BaseCallback):
                 f"the env's vocabulary has {self.vocabulary.size} words but the policy was built for "
                 f"{policy.reward_network.encoder.vocab_size}"
             )
+        if self.allowed_goals is not None:
+            for goal in sorted(self.allowed_goals):
+                self.vocabulary.encode(goal)  # an unknown word raises, naming it and the known words
         seed = self.seed if self.seed is not None else (self.model.seed or 0)
         self.trainer = RewardTrainer(
             policy.reward_network, self.memory, self.vocabulary.encode_batch, seed=seed, **self.reward_trainer_kwargs

@@ -151,5 +151,32 @@ def test_feedback_schedule_silences_the_partner():
 def test_bad_arguments():
     with pytest.raises(ValueError, match="imagination"):
         LearnedRewardCallback(imagination="dream")
-    with pytest.raises(ValueError, match="positive"):
+    with pytest.raises(ValueError, match="an integer >= 1"):
         LearnedRewardCallback(reward_update_freq=0)
+
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        ({"imagination_onset": float("nan")}, "imagination_onset must be an integer"),
+        ({"first_reward_update": float("nan")}, "first_reward_update must be an integer"),
+        ({"reward_update_freq": 0}, "reward_update_freq must be an integer >= 1"),
+        ({"memory_capacity": 2.5}, "memory_capacity must be an integer"),
+        ({"allowed_goals": "go left"}, "list of sentences"),
+    ],
+    ids=["nan-onset", "nan-first-fit", "zero-freq", "float-capacity", "string-goals"],
+)
+def test_bad_settings_are_refused_at_construction(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        LearnedRewardCallback(**kwargs)
+
+
+def test_misspelt_allowed_goals_and_a_buffer_that_would_read_the_env_reward_are_refused():
+    with pytest.raises(ValueError, match="unknown word 'lefft'"):
+        start(LearnedRewardCallback(allowed_goals=["go lefft"]))
+    from stable_baselines3 import DDPG
+
+    env = make_vec_env(PlaygroundEnv, n_envs=2)
+    model = DDPG("ImaginePolicy", env, buffer_size=5_000, batch_size=32, learning_starts=0)  # SB3's DictReplayBuffer
+    with pytest.raises(ValueError, match="ImagineReplayBuffer"):
+        model.learn(100, callback=LearnedRewardCallback())

@@ -246,3 +246,19 @@ def test_package_exports_the_language():
     assert playground_env.TRAIN_GOALS == TRAIN_GOALS
     assert playground_env.VOCABULARY == VOCABULARY
     np.testing.assert_array_equal(encode_goal("go left")[2:], [0, 0])
+
+
+@pytest.mark.parametrize(
+    "goal_ids, message",
+    [
+        ([24 + 51 * 31, 0, 0, 0], r"must lie in \[0, 51\)"),  # would alias "go left" through the base-51 code
+        ([-1, 0, 0, 0], r"must lie in \[0, 51\)"),
+        ([24.4, 0.0, 0.0, 0.0], "whole numbers"),
+    ],
+    ids=["too-large", "negative", "fractional"],
+)
+def test_compute_reward_refuses_ids_outside_the_vocabulary(goal_ids, message):
+    env = PlaygroundEnv()
+    obs, _ = env.reset(seed=0)
+    with pytest.raises(ValueError, match=message):
+        env.compute_reward(obs["achieved_goal"], np.array(goal_ids), None)
