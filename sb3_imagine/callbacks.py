@@ -126,8 +126,8 @@ class LearnedRewardCallback(BaseCallback):
         buffer = getattr(self.model, "replay_buffer", None)
         if not isinstance(buffer, ImagineReplayBuffer):
             raise ValueError(
-                f"LearnedRewardCallback needs the model's replay buffer to be ImagineReplayBuffer, got {type(buffer).__name__}: "
-                "any other buffer would train the policy on the env's reward; pass replay_buffer_class=ImagineReplayBuffer "
+                "LearnedRewardCallback needs the model's replay buffer to be ImagineReplayBuffer, got "
+                f"{type(buffer).__name__}: any other buffer would train the policy on the env's reward; pass replay_buffer_class=ImagineReplayBuffer "
                 "(ImagineDDPG does)"
             )
         env = self.training_env
