@@ -127,8 +127,8 @@ class LearnedRewardCallback(BaseCallback):
         if not isinstance(buffer, ImagineReplayBuffer):
             raise ValueError(
                 "LearnedRewardCallback needs the model's replay buffer to be ImagineReplayBuffer, got "
-                f"{type(buffer).__name__}: any other buffer would train the policy on the env's reward; pass replay_buffer_class=ImagineReplayBuffer "
-                "(ImagineDDPG does)"
+                f"{type(buffer).__name__}: any other buffer would train the policy on the env's reward; pass "
+                "replay_buffer_class=ImagineReplayBuffer (ImagineDDPG does)"
             )
         env = self.training_env
         self.vocabulary = Vocabulary(env.get_attr("vocabulary", indices=[0])[0])
