@@ -15,12 +15,6 @@ training episodes).
 
 from __future__ import annotations
 
-import os
-
-# OpenMP threads that spin while waiting slow torch about tenfold when another busy process shares the cores
-# (README, "The learner's speed"); passive waiting costs little on a quiet machine. Set before torch loads.
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
-
 import json
 import math
 import time
@@ -94,8 +88,9 @@ class Args:
     output_dir: Path = Path("runs/imagine")
     progress_bar: bool = True
     device: str = "auto"
-    torch_threads: int = 0
-    """torch threads (0: torch's default)"""
+    torch_threads: int = 1
+    """torch threads (0: torch's default, one per core); one is the default because 2 threads gain only ~15% on
+    2 cores and slow several-fold when another busy process shares them (README, "The learner's speed")"""
 
 
 def main(args: Args) -> dict:

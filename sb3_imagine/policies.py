@@ -45,9 +45,17 @@ def embed_goals(encoder: LanguageEncoder, goal_ids: th.Tensor) -> th.Tensor:
     if goal_ids.device.type != "cpu":
         # On a GPU the whole batch is cheap, and unique's data-dependent size would sync with the host.
         return encoder(goal_ids)
-    unique_ids, inverse = th.unique(goal_ids, dim=0, return_inverse=True)
+    ids = goal_ids.round().long() if goal_ids.is_floating_point() else goal_ids.long()
+    if ids.numel() and (ids.min() < 0 or ids.max() >= encoder.vocab_size):
+        raise ValueError(f"goal ids must lie in [0, {encoder.vocab_size}), got values in [{ids.min()}, {ids.max()}]")
+    # One integer per sentence (its words in base vocab_size), then a 1-D unique: th.unique(dim=0) sorts
+    # rows on a path about ten times slower. (batch, max_length) -> (batch,)
+    codes = ids @ (encoder.vocab_size ** th.arange(ids.shape[1], device=ids.device))
+    unique_codes, inverse = th.unique(codes, return_inverse=True)
+    # A row holding each distinct sentence (any of its occurrences): (n_unique,)
+    rows = th.empty_like(unique_codes).scatter_(0, inverse, th.arange(len(codes), device=ids.device))
     # (n_unique, max_length) -> (n_unique, embedding_dim) -> (batch, embedding_dim)
-    return encoder(unique_ids)[inverse]
+    return encoder(ids[rows])[inverse]
 
 
 class GoalEmbedder:
@@ -104,6 +112,33 @@ class OwnGoalEncoder(nn.Module):
         return embed_goals(self.encoder, goal_ids)
 
 
+class ObjectSlots:
+    """The object slots of a batch of states, cut once per batch for the actor, the critic and their targets.
+
+    Not an ``nn.Module``: it holds no weights. Within a gradient step the same observation tensor is
+    read three times (critic, actor, critic again) and the next observation twice (both targets);
+    the last result is kept, keyed on the tensor's identity and version.
+
+    :param n_objects: objects in the state
+    :param body_features: body features at the start of o_t
+    """
+
+    def __init__(self, n_objects: int, body_features: int) -> None:
+        self.n_objects = n_objects
+        self.body_features = body_features
+        self._last_states: th.Tensor | None = None
+        self._last_version = -1
+        self._last_slots: th.Tensor | None = None
+
+    def __call__(self, states: th.Tensor) -> th.Tensor:
+        """(batch, state_dim) -> (batch, n_objects, object_dim)"""
+        if states is self._last_states and states._version == self._last_version and self._last_slots is not None:
+            return self._last_slots
+        slots = split_objects(states.float(), self.n_objects, self.body_features)
+        self._last_states, self._last_version, self._last_slots = states, states._version, slots
+        return slots
+
+
 def _goal_encoder(goal_embedder: GoalEmbedder, goal_encoder: str) -> GoalEmbedder | OwnGoalEncoder:
     if goal_encoder == "reward":
         return goal_embedder
@@ -133,10 +168,12 @@ class ImagineActor(BasePolicy):
         n_objects: int = 3,
         body_features: int = 3,
         goal_encoder: str = "reward",
+        object_slots: ObjectSlots | None = None,
     ) -> None:
         super().__init__(observation_space, action_space, squash_output=True)
         self.goal_embedder = goal_embedder
         self.goals = _goal_encoder(goal_embedder, goal_encoder)
+        self.object_slots = object_slots or ObjectSlots(n_objects, body_features)
         self.architecture = architecture
         self.n_objects = n_objects
         self.body_features = body_features
@@ -151,11 +188,11 @@ class ImagineActor(BasePolicy):
 
     def forward(self, obs: PyTorchObs) -> th.Tensor:  # type: ignore[override]
         assert isinstance(obs, dict)
-        states, goals = obs["observation"].float(), self.goals(obs["desired_goal"])
+        goals = self.goals(obs["desired_goal"])
         if self.architecture == "modular":
             # (batch, 240) -> (batch, n_objects, 84)
-            return self.net(split_objects(states, self.n_objects, self.body_features), goals)
-        return self.net(states, goals)
+            return self.net(self.object_slots(obs["observation"]), goals)
+        return self.net(obs["observation"].float(), goals)
 
     def _predict(self, observation: PyTorchObs, deterministic: bool = False) -> th.Tensor:
         return self(observation)
@@ -189,10 +226,12 @@ class ImagineCritic(BaseModel):
         body_features: int = 3,
         n_critics: int = 1,
         goal_encoder: str = "reward",
+        object_slots: ObjectSlots | None = None,
     ) -> None:
         super().__init__(observation_space, action_space)
         self.goal_embedder = goal_embedder
         self.goals = _goal_encoder(goal_embedder, goal_encoder)
+        self.object_slots = object_slots or ObjectSlots(n_objects, body_features)
         self.architecture = architecture
         self.n_objects = n_objects
         self.body_features = body_features
@@ -210,13 +249,13 @@ class ImagineCritic(BaseModel):
 
     def _inputs(self, obs: PyTorchObs, actions: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
         assert isinstance(obs, dict)
-        states, goals = obs["observation"].float(), self.goals(obs["desired_goal"])
+        goals = self.goals(obs["desired_goal"])
         if self.architecture == "modular":
-            objects = split_objects(states, self.n_objects, self.body_features)
+            objects = self.object_slots(obs["observation"])
             # (batch, action_dim) -> (batch, n_objects, action_dim); then (batch, n_objects, 84 + action_dim)
             per_object_actions = actions.unsqueeze(1).expand(-1, objects.shape[1], -1)
             return th.cat([objects, per_object_actions], dim=-1), goals
-        return th.cat([states, actions], dim=-1), goals
+        return th.cat([obs["observation"].float(), actions], dim=-1), goals
 
     def forward(self, obs: PyTorchObs, actions: th.Tensor) -> tuple[th.Tensor, ...]:
         inputs, goals = self._inputs(obs, actions)
@@ -317,6 +356,7 @@ class ImaginePolicy(TD3Policy):
             max_length=len(goal_space.nvec),
         )
         self.goal_embedder = GoalEmbedder(self.reward_network)
+        self.object_slots = ObjectSlots(self.n_objects, self.body_features)
         super()._build(lr_schedule)
 
     def make_actor(self, features_extractor: Any = None) -> ImagineActor:  # type: ignore[override]
@@ -329,6 +369,7 @@ class ImaginePolicy(TD3Policy):
             self.n_objects,
             self.body_features,
             goal_encoder=self.goal_encoder,
+            object_slots=self.object_slots,
         ).to(self.device)
 
     def make_critic(self, features_extractor: Any = None) -> ImagineCritic:  # type: ignore[override]
@@ -342,6 +383,7 @@ class ImaginePolicy(TD3Policy):
             self.body_features,
             n_critics=int(self.critic_kwargs["n_critics"]),  # type: ignore[call-overload]
             goal_encoder=self.goal_encoder,
+            object_slots=self.object_slots,
         ).to(self.device)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
