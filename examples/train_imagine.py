@@ -50,8 +50,8 @@ class Args:
     imagination_onset: int = 6_000
     """episodes before imagination starts (paper: 6,000 early, 48,000 half-way)"""
     architecture: Literal["modular", "flat"] = "modular"
-    goal_encoder: Literal["reward", "own"] = "own"
-    """the actor and critic train their own language encoder, or read the reward's (the paper)"""
+    goal_encoder: Literal["reward", "own"] = "reward"
+    """the actor and critic read the reward's language encoder (the paper), or train their own"""
     reward_source: Literal["learned", "oracle"] = "learned"
     """hindsight rewards from the learned R, or from the env's oracle (a baseline)"""
     goal_family: Literal["all", "go", "grasp", "grow"] = "all"

@@ -290,8 +290,9 @@ class ImaginePolicy(TD3Policy):
     :param optimizer_kwargs: its keyword arguments, excluding the learning rate
     :param n_critics: number of critics (DDPG sets 1)
     :param goal_encoder: where the actor and critic get goal embeddings: ``"reward"``, the reward
-        network's encoder without gradient (the paper), or ``"own"``, an encoder in each of them
-        trained by its loss, which reward fits leave alone (README, "Goal embeddings that stay put")
+        network's encoder without gradient (the paper, the default), or ``"own"``, an encoder in each
+        of them trained by its loss, which reward fits leave alone (README, "Goal embeddings that stay
+        put": better on the go goals, not yet on full IMAGINE)
     """
 
     actor: ImagineActor  # type: ignore[assignment]
@@ -314,7 +315,7 @@ class ImaginePolicy(TD3Policy):
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
         optimizer_kwargs: dict[str, Any] | None = None,
         n_critics: int = 2,
-        goal_encoder: str = "own",
+        goal_encoder: str = "reward",
         **kwargs: Any,
     ) -> None:
         if architecture not in ARCHITECTURES:
