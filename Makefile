@@ -39,7 +39,7 @@ check: lint type test
 # A small IMAGINE run with the reference settings and a short budget; prints what the agent learned.
 demo: setup
 	$(BIN)/python examples/train_imagine.py --total-episodes 3000 --imagination-onset 1500 --eval-freq 0 \
-		--checkpoint-freq 0 --final-eval-episodes 10 --torch-threads 2 --output-dir runs/demo
+		--checkpoint-freq 0 --final-eval-episodes 10 --torch-threads 2 --output-dir runs/demo --overwrite
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache *.egg-info

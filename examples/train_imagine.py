@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 import math
+import shutil
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -86,6 +87,9 @@ class Args:
     checkpoint_freq: int = 6_000
     """episodes between checkpoints (0: none)"""
     output_dir: Path = Path("runs/imagine")
+    """folder of the run's files; one that already holds a run is refused unless --overwrite"""
+    overwrite: bool = False
+    """replace the run already in --output-dir (its files are deleted first)"""
     progress_bar: bool = True
     device: str = "auto"
     torch_threads: int = 1
@@ -96,7 +100,7 @@ class Args:
 def main(args: Args) -> dict:
     if args.torch_threads:
         th.set_num_threads(args.torch_threads)
-    args.output_dir.mkdir(parents=True, exist_ok=True)
+    prepare_output_dir(args.output_dir, args.overwrite)
     (args.output_dir / "args.json").write_text(json.dumps(asdict(args), default=str, indent=2))
     env_kwargs = {"sp_presence": args.sp_presence, "sp_mode": args.sp_mode}
     vec_env_cls = SubprocVecEnv if args.vec_env == "subproc" else DummyVecEnv
@@ -198,6 +202,30 @@ def main(args: Args) -> dict:
     (args.output_dir / "final.json").write_text(json.dumps(summary, indent=2))
     report(summary)
     return summary
+
+
+# What a run writes into its --output-dir (run_experiments.py adds train.log and running.pid beside them).
+RUN_FILES = ("args.json", "progress.csv", "eval.csv", "final.json", "model.zip", "checkpoints")
+
+
+def prepare_output_dir(output_dir: Path, overwrite: bool) -> None:
+    """Create ``output_dir``; refuse one that holds another run's files unless ``overwrite`` (then delete them).
+
+    Without the check a second run would append to the first one's eval.csv and replace its other files.
+    """
+    existing = [name for name in RUN_FILES if (output_dir / name).exists()]
+    if existing and not overwrite:
+        raise SystemExit(
+            f"{output_dir} already holds a run ({', '.join(existing)}): pass --overwrite to replace it, or choose another "
+            "--output-dir"
+        )
+    for name in existing:
+        path = output_dir / name
+        if path.is_dir():
+            shutil.rmtree(path)
+        else:
+            path.unlink()
+    output_dir.mkdir(parents=True, exist_ok=True)
 
 
 def report(summary: dict) -> None:

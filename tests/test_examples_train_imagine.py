@@ -57,3 +57,20 @@ def test_train_imagine_go_family_with_oracle_and_reward_schedule(tmp_path):
     assert final["reward_f1"] is not None and final["n_imagined"] == 0
     assert set(final["sr"]) == {"train"} and all(goal.startswith("go ") for goal in final["sr_per_goal"])
     assert len(final["sr_per_goal"]) == 9
+
+
+def test_a_second_run_into_the_same_folder_is_refused_unless_overwrite(tmp_path):
+    out = tmp_path / "run"
+    command = [sys.executable, str(SCRIPT), "--total-episodes", "4", "--n-envs", "2", "--eval-freq", "2"]
+    command += ["--eval-episodes", "1", "--final-eval-episodes", "1", "--checkpoint-freq", "0", "--no-progress-bar"]
+    command += ["--batch-size", "32", "--gradient-steps", "2", "--output-dir", str(out)]
+    first = subprocess.run(command, capture_output=True, text=True, timeout=300)
+    assert first.returncode == 0, first.stderr
+    rows = (out / "eval.csv").read_text().splitlines()
+    final = (out / "final.json").read_text()
+    again = subprocess.run(command, capture_output=True, text=True, timeout=300)
+    assert again.returncode != 0 and "already holds a run" in again.stderr and "--overwrite" in again.stderr
+    assert (out / "final.json").read_text() == final  # nothing of the first run was touched
+    replaced = subprocess.run([*command, "--overwrite"], capture_output=True, text=True, timeout=300)
+    assert replaced.returncode == 0, replaced.stderr
+    assert len((out / "eval.csv").read_text().splitlines()) == len(rows)  # not appended to the first run's
