@@ -114,6 +114,17 @@ class ImagineReplayBuffer(HerReplayBuffer):
         goal_balanced: bool = True,
         seed: int | None = None,
     ) -> None:
+        if not (
+            isinstance(observation_space, spaces.Dict)
+            and isinstance(observation_space.spaces.get("observation"), spaces.Box)
+            and isinstance(observation_space.spaces.get("achieved_goal"), spaces.Box)
+            and isinstance(observation_space.spaces.get("desired_goal"), spaces.MultiDiscrete)
+        ):
+            raise ValueError(
+                "ImagineReplayBuffer needs a goal env: a Dict observation space with Box 'observation' and "
+                "'achieved_goal' and MultiDiscrete 'desired_goal' (word ids), such as Playground-v1's; "
+                f"got {observation_space}"
+            )
         if optimize_memory_usage:
             raise ValueError("ImagineReplayBuffer does not support optimize_memory_usage (it stores each state once already)")
         if reward_source not in REWARD_SOURCES:

@@ -73,7 +73,9 @@ class ImagineDDPG(DDPG):
     :param mixed_precision: ``"auto"`` (bf16 autocast of the updates' matrix products where the device
         runs bf16 fast: a GPU with bf16, or a CPU with AMX or AVX512-BF16; fp32 elsewhere), ``"bf16"``
         or ``"fp32"``. Weights, optimiser states, losses and targets stay fp32 in every case.
+    :param action_noise: not used (SB3's argument, refused with a clear error): exploration is the reference's
     :param policy_kwargs: forwarded to the policy (e.g. ``architecture="flat"``)
+    :param stats_window_size: episodes averaged in the rollout logs (SB3's)
     :param tensorboard_log: tensorboard log folder
     :param verbose: verbosity level
     :param seed: random seed
@@ -101,7 +103,9 @@ class ImagineDDPG(DDPG):
         noise_free_fraction: float = 0.1,
         clip_target: bool = True,
         mixed_precision: str = "auto",
+        action_noise: ActionNoise | None = None,
         policy_kwargs: dict[str, Any] | None = None,
+        stats_window_size: int = 100,
         tensorboard_log: str | None = None,
         verbose: int = 0,
         seed: int | None = None,
@@ -111,6 +115,11 @@ class ImagineDDPG(DDPG):
         for name, value in (("random_action_prob", random_action_prob), ("noise_free_fraction", noise_free_fraction)):
             if not 0.0 <= value <= 1.0:
                 raise ValueError(f"{name} must be a probability, got {value}")
+        if action_noise is not None:
+            raise ValueError(
+                "ImagineDDPG explores as the reference does (noise_std, random_action_prob, noise_free_fraction); "
+                "action_noise is not used: leave it None, or use DDPG('ImaginePolicy', ...) for SB3's action noise"
+            )
         if mixed_precision not in MIXED_PRECISION:
             raise ValueError(f"unknown mixed_precision {mixed_precision!r}; choose one of {MIXED_PRECISION}")
         if noise_std < 0 or action_l2 < 0:
@@ -141,6 +150,7 @@ class ImagineDDPG(DDPG):
         self.noise_free_fraction = noise_free_fraction
         self.clip_target = clip_target
         self.mixed_precision = mixed_precision
+        self._stats_window_size = stats_window_size  # TD3 takes it; SB3's DDPG does not pass it on
         self._noise_free_round = False
         if _init_setup_model:
             self._setup_model()

@@ -206,3 +206,15 @@ def test_the_loop_runs_on_the_gpu():
     batch = buffer.sample(64)
     assert batch.observations["observation"].is_cuda and batch.rewards.is_cuda
     assert next(model.policy.reward_network.parameters()).is_cuda and callback.last_reward_metrics is not None
+
+
+def test_sb3_arguments_and_a_non_goal_env_get_clear_answers():
+    env = make_vec_env("playground_env:Playground-v1", n_envs=2, seed=0)
+    model = ImagineDDPG("ImaginePolicy", env, stats_window_size=10, **SMALL)
+    assert model._stats_window_size == 10
+    from stable_baselines3.common.noise import NormalActionNoise
+
+    with pytest.raises(ValueError, match="action_noise is not used"):
+        ImagineDDPG("ImaginePolicy", env, action_noise=NormalActionNoise(np.zeros(3), np.ones(3)), **SMALL)
+    with pytest.raises(ValueError, match="needs a goal env"):
+        ImagineDDPG("ImaginePolicy", make_vec_env("Pendulum-v1", n_envs=1), **SMALL)
