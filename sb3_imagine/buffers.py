@@ -67,7 +67,7 @@ class ImagineReplayBuffer(HerReplayBuffer):
     **Layout.** Each episode's T + 1 states are stored once (the env's ``achieved_goal`` must
     equal its ``observation``, as in Playground-v1); the state features that the env lists in
     ``episode_constant_features`` (Playground-v1: object types and colours, 210 of 240) are stored
-    once per episode, the others per step. A million transitions take about 0.14 GB with the
+    once per episode, the others per step. A million transitions take about 0.20 GB with the
     decision bits of 315 goals (``benchmarks/buffer_memory.py``), against 3.9 GB in SB3's
     ``HerReplayBuffer``. Everything sampled lives on ``device``: with ``device="cuda"`` a batch is
     drawn and relabelled on the GPU.
