@@ -33,7 +33,7 @@ import json
 import math
 import re
 import warnings
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -222,16 +222,22 @@ def format_summary(summary: Summary | None, key: str, n_runs: int, from_eval_csv
     return text + (" †" if from_eval_csv else "")
 
 
-def metric_table(data: ExperimentData, metrics: dict[str, str]) -> str:
+def condition_table(data: ExperimentData, metrics: dict[str, str], cell: Callable[[Sequence[RunData], str], str]) -> str:
+    """A row per condition, a column per metric; ``cell(runs, key)`` writes each value."""
     header = ["condition", "seeds", *metrics.values()]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for condition, runs in data.conditions.items():
-        cells = [data.label(condition), str(len(runs))]
-        for key in metrics:
-            marked = any(key in run.from_eval_csv for run in runs)
-            cells.append(format_summary(summarise(values_of(runs, key)), key, len(runs), marked))
+        cells = [data.label(condition), str(len(runs)), *(cell(runs, key) for key in metrics)]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
+
+
+def metric_table(data: ExperimentData, metrics: dict[str, str]) -> str:
+    def cell(runs: Sequence[RunData], key: str) -> str:
+        marked = any(key in run.from_eval_csv for run in runs)
+        return format_summary(summarise(values_of(runs, key)), key, len(runs), marked)
+
+    return condition_table(data, metrics, cell)
 
 
 def iqm_with_interval(values: Sequence[float], n_resamples: int = 2_000, seed: int = 0) -> tuple[float, float, float]:
@@ -259,19 +265,14 @@ def iqm_with_interval(values: Sequence[float], n_resamples: int = 2_000, seed: i
 
 
 def iqm_table(data: ExperimentData, metrics: dict[str, str]) -> str:
-    header = ["condition", "seeds", *metrics.values()]
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    for condition, runs in data.conditions.items():
-        cells = [data.label(condition), str(len(runs))]
-        for key in metrics:
-            values = values_of(runs, key)
-            if not values:
-                cells.append("—")
-                continue
-            iqm, low, high = iqm_with_interval(values)
-            cells.append(f"{iqm:.2f}" + ("" if math.isnan(low) else f" [{low:.2f}, {high:.2f}]"))
-        lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines)
+    def cell(runs: Sequence[RunData], key: str) -> str:
+        values = values_of(runs, key)
+        if not values:
+            return "—"
+        iqm, low, high = iqm_with_interval(values)
+        return f"{iqm:.2f}" + ("" if math.isnan(low) else f" [{low:.2f}, {high:.2f}]")
+
+    return condition_table(data, metrics, cell)
 
 
 def welch_p_value(a: Sequence[float], b: Sequence[float]) -> float:
