@@ -199,18 +199,18 @@ class ImagineReplayBuffer(HerReplayBuffer):
         """The candidate goals for relabelling, as word ids: (n_known, L) and (n_imagined, L)."""
         self._known_ids = np.asarray(known_ids, dtype=np.int64).reshape(-1, self.goal_length)
         self._imagined_ids = np.asarray(imagined_ids, dtype=np.int64).reshape(-1, self.goal_length)
-        candidates = np.concatenate([self._known_ids, self._imagined_ids])
-        new = [row for row in dict.fromkeys(map(tuple, candidates.tolist())) if row not in self._column_of]
+        rows = list(map(tuple, np.concatenate([self._known_ids, self._imagined_ids]).tolist()))
+        new = [row for row in dict.fromkeys(rows) if row not in self._column_of]
         if len(self._column_goals) + len(new) > self._n_columns_allocated:
-            if len(self._column_goals) + len(new) > 2 * len(candidates) + _COLUMN_BLOCK:
+            if len(self._column_goals) + len(new) > 2 * len(rows) + _COLUMN_BLOCK:
                 # Many columns of goals that are no longer candidates: start over with today's goals.
                 self._reset_cache()
-                new = list(dict.fromkeys(map(tuple, candidates.tolist())))
+                new = list(dict.fromkeys(rows))
             self._grow_cache(len(self._column_goals) + len(new))
         for row in new:
             self._column_of[row] = len(self._column_goals)
             self._column_goals.append(row)
-        self._candidate_columns = np.array([self._column_of[row] for row in map(tuple, candidates.tolist())], dtype=np.int64)
+        self._candidate_columns = np.array([self._column_of[row] for row in rows], dtype=np.int64)
 
     @property
     def last_stats(self) -> RelabelStats:
@@ -369,14 +369,21 @@ class ImagineReplayBuffer(HerReplayBuffer):
         self._n_columns_allocated = n_bytes * 8
 
     def _scorer_version(self) -> int:
-        if self.reward_source == "oracle":
-            return 0  # the oracle never changes
+        return 0 if self.reward_source == "oracle" else self._attached_network().version  # the oracle never changes
+
+    def _attached_network(self) -> RewardNetwork:
         if self._reward_network is None:
             raise RuntimeError(
                 "no reward network attached to ImagineReplayBuffer: train with LearnedRewardCallback (which attaches the "
                 "policy's), or use reward_source='oracle'"
             )
-        return self._reward_network.version
+        return self._reward_network
+
+    def _oracle_holds(self, states: np.ndarray, goal_ids: np.ndarray) -> np.ndarray:
+        """The env's oracle on aligned pairs (states[i], goal_ids[i]): (n, state_dim), (n, L) -> (n,) bool."""
+        assert self.env is not None, "reward_source='oracle' needs the env: pass it to the buffer"
+        rewards = self.env.env_method("compute_reward", states, goal_ids, None, indices=[0])[0]
+        return np.asarray(rewards) == 0
 
     def _refresh_decisions(self, slots: np.ndarray) -> None:
         """Score, for the episodes in ``slots``, every state against the goal columns it lacks."""
@@ -409,16 +416,14 @@ class ImagineReplayBuffer(HerReplayBuffer):
     def _holds(self, states: th.Tensor, goal_ids: np.ndarray) -> th.Tensor:
         """Whether each goal holds in each state: (n_states, state_dim), (n_goals, L) -> (n_states, n_goals) bool."""
         if self.reward_source == "oracle":
-            assert self.env is not None, "reward_source='oracle' needs the env: pass it to the buffer"
             n_states, n_goals = len(states), len(goal_ids)
-            pair_states = np.repeat(states.cpu().numpy(), n_goals, axis=0)
-            pair_goals = np.tile(goal_ids, (n_states, 1))
-            rewards = self.env.env_method("compute_reward", pair_states, pair_goals, None, indices=[0])[0]
-            return th.as_tensor(np.asarray(rewards) == 0, device=self.device).reshape(n_states, n_goals)
-        assert self._reward_network is not None
+            # every state with every goal: (n_states * n_goals, ...) pairs, goals varying fastest
+            holds = self._oracle_holds(np.repeat(states.cpu().numpy(), n_goals, axis=0), np.tile(goal_ids, (n_states, 1)))
+            return th.as_tensor(holds, device=self.device).reshape(n_states, n_goals)
+        network = self._attached_network()
         with th.no_grad():
-            embeddings = self._reward_network.embed(th.as_tensor(goal_ids, device=self.device))
-            return self._reward_network.pairwise(states, embeddings) > 0.5
+            embeddings = network.embed(th.as_tensor(goal_ids, device=self.device))
+            return network.pairwise(states, embeddings) > 0.5
 
     # ------------------------------------------------------------------------------------------------
     # Sampling
@@ -485,14 +490,10 @@ class ImagineReplayBuffer(HerReplayBuffer):
             # Nothing known yet: keep the episodes' own goals, scored like any other.
             own_goals = th.as_tensor(self.goals[slots], device=self.device)
             if self.reward_source == "oracle":
-                assert self.env is not None, "reward_source='oracle' needs the env: pass it to the buffer"
-                rewards = self.env.env_method("compute_reward", states.cpu().numpy(), self.goals[slots], None, indices=[0])[0]
-                positive = th.as_tensor(np.asarray(rewards) == 0, device=self.device)
+                positive = th.as_tensor(self._oracle_holds(states.cpu().numpy(), self.goals[slots]), device=self.device)
             else:
-                self._scorer_version()  # says what to do when no network is attached
-                assert self._reward_network is not None
                 with th.no_grad():
-                    positive = self._reward_network(states, own_goals) > 0.5
+                    positive = self._attached_network()(states, own_goals) > 0.5
             self._last_stats = (0, 0, positive.float().mean())
             return own_goals, th.where(positive, 0.0, -1.0)
         n_from_imagined = min(n_imagined, round(self.n_candidate_goals * self.imagined_fraction)) if n_imagined else 0

@@ -195,11 +195,12 @@ class ImagineDDPG(DDPG):
         assert self.replay_buffer is not None
         # Losses stay on the device and are read once per round: no host sync per gradient step.
         actor_losses, critic_losses, q_values = [], [], []
+        use_bf16 = self.use_bf16
         for _ in range(gradient_steps):
             self._n_updates += 1
             data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[arg-type]
             # Matrix products in bf16 where the hardware has it (mixed_precision); weights, losses and targets in fp32.
-            with th.autocast(self.device.type, dtype=th.bfloat16, enabled=self.use_bf16):
+            with th.autocast(self.device.type, dtype=th.bfloat16, enabled=use_bf16):
                 with th.no_grad():
                     next_actions = self.actor_target(data.next_observations)
                     next_q = th.cat(self.critic_target(data.next_observations, next_actions), dim=1).min(dim=1, keepdim=True)[
@@ -217,7 +218,7 @@ class ImagineDDPG(DDPG):
 
             # The actor's gradient flows through the critic's inputs; the critic's own weight gradients are not needed.
             self.critic.requires_grad_(False)
-            with th.autocast(self.device.type, dtype=th.bfloat16, enabled=self.use_bf16):
+            with th.autocast(self.device.type, dtype=th.bfloat16, enabled=use_bf16):
                 actions = self.actor(data.observations)
                 q_of_actions = self.critic.q1_forward(data.observations, actions).float()
                 actor_loss = -q_of_actions.mean() + self.action_l2 * actions.float().pow(2).mean()

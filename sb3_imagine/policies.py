@@ -45,9 +45,8 @@ def embed_goals(encoder: LanguageEncoder, goal_ids: th.Tensor) -> th.Tensor:
     if goal_ids.device.type != "cpu":
         # On a GPU the whole batch is cheap, and unique's data-dependent size would sync with the host.
         return encoder(goal_ids)
-    ids = goal_ids.round().long() if goal_ids.is_floating_point() else goal_ids.long()
-    if ids.numel() and (ids.min() < 0 or ids.max() >= encoder.vocab_size):
-        raise ValueError(f"goal ids must lie in [0, {encoder.vocab_size}), got values in [{ids.min()}, {ids.max()}]")
+    # Checked before the codes below, where an out-of-range id would alias another sentence.
+    ids = encoder.word_ids(goal_ids)
     # One integer per sentence (its words in base vocab_size), then a 1-D unique: th.unique(dim=0) sorts
     # rows on a path about ten times slower. (batch, max_length) -> (batch,)
     codes = ids @ (encoder.vocab_size ** th.arange(ids.shape[1], device=ids.device))
@@ -106,7 +105,6 @@ class OwnGoalEncoder(nn.Module):
     def __init__(self, vocab_size: int, embedding_dim: int, max_length: int) -> None:
         super().__init__()
         self.encoder = LanguageEncoder(vocab_size, embedding_dim, max_length)
-        self.embedding_dim = embedding_dim
 
     def forward(self, goal_ids: th.Tensor) -> th.Tensor:
         return embed_goals(self.encoder, goal_ids)

@@ -80,15 +80,21 @@ class LanguageEncoder(nn.Module):
         :param goal_ids: (batch, max_length) word ids, of an integer or float dtype (floats are rounded)
         :return: (batch, embedding_dim) sentence embeddings
         """
+        # (batch, max_length) -> (batch, max_length, vocab_size)
+        return self.forward_one_hot(F.one_hot(self.word_ids(goal_ids), self.vocab_size).float())
+
+    def word_ids(self, goal_ids: th.Tensor) -> th.Tensor:
+        """Check and convert goal ids: (batch, max_length) of an integer or float dtype -> long (floats rounded).
+
+        The range check reads values back to the host; on a GPU it would sync every gradient step, so there
+        an out-of-range id is left to one_hot's device-side assertion.
+        """
         if goal_ids.dim() != 2 or goal_ids.shape[1] != self.max_length:
             raise ValueError(f"goal ids must have shape (batch, {self.max_length}), got {tuple(goal_ids.shape)}")
         ids = goal_ids.round().long() if goal_ids.is_floating_point() else goal_ids.long()
-        # The range check reads values back to the host; on a GPU it would sync every gradient step, so there
-        # an out-of-range id is left to one_hot's device-side assertion.
         if ids.numel() > 0 and ids.device.type == "cpu" and (ids.min() < 0 or ids.max() >= self.vocab_size):
             raise ValueError(f"goal ids must lie in [0, {self.vocab_size}), got values in [{ids.min()}, {ids.max()}]")
-        # (batch, max_length) -> (batch, max_length, vocab_size)
-        return self.forward_one_hot(F.one_hot(ids, self.vocab_size).float())
+        return ids
 
     def forward_one_hot(self, words: th.Tensor) -> th.Tensor:
         """Embed sentences given as one-hot words (e.g. SB3's one-hot ``MultiDiscrete`` observation, reshaped).
