@@ -53,6 +53,8 @@ class Args:
     architecture: Literal["modular", "flat"] = "modular"
     goal_encoder: Literal["reward", "own"] = "reward"
     """the actor and critic read the reward's language encoder (the paper), or train their own"""
+    normalize_goals: bool = False
+    """standardise the reward encoder's goal embeddings before the actor and critic read them"""
     reward_source: Literal["learned", "oracle"] = "learned"
     """hindsight rewards from the learned R, or from the env's oracle (a baseline)"""
     goal_family: Literal["all", "go", "grasp", "grow"] = "all"
@@ -61,6 +63,8 @@ class Args:
     """transitions per gradient step (the reference: 6 workers x 256)"""
     gradient_steps: int = 50
     """gradient steps per round of 2 episodes per env"""
+    target_update_interval: int | None = None
+    """gradient steps between two target-network updates (None: one per round, the reference)"""
     mixed_precision: Literal["auto", "bf16", "fp32"] = "auto"
     """bf16 autocast of the updates where the hardware runs it fast (auto), always, or never"""
     sp_presence: float = 1.0
@@ -116,8 +120,13 @@ def main(args: Args) -> dict:
         batch_size=args.batch_size,
         mixed_precision=args.mixed_precision,
         gradient_steps=args.gradient_steps,
+        target_update_interval=args.target_update_interval,
         replay_buffer_kwargs={"reward_source": args.reward_source, "seed": args.seed},
-        policy_kwargs={"architecture": args.architecture, "goal_encoder": args.goal_encoder},
+        policy_kwargs={
+            "architecture": args.architecture,
+            "goal_encoder": args.goal_encoder,
+            "normalize_goals": args.normalize_goals,
+        },
         seed=args.seed,
         device=args.device,
     )

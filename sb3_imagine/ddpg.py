@@ -60,6 +60,9 @@ class ImagineDDPG(DDPG):
     :param learning_starts: env steps of uniform random actions before learning
     :param batch_size: transitions per gradient step (the reference's effective batch: 6 x 256)
     :param tau: polyak coefficient of the once-per-round target update (1 - 0.95)
+    :param target_update_interval: gradient steps between two target updates; ``None`` (the reference):
+        one update at the end of each round, whatever ``gradient_steps``. With more gradient steps per
+        round than the reference's 50, ``50`` keeps the reference's pace of target updates per step.
     :param gamma: discount factor
     :param train_freq: env steps per env between two rounds of updates
     :param gradient_steps: gradient steps per round
@@ -103,6 +106,7 @@ class ImagineDDPG(DDPG):
         noise_free_fraction: float = 0.1,
         clip_target: bool = True,
         mixed_precision: str = "auto",
+        target_update_interval: int | None = None,
         action_noise: ActionNoise | None = None,
         policy_kwargs: dict[str, Any] | None = None,
         stats_window_size: int = 100,
@@ -122,6 +126,12 @@ class ImagineDDPG(DDPG):
             )
         if mixed_precision not in MIXED_PRECISION:
             raise ValueError(f"unknown mixed_precision {mixed_precision!r}; choose one of {MIXED_PRECISION}")
+        if target_update_interval is not None and (
+            isinstance(target_update_interval, bool)
+            or not isinstance(target_update_interval, int)
+            or target_update_interval < 1
+        ):
+            raise ValueError(f"target_update_interval must be a positive integer or None, got {target_update_interval!r}")
         if noise_std < 0 or action_l2 < 0:
             raise ValueError(f"noise_std and action_l2 must be non-negative, got {noise_std} and {action_l2}")
         super().__init__(
@@ -150,6 +160,7 @@ class ImagineDDPG(DDPG):
         self.noise_free_fraction = noise_free_fraction
         self.clip_target = clip_target
         self.mixed_precision = mixed_precision
+        self.target_update_interval = target_update_interval
         self._stats_window_size = stats_window_size  # TD3 takes it; SB3's DDPG does not pass it on
         self._noise_free_round = False
         if _init_setup_model:
@@ -229,9 +240,11 @@ class ImagineDDPG(DDPG):
             critic_losses.append(critic_loss.detach())
             actor_losses.append(actor_loss.detach())
             q_values.append(current_q[0].detach().float().mean())
-        # One target update per round (the reference), not per gradient step.
-        polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
-        polyak_update(self.actor.parameters(), self.actor_target.parameters(), self.tau)
+            if self.target_update_interval is not None and self._n_updates % self.target_update_interval == 0:
+                self._update_targets()
+        if self.target_update_interval is None:
+            # One target update per round (the reference), not per gradient step.
+            self._update_targets()
         if gradient_steps == 0:
             return
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
@@ -240,6 +253,10 @@ class ImagineDDPG(DDPG):
         self.logger.record("train/q_mean", th.stack(q_values).mean().item())
         if isinstance(self.replay_buffer, ImagineReplayBuffer):
             self.logger.record("train/positive_ratio", self.replay_buffer.last_stats.positive_ratio)
+
+    def _update_targets(self) -> None:
+        polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
+        polyak_update(self.actor.parameters(), self.actor_target.parameters(), self.tau)
 
     @property
     def use_bf16(self) -> bool:

@@ -13,6 +13,7 @@ from stable_baselines3.common.policies import BaseModel, BasePolicy
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from stable_baselines3.td3.policies import TD3Policy
 from torch import nn
+from torch.nn import functional as F
 
 from sb3_imagine.reward import RewardNetwork
 from sb3_imagine.torch_layers import GatedDeepSet, GatedFlat, LanguageEncoder, split_objects
@@ -68,10 +69,14 @@ class GoalEmbedder:
     nobody has to invalidate it.
 
     :param reward_network: the reward network whose encoder embeds the goals
+    :param normalize: standardise each embedding (a layer norm without weights), so that the policy
+        sees goal embeddings of one scale before and after reward fits (README, "Goal embeddings that
+        stay put")
     """
 
-    def __init__(self, reward_network: RewardNetwork) -> None:
+    def __init__(self, reward_network: RewardNetwork, normalize: bool = False) -> None:
         self.reward_network = reward_network
+        self.normalize = normalize
         self._last_ids: th.Tensor | None = None
         self._last_key: tuple[int, int] | None = None
         self._last_embeddings: th.Tensor | None = None
@@ -86,6 +91,9 @@ class GoalEmbedder:
             return self._last_embeddings
         with th.no_grad():
             embeddings = embed_goals(self.encoder, goal_ids)
+            if self.normalize:
+                # A tiny epsilon: at initialisation the embeddings' variance is about 5e-5 per unit.
+                embeddings = F.layer_norm(embeddings, embeddings.shape[-1:], eps=1e-10)
         self._last_ids, self._last_key, self._last_embeddings = goal_ids, key, embeddings
         return embeddings
 
@@ -291,6 +299,9 @@ class ImaginePolicy(TD3Policy):
         network's encoder without gradient (the paper, the default), or ``"own"``, an encoder in each
         of them trained by its loss, which reward fits leave alone (README, "Goal embeddings that stay
         put": better on the go goals, not yet on full IMAGINE)
+    :param normalize_goals: with ``goal_encoder="reward"``, standardise the reward encoder's embeddings
+        before the actor and critic read them (a layer norm without weights): reward fits grow their
+        norm a hundredfold, which saturates gates learnt on the initial scale
     """
 
     actor: ImagineActor  # type: ignore[assignment]
@@ -314,13 +325,17 @@ class ImaginePolicy(TD3Policy):
         optimizer_kwargs: dict[str, Any] | None = None,
         n_critics: int = 2,
         goal_encoder: str = "reward",
+        normalize_goals: bool = False,
         **kwargs: Any,
     ) -> None:
         if architecture not in ARCHITECTURES:
             raise ValueError(f"unknown architecture {architecture!r}; choose one of {ARCHITECTURES}")
         if goal_encoder not in GOAL_ENCODERS:
             raise ValueError(f"unknown goal_encoder {goal_encoder!r}; choose one of {GOAL_ENCODERS}")
+        if normalize_goals and goal_encoder != "reward":
+            raise ValueError("normalize_goals applies to the reward network's encoder: use it with goal_encoder='reward'")
         self.goal_encoder = goal_encoder
+        self.normalize_goals = normalize_goals
         _check_goal_space(observation_space)
         self.architecture = architecture
         self.n_objects = n_objects
@@ -354,7 +369,7 @@ class ImaginePolicy(TD3Policy):
             hidden_dim=self.reward_hidden_dim,
             max_length=len(goal_space.nvec),
         )
-        self.goal_embedder = GoalEmbedder(self.reward_network)
+        self.goal_embedder = GoalEmbedder(self.reward_network, normalize=self.normalize_goals)
         self.object_slots = ObjectSlots(self.n_objects, self.body_features)
         super()._build(lr_schedule)
 
@@ -394,6 +409,7 @@ class ImaginePolicy(TD3Policy):
             embedding_dim=self.embedding_dim,
             reward_hidden_dim=self.reward_hidden_dim,
             goal_encoder=self.goal_encoder,
+            normalize_goals=self.normalize_goals,
         )
         return data
 

@@ -98,6 +98,23 @@ def test_one_polyak_update_per_round():
     th.testing.assert_close(model.critic_target.q_networks[0].head[0].weight, 0.95 * target_before + 0.05 * online)
 
 
+def test_target_update_interval_updates_targets_every_k_gradient_steps():
+    env = make_vec_env("playground_env:Playground-v1", n_envs=2, seed=0)
+    model = ImagineDDPG("ImaginePolicy", env, seed=0, target_update_interval=3, **SMALL)
+    model.learn(4 * 50, callback=LearnedRewardCallback(imagination=None, first_reward_update=10**6))
+    model._n_updates = 0
+    target = model.critic_target.q_networks[0].head[0].weight
+    expected = target.clone()
+    for _ in range(7):
+        model.train(gradient_steps=1, batch_size=32)
+        if model._n_updates % 3 == 0:
+            expected = 0.95 * expected + 0.05 * model.critic.q_networks[0].head[0].weight
+        th.testing.assert_close(target, expected)
+    for bad in (0, 2.5, True):
+        with pytest.raises(ValueError, match="target_update_interval"):
+            ImagineDDPG("ImaginePolicy", env, target_update_interval=bad, **SMALL)
+
+
 def test_exploration_modes():
     env = make_vec_env("playground_env:Playground-v1", n_envs=4, seed=0)
     model = ImagineDDPG("ImaginePolicy", env, seed=0, random_action_prob=0.0, noise_std=0.0, **SMALL)

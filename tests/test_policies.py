@@ -170,6 +170,22 @@ def test_own_goal_encoder_is_trained_by_actor_and_critic_and_ignores_reward_fits
         make_policy(goal_encoder="lstm")
 
 
+def test_normalized_goals_are_standardised_and_blind_to_the_embedding_scale():
+    policy = make_policy(goal_encoder="reward", normalize_goals=True)
+    plain = make_policy(goal_encoder="reward")
+    plain.load_state_dict(policy.state_dict())
+    obs = random_obs()
+    embeddings, raw = policy.goal_embedder(obs["desired_goal"]), plain.goal_embedder(obs["desired_goal"])
+    th.testing.assert_close(embeddings.mean(dim=1), th.zeros(len(embeddings)), atol=1e-5, rtol=0)
+    th.testing.assert_close(embeddings.std(dim=1, unbiased=False), th.ones(len(embeddings)), atol=1e-3, rtol=0)
+    # What the policy reads does not change when a reward fit rescales the encoder's outputs.
+    th.testing.assert_close(embeddings, th.nn.functional.layer_norm(30.0 * raw, raw.shape[-1:], eps=1e-10), atol=1e-4, rtol=0)
+    assert not th.allclose(policy.actor(obs), plain.actor(obs))
+    assert policy._get_constructor_parameters()["normalize_goals"] is True
+    with pytest.raises(ValueError, match="normalize_goals"):
+        make_policy(goal_encoder="own", normalize_goals=True)
+
+
 def test_bad_observation_space_is_rejected():
     box = spaces.Box(-1, 1, (240,))
     with pytest.raises(ValueError, match="goal-env Dict"):
