@@ -66,6 +66,7 @@ OTHER_METRICS = {
     "precision": "imagined precision",
 }
 TESTED_METRICS = {"sr_test": "SR test", "sr_train": "SR train", "ic_test": "IC test", "ic_extra": "IC extra"}
+RUN_FACTS = ("episodes", "gradient_steps", "train_seconds", "train_cpu_seconds")
 SEED_DIR = re.compile(r"^seed_(\d+)$")
 
 
@@ -93,6 +94,7 @@ class RunData:
     eval_rows: list[dict[str, float]]
     progress_rows: list[dict[str, float]]
     args: dict
+    facts: dict = field(default_factory=dict)  # final.json's run facts: episodes, gradient steps, times
 
 
 @dataclass
@@ -142,7 +144,9 @@ def final_metrics(final: dict) -> dict[str, float]:
 def load_run(path: Path) -> RunData:
     match = SEED_DIR.match(path.name)
     assert match is not None
-    metrics = final_metrics(json.loads((path / "final.json").read_text()))
+    final = json.loads((path / "final.json").read_text())
+    metrics = final_metrics(final)
+    facts = {key: final[key] for key in RUN_FACTS if isinstance(final.get(key), int | float)}
     eval_rows = read_csv(path / "eval.csv")
     from_eval_csv = set()
     if eval_rows:
@@ -151,7 +155,8 @@ def load_run(path: Path) -> RunData:
                 metrics[key] = eval_rows[-1][key]
                 from_eval_csv.add(key)
     args = json.loads((path / "args.json").read_text()) if (path / "args.json").exists() else {}
-    return RunData(path, int(match.group(1)), metrics, from_eval_csv, eval_rows, read_csv(path / "progress.csv"), args)
+    progress = read_csv(path / "progress.csv")
+    return RunData(path, int(match.group(1)), metrics, from_eval_csv, eval_rows, progress, args, facts)
 
 
 def find_runs(runs_dir: Path, experiments: Sequence[str] = ()) -> dict[str, ExperimentData]:
@@ -238,6 +243,25 @@ def metric_table(data: ExperimentData, metrics: dict[str, str]) -> str:
         return format_summary(summarise(values_of(runs, key)), key, len(runs), marked)
 
     return condition_table(data, metrics, cell)
+
+
+def runs_table(data: ExperimentData) -> str:
+    """One row per run: its budget, its final SR and what its training cost (wall-clock and CPU minutes)."""
+
+    def minutes(facts: dict, key: str) -> str:
+        return f"{facts[key] / 60:.1f}" if key in facts else "n/a"
+
+    rows = [
+        "| condition | seed | episodes | gradient steps | SR train | SR test | wall-clock (min) | CPU (min) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for condition, runs in data.conditions.items():
+        for run in runs:
+            sr = [f"{run.metrics[key]:.2f}" if key in run.metrics else "n/a" for key in ("sr_train", "sr_test")]
+            budget = [f"{int(run.facts[key]):,}" if key in run.facts else "n/a" for key in ("episodes", "gradient_steps")]
+            times = [minutes(run.facts, "train_seconds"), minutes(run.facts, "train_cpu_seconds")]
+            rows.append(f"| {data.label(condition)} | {run.seed} | " + " | ".join([*budget, *sr, *times]) + " |")
+    return "\n".join(rows)
 
 
 def iqm_with_interval(values: Sequence[float], n_resamples: int = 2_000, seed: int = 0) -> tuple[float, float, float]:
@@ -436,6 +460,7 @@ def experiment_section(data: ExperimentData, baseline: str | None, alpha: float)
         parts += ["### Success rates (final evaluation)", metric_table(data, SR_METRICS)]
         parts += ["### Success rates: IQM [95% bootstrap CI] over seeds", iqm_table(data, IQM_METRICS)]
         parts += ["### Exploration, reward function, behaviour, imagination", metric_table(data, OTHER_METRICS)]
+        parts += ["### Every run: budget, result, cost", runs_table(data)]
         pairs = comparisons(data, baseline)
         if pairs:
             parts += [f"### Welch's t-tests (p-values; * p < {alpha})", ttest_table(data, pairs, alpha)]

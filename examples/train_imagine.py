@@ -170,10 +170,10 @@ def main(args: Args) -> dict:
     if args.checkpoint_freq:
         callbacks.append(EpisodeCheckpointCallback(args.checkpoint_freq, args.output_dir / "checkpoints"))
 
-    start = time.perf_counter()
+    start, start_cpu = time.perf_counter(), time.process_time()
     total_timesteps = args.total_episodes * 50
     model.learn(total_timesteps, callback=CallbackList(callbacks), progress_bar=args.progress_bar, log_interval=120)
-    train_seconds = time.perf_counter() - start
+    train_seconds, train_cpu_seconds = time.perf_counter() - start, time.process_time() - start_cpu
     save_atomically(model, args.output_dir / "model")
 
     final = evaluate_agent(
@@ -194,6 +194,8 @@ def main(args: Args) -> dict:
         "env_steps": model.num_timesteps,
         "gradient_steps": model._n_updates,
         "train_seconds": train_seconds,
+        # CPU time of this process (all its threads; subprocess envs excluded), training only
+        "train_cpu_seconds": train_cpu_seconds,
         "n_known": len(reward_callback.known_goals),
         "n_imagined": len(reward_callback.imagined_goals),
         "reward_f1": None if reward_callback.last_reward_metrics is None else reward_callback.last_reward_metrics.f1,

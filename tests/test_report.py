@@ -47,6 +47,9 @@ def write_run(run_dir: Path, sr_test: float, ic_test: int, with_ic=True, with_be
         return
     final = {
         "episodes": 300,
+        "gradient_steps": 1250,
+        "train_seconds": 600.0,
+        "train_cpu_seconds": 1140.0,
         "sr": {s: sr_test for s in SETS} | {"train": 0.9},
         "sr_per_goal": {},
         "reward_vs_oracle": {"train": {"f1": 0.99, "precision": 1.0, "recall": 0.98}, "test": {"f1": None}},
@@ -121,6 +124,10 @@ def test_tables_and_welch_tests(report, runs, tmp_path):
     assert row_of(ttests, "early onset vs no imagination")[1] == f"{p_value:.3g} *"
     assert "half-way" not in ttests  # a condition without runs is not compared
     assert str(runs / "onset" / "never" / "seed_7") in markdown
+    # Every run's budget, result and cost, one row each.
+    every_run = markdown.split("### Every run")[1].split("### Welch")[0]
+    assert every_run.count("| early onset |") == 3 and every_run.count("| no imagination |") == 3
+    assert row_of(every_run, "early onset")[1:] == ["0", "300", "1,250", "0.90", f"{early[0]:.2f}", "10.0", "19.0"]
 
 
 def test_summaries_and_p_values(report):
