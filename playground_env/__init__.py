@@ -8,12 +8,17 @@
     env = gym.make("Playground-v1")
 """
 
+from importlib.metadata import PackageNotFoundError, version
+
 from gymnasium.envs.registration import register, registry
 
 from playground_env.env import PlaygroundEnv
 from playground_env.grammar import EXTRA_DESCRIPTIONS, TEST_GOALS, TRAIN_GOALS, VOCABULARY
 
-__version__ = "0.1.0"
+try:
+    __version__ = version("sb3-imagine")  # one source: pyproject.toml
+except PackageNotFoundError:  # a source tree on sys.path that was never installed
+    __version__ = "unknown"
 
 if "Playground-v1" not in registry:
     register(id="Playground-v1", entry_point="playground_env.env:PlaygroundEnv", max_episode_steps=50)

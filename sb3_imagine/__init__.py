@@ -8,6 +8,8 @@
     model = DDPG("ImaginePolicy", env, replay_buffer_class=sb3_imagine.ImagineReplayBuffer)
 """
 
+from importlib.metadata import PackageNotFoundError, version
+
 from stable_baselines3 import DDPG
 
 from sb3_imagine.buffers import ImagineReplayBuffer
@@ -17,11 +19,14 @@ from sb3_imagine.imagination import IMAGINATION_METHODS, GoalImagination, constr
 from sb3_imagine.language import Vocabulary
 from sb3_imagine.policies import ImaginePolicy
 
-__version__ = "0.1.0"
+try:
+    __version__ = version("sb3-imagine")  # one source: pyproject.toml
+except PackageNotFoundError:  # a source tree on sys.path that was never installed
+    __version__ = "unknown"
 
 
 def _register(algorithm: type[DDPG]) -> None:
-    # Copy-on-write: DDPG shares TD3's alias dict, so assigning into it in place would change TD3 too (sb3.md).
+    # Copy-on-write: DDPG shares TD3's alias dict, so assigning into it in place would change TD3 too.
     if algorithm.policy_aliases.get("ImaginePolicy") is not ImaginePolicy:
         algorithm.policy_aliases = {**algorithm.policy_aliases, "ImaginePolicy": ImaginePolicy}
 

@@ -72,7 +72,8 @@ class ImagineReplayBuffer(HerReplayBuffer):
     ``HerReplayBuffer``. Everything sampled lives on ``device``: with ``device="cuda"`` a batch is
     drawn and relabelled on the GPU.
 
-    :param buffer_size: capacity in transitions (all envs together)
+    :param buffer_size: capacity in transitions (all envs together), rounded down to whole episodes, at least one
+        per env (rl_zoo3's enjoy asks for 1)
     :param observation_space: the goal-env ``Dict`` space
     :param action_space: the action space
     :param env: the training VecEnv (SB3 injects it); read for ``episode_constant_features`` and
@@ -138,8 +139,6 @@ class ImagineReplayBuffer(HerReplayBuffer):
             raise ValueError(
                 f"n_candidate_goals and max_episode_steps must be positive, got {n_candidate_goals}, {max_episode_steps}"
             )
-        if buffer_size < max_episode_steps:
-            raise ValueError(f"buffer_size ({buffer_size}) must hold at least one episode of {max_episode_steps} steps")
         # Why subclass HerReplayBuffer but skip its __init__: SB3 injects the env into HerReplayBuffer
         # subclasses (and rl-zoo3 tests for one), but its per-transition arrays are what this layout replaces.
         BaseBuffer.__init__(self, buffer_size, observation_space, action_space, device, n_envs=n_envs)
@@ -156,7 +155,8 @@ class ImagineReplayBuffer(HerReplayBuffer):
         self.reward_source = reward_source
         self.reward_state = reward_state
         self.goal_balanced = goal_balanced
-        self.n_slots = buffer_size // max_episode_steps
+        # Whole episodes, at least one per env (two envs never write one slot), as SB3's buffers keep a step per env.
+        self.n_slots = max(buffer_size // max_episode_steps, n_envs)
         self.state_dim = int(state_space.shape[0])
         self.goal_length = len(goal_space.nvec)
         constant = _episode_constant_features(env, self.state_dim)

@@ -52,6 +52,8 @@ class ImagineDDPG(DDPG):
     gamma 0.98, polyak 0.95 once per round (``tau=0.05``), action L2 1.0, exploration noise 0.2
     with 30% random actions and 10% noise-free rounds, targets clipped to [-50, 0], and no
     terminal masking. Updates run in bf16 autocast where the hardware supports it (``mixed_precision``).
+    ``ImagineDDPG.load(path)`` without an env gives a model that acts (as rl_zoo3's ``enjoy`` loads it); to train it,
+    load it with ``env=`` or give it one with ``set_env``.
 
     :param policy: the policy (``"ImaginePolicy"`` by default)
     :param env: the env (a goal env with word-id goals, such as ``Playground-v1``)
@@ -156,9 +158,29 @@ class ImagineDDPG(DDPG):
             self._setup_model()
 
     def _setup_model(self) -> None:
+        buffer_class = self.replay_buffer_class
+        if self.env is None and self.replay_buffer is None and buffer_class and issubclass(buffer_class, ImagineReplayBuffer):
+            # A model loaded without an env, to act (SB3's load(path), rl_zoo3's enjoy). SB3 asserts an env for every
+            # HerReplayBuffer; ImagineReplayBuffer needs one only for its compact layout and the oracle reward, so it
+            # is built here without (SB3 then keeps it) and gets the env from set_env.
+            self.set_random_seed(self.seed)  # the draws SB3's own construction would see
+            self.replay_buffer = buffer_class(
+                self.buffer_size,
+                self.observation_space,  # type: ignore[arg-type]
+                self.action_space,
+                device=self.device,
+                n_envs=self.n_envs,
+                optimize_memory_usage=self.optimize_memory_usage,
+                **self.replay_buffer_kwargs,
+            )
         super()._setup_model()
         # Exploration draws come from the model's own generator: same seed, same run.
         self.exploration_rng = np.random.default_rng(self.seed)
+
+    def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
+        super().set_env(env, force_reset)
+        if isinstance(self.replay_buffer, ImagineReplayBuffer) and self.replay_buffer.env is None:
+            self.replay_buffer.set_env(self.env)  # type: ignore[arg-type]
 
     def collect_rollouts(
         self,

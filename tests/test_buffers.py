@@ -279,3 +279,10 @@ def test_sb3_save_and_load_replay_buffer_round_trip(tmp_path):
     # Training goes on from the loaded buffer.
     loaded_model.learn(4 * 50, callback=LearnedRewardCallback(imagination=None, first_reward_update=10**6))
     assert loaded.size() == buffer.size() + 4 * 50
+
+
+@pytest.mark.parametrize("buffer_size, n_envs, n_slots", [(1, 1, 1), (1, 3, 3), (2 * T + 1, 1, 2), (T, 4, 4)])
+def test_capacity_rounds_to_whole_episodes_at_least_one_per_env(buffer_size, n_envs, n_slots):
+    # SB3's buffers keep at least one step per env; this one keeps whole episodes, one per env at least,
+    # so two envs never write into one slot (rl_zoo3's enjoy asks for buffer_size=1).
+    assert make_buffer(n_envs=n_envs, buffer_size=buffer_size).n_slots == n_slots

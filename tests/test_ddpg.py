@@ -135,6 +135,18 @@ def test_save_and_load_keep_actions_and_goals(tmp_path):
     np.testing.assert_array_equal(plain.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0])
 
 
+def test_a_model_loads_without_an_env_to_act_and_takes_one_later(tmp_path):
+    # What SB3's load(path) and rl_zoo3's enjoy do: no env, and buffer_size=1.
+    model, _ = small_run(n_episodes=8, imagination=None)
+    obs, _ = PlaygroundEnv().reset(seed=0, options={"goal": "grasp any animal"})
+    path = save_atomically(model, tmp_path / "imagine")
+    loaded = ImagineDDPG.load(path, buffer_size=1)
+    np.testing.assert_array_equal(loaded.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0])
+    assert loaded.get_env() is None and loaded.replay_buffer.env is None
+    loaded.set_env(make_vec_env("playground_env:Playground-v1", n_envs=2, seed=0))
+    assert loaded.replay_buffer.env is loaded.get_env()  # the oracle reward source reads it
+
+
 def test_oracle_reward_source_trains_without_a_reward_fit():
     model, _ = small_run(replay_buffer_kwargs={"reward_source": "oracle"}, imagination=None)
     assert model._n_updates == 20 and model.replay_buffer.last_stats.n_candidates > 0
