@@ -6,7 +6,9 @@
     python examples/train_imagine.py --reward-source oracle --goal-family go  # sanity check on the 9 go goals
 
 Writes to ``--output-dir``: ``args.json``, ``progress.csv`` (SB3 logger: imagine/*, train/*, eval/*,
-with the interesting-interaction counts eval/ic_* every 600 episodes), ``eval.csv`` (periodic
+with the interesting-interaction counts eval/ic_* every 600 episodes; the same values go to tensorboard with
+``--tensorboard-log DIR``), ``monitor/`` (SB3's ``Monitor`` files, one per env: return, length and time of every
+episode; ``stable_baselines3.common.monitor.load_results`` reads them), ``eval.csv`` (periodic
 evaluations: success rates, R vs the oracle, behavioural adaptation, imagined-set coverage and
 precision, IC), ``checkpoints/``, ``model.zip`` and ``final.json`` (success rate per goal, judged by
 the oracle, and the run's figures: the same measures on the final evaluation, IC over the last 600
@@ -15,6 +17,7 @@ training episodes).
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import math
 import shutil
@@ -28,7 +31,8 @@ import torch as th
 import tyro
 from stable_baselines3.common.callbacks import CallbackList
 from stable_baselines3.common.env_util import make_vec_env
-from stable_baselines3.common.logger import configure
+from stable_baselines3.common.logger import Logger, make_output_format
+from stable_baselines3.common.utils import get_latest_run_id
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
 import playground_env
@@ -47,10 +51,14 @@ class Args:
     vec_env: Literal["dummy", "subproc"] = "dummy"
     """run the envs in this process or in subprocesses"""
     seed: int = 0
+    """seed of the envs, the networks, the exploration and the replay sampling"""
     imagination: Literal["cgh", "low_coverage", "low_precision", "oracle", "random", "none"] = "cgh"
+    """goal imagination: CGH (the paper); its low-coverage or low-precision variants; oracle (only the test goals
+    among CGH's); random sentences; or none (the baseline)"""
     imagination_onset: int = 6_000
-    """episodes before imagination starts (paper: 6,000 early, 48,000 half-way)"""
+    """episodes (all envs together) before imagination starts (paper: 6,000 early, 48,000 half-way)"""
     architecture: Literal["modular", "flat"] = "modular"
+    """modular attention (MA, the paper's) or the flat baseline (FA) for the actor and critic"""
     goal_encoder: Literal["reward", "own"] = "reward"
     """the actor and critic read the reward's language encoder (the paper), or train their own"""
     reward_source: Literal["learned", "oracle"] = "learned"
@@ -66,6 +74,7 @@ class Args:
     sp_presence: float = 1.0
     """probability that the social partner speaks in an episode"""
     sp_mode: Literal["exhaustive", "one_pos_one_neg"] = "exhaustive"
+    """the social partner describes everything true (exhaustive) or one true and one false sentence"""
     feedback_episodes: int | None = None
     """if set, the social partner speaks only during the first this-many episodes"""
     reward_update_freq: int = 1_200
@@ -79,25 +88,32 @@ class Args:
     reward_lr_drops: int = 1
     """held-out plateaus met by a tenfold learning-rate drop in each reward fit (the reference: 0)"""
     eval_freq: int = 6_000
-    """episodes between periodic evaluations (0: none)"""
+    """episodes (all envs together, not env steps as SB3's *_freq) between periodic evaluations (0: none)"""
     eval_episodes: int = 5
     """episodes per goal in periodic evaluations"""
     final_eval_episodes: int = 30
     """episodes per goal in the final evaluation"""
     checkpoint_freq: int = 6_000
-    """episodes between checkpoints (0: none)"""
+    """episodes (all envs together) between checkpoints (0: none)"""
     output_dir: Path = Path("runs/imagine")
     """folder of the run's files; one that already holds a run is refused unless --overwrite"""
     overwrite: bool = False
     """replace the run already in --output-dir (its files are deleted first)"""
+    tensorboard_log: Path | None = None
+    """also log every imagine/*, train/* and eval/* value to tensorboard, in DIR/ImagineDDPG_<n> as SB3 does (needs
+    tensorboard); the x axis is env steps, 50 per episode"""
     progress_bar: bool = True
+    """show SB3's progress bar (tqdm and rich)"""
     device: str = "auto"
+    """torch device: auto (a GPU if there is one), cpu or cuda"""
     torch_threads: int = 1
     """torch threads (0: torch's default, one per core); one is the default because 2 threads gain only ~15% on
     2 cores and slow several-fold when another busy process shares them (README, "The learner's speed")"""
 
 
 def main(args: Args) -> dict:
+    if args.tensorboard_log is not None and importlib.util.find_spec("tensorboard") is None:
+        raise SystemExit('--tensorboard-log needs tensorboard: pip install tensorboard (or "sb3-imagine[examples]")')
     if args.torch_threads:
         th.set_num_threads(args.torch_threads)
     prepare_output_dir(args.output_dir, args.overwrite)
@@ -105,7 +121,12 @@ def main(args: Args) -> dict:
     env_kwargs = {"sp_presence": args.sp_presence, "sp_mode": args.sp_mode}
     vec_env_cls = SubprocVecEnv if args.vec_env == "subproc" else DummyVecEnv
     env = make_vec_env(
-        "playground_env:Playground-v1", n_envs=args.n_envs, seed=args.seed, env_kwargs=env_kwargs, vec_env_cls=vec_env_cls
+        "playground_env:Playground-v1",
+        n_envs=args.n_envs,
+        seed=args.seed,
+        env_kwargs=env_kwargs,
+        vec_env_cls=vec_env_cls,
+        monitor_dir=str(args.output_dir / "monitor"),
     )
     train_goals, test_goals = playground_env.TRAIN_GOALS, playground_env.TEST_GOALS
     allowed = None if args.goal_family == "all" else [g for g in train_goals if g.split()[0] == args.goal_family]
@@ -121,7 +142,7 @@ def main(args: Args) -> dict:
         seed=args.seed,
         device=args.device,
     )
-    model.set_logger(configure(str(args.output_dir), ["csv"]))
+    model.set_logger(make_logger(args.output_dir, args.tensorboard_log))
     reward_callback = LearnedRewardCallback(
         imagination=args.imagination,
         imagination_onset=args.imagination_onset,
@@ -205,7 +226,7 @@ def main(args: Args) -> dict:
 
 
 # What a run writes into its --output-dir (run_experiments.py adds train.log and running.pid beside them).
-RUN_FILES = ("args.json", "progress.csv", "eval.csv", "final.json", "model.zip", "checkpoints")
+RUN_FILES = ("args.json", "progress.csv", "eval.csv", "final.json", "model.zip", "checkpoints", "monitor")
 
 
 def prepare_output_dir(output_dir: Path, overwrite: bool) -> None:
@@ -226,6 +247,16 @@ def prepare_output_dir(output_dir: Path, overwrite: bool) -> None:
         else:
             path.unlink()
     output_dir.mkdir(parents=True, exist_ok=True)
+
+
+def make_logger(output_dir: Path, tensorboard_log: Path | None) -> Logger:
+    """SB3's logger: ``progress.csv`` in the run's folder, and tensorboard events in ``DIR/ImagineDDPG_<n>``
+    (the next free n, as ``tensorboard_log=`` does in SB3) when ``tensorboard_log`` is given."""
+    formats = [make_output_format("csv", str(output_dir))]
+    if tensorboard_log is not None:
+        run_id = get_latest_run_id(str(tensorboard_log), "ImagineDDPG") + 1
+        formats.append(make_output_format("tensorboard", str(tensorboard_log / f"ImagineDDPG_{run_id}")))
+    return Logger(None, formats)
 
 
 def report(summary: dict) -> None:

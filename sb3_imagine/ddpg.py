@@ -256,7 +256,7 @@ class ImagineDDPG(DDPG):
         polyak_update(self.actor.parameters(), self.actor_target.parameters(), self.tau)
         if gradient_steps == 0:
             return
-        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self.logger.record("train/n_updates", self._n_updates)
         self.logger.record("train/actor_loss", th.stack(actor_losses).mean().item())
         self.logger.record("train/critic_loss", th.stack(critic_losses).mean().item())
         self.logger.record("train/q_mean", th.stack(q_values).mean().item())

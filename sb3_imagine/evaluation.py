@@ -469,6 +469,8 @@ class GoalEvalCallback(BaseCallback):
         for name, value in row.items():
             if name not in ("episodes", "timesteps", "seconds"):
                 self.logger.record(f"eval/{name}", value)
+        # Written now, as SB3's EvalCallback does: each evaluation is its own point in progress.csv and tensorboard.
+        self.logger.dump(self.num_timesteps)
         self.history.append(row)
         if self.csv_path is not None:
             append_csv_row(self.csv_path, row)

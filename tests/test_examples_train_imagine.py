@@ -1,3 +1,4 @@
+import csv
 import json
 import subprocess
 import sys
@@ -74,3 +75,33 @@ def test_a_second_run_into_the_same_folder_is_refused_unless_overwrite(tmp_path)
     replaced = subprocess.run([*command, "--overwrite"], capture_output=True, text=True, timeout=300)
     assert replaced.returncode == 0, replaced.stderr
     assert len((out / "eval.csv").read_text().splitlines()) == len(rows)  # not appended to the first run's
+
+
+def test_tensorboard_gets_every_logged_value_and_monitor_every_episode(tmp_path):
+    out, board = tmp_path / "run", tmp_path / "tb"
+    # 120 episodes: the SB3 logger writes every 120 episodes (log_interval), and each evaluation at once.
+    command = [sys.executable, str(SCRIPT), "--total-episodes", "120", "--n-envs", "2", "--eval-freq", "40"]
+    command += ["--eval-episodes", "1", "--final-eval-episodes", "1", "--checkpoint-freq", "0", "--no-progress-bar"]
+    command += ["--batch-size", "32", "--gradient-steps", "2", "--imagination-onset", "2", "--torch-threads", "1"]
+    command += ["--output-dir", str(out), "--tensorboard-log", str(board)]
+    result = subprocess.run(command, capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr[-3000:]
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(board / "ImagineDDPG_1"))
+    events.Reload()
+    tags = set(events.Tags()["scalars"])
+    with (out / "progress.csv").open() as progress:
+        logged = set(next(csv.reader(progress)))
+    ours = {key for key in logged if key.split("/")[0] in ("imagine", "train", "eval")}
+    assert {"imagine/n_known", "train/critic_loss", "train/n_updates", "eval/sr_train", "eval/ic_test"} <= ours
+    assert ours <= tags
+    # The periodic success rates are a curve: one point per evaluation (episodes 40, 80 and 120).
+    assert [event.step for event in events.Scalars("eval/sr_train")] == [40 * 50, 80 * 50, 120 * 50]
+    # SB3's Monitor: one file per env, one row per episode.
+    rows = []
+    for path in sorted((out / "monitor").glob("*.monitor.csv")):
+        lines = path.read_text().splitlines()
+        assert lines[0].startswith("#") and lines[1] == "r,l,t"
+        rows += lines[2:]
+    assert len(rows) == 120 and all(row.split(",")[1] == "50" for row in rows)
