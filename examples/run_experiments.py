@@ -6,7 +6,9 @@
     python examples/run_experiments.py --backend ray                     # the same runs as Ray tasks
 
 Each run writes ``<runs-dir>/<experiment>/<condition>/seed_<k>/`` (what ``train_imagine.py`` writes,
-plus ``train.log``, its stdout and stderr). The runner is resumable: a run whose ``final.json``
+plus ``train.log``, its stdout and stderr). Every ``--status-freq`` seconds (5 minutes) the runner prints a
+status line: runs finished, each running run's episode (from its ``monitor/`` files) and latest success rates
+(from its ``eval.csv``), and an estimate of the time left. The runner is resumable: a run whose ``final.json``
 exists is skipped; a run folder without it (a crash, an interrupted run) is moved aside to
 ``seed_<k>.failed-<n>`` and the run starts again from scratch. Use one runner per runs folder.
 
@@ -34,13 +36,17 @@ are trained once per seed and the others are links to it (``--no-share-identical
 
 from __future__ import annotations
 
+import csv
+import functools
 import os
 import shlex
 import subprocess
 import sys
+import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -149,18 +155,25 @@ EXPERIMENTS: dict[str, Experiment] = {
 }
 
 
+# Every condition's name (unique across experiments), for --conditions' choices.
+CONDITION_NAMES = tuple(name for experiment in EXPERIMENTS.values() for name in experiment.conditions)
+ConditionName = Literal[CONDITION_NAMES]  # type: ignore[valid-type]
+
+
 @dataclass
 class Args:
     experiments: tuple[Literal["onset", "architecture", "mechanisms", "relaxations"], ...] = EXPERIMENT_NAMES
-    """experiment groups to run"""
-    conditions: tuple[str, ...] = ()
-    """if given, only these conditions (names as listed above) of the selected experiments"""
+    """experiment groups to run (their conditions are listed above)"""
+    conditions: tuple[ConditionName, ...] = ()
+    """if given, only these conditions of the selected experiments (each experiment's are listed above)"""
     seeds: tuple[int, ...] = (0, 1, 2)
+    """seeds to train each condition with"""
     total_episodes: int = PAPER_EPISODES
-    """training episodes per run"""
+    """training episodes per run, all envs together"""
     scale_onsets: bool = True
     """scale the imagination onsets (6,000 and 48,000 of 100,200 episodes) to --total-episodes"""
     runs_dir: Path = Path("runs")
+    """folder of the runs: <runs-dir>/<experiment>/<condition>/seed_<k>/"""
     max_parallel: int = os.cpu_count() or 1
     """runs at once (local backend)"""
     torch_threads: int = 0
@@ -173,15 +186,24 @@ class Args:
     """print what would run and exit"""
     share_identical: bool = True
     """train conditions that are the same run once per seed and link the others to it"""
+    status_freq: float = 300.0
+    """seconds between two status lines (run, episode, latest SR, time left); 0: none"""
     n_envs: int | None = None
+    """train_imagine.py's --n-envs (default: its own, 6)"""
     eval_freq: int | None = None
+    """train_imagine.py's --eval-freq, in episodes (default: its own, 6,000)"""
     eval_episodes: int | None = None
+    """train_imagine.py's --eval-episodes, per goal (default: its own, 5)"""
     final_eval_episodes: int | None = None
+    """train_imagine.py's --final-eval-episodes, per goal (default: its own, 30)"""
     checkpoint_freq: int | None = None
+    """train_imagine.py's --checkpoint-freq, in episodes (default: its own, 6,000)"""
     train_args: str = ""
     """more flags for train_imagine.py, e.g. "--vec-env subproc --device cpu" """
     train_script: Path = TRAIN_SCRIPT
+    """the training script each run executes"""
     python: str = sys.executable
+    """the Python interpreter that runs it"""
 
 
 @dataclass
@@ -219,9 +241,14 @@ def selected_conditions(args: Args) -> list[tuple[str, str, Condition]]:
     chosen = [(e, name, c) for e in args.experiments for name, c in EXPERIMENTS[e].conditions.items()]
     if args.conditions:
         known = {name for _, name, _ in chosen}
-        unknown = sorted(set(args.conditions) - known)
+        unknown = [name for name in dict.fromkeys(args.conditions) if name not in known]
         if unknown:
-            raise ValueError(f"unknown conditions {unknown} in experiments {list(args.experiments)}; known: {sorted(known)}")
+            homes = {name: e for e, experiment in EXPERIMENTS.items() for name in experiment.conditions}
+            where = ", ".join(f"{name} is in {homes[name]}" if name in homes else f"{name} is in none" for name in unknown)
+            raise ValueError(
+                f"conditions {unknown} are not in the experiments chosen ({' '.join(args.experiments)}): {where}; add "
+                f"that experiment to --experiments, or choose among {sorted(known)}"
+            )
         chosen = [item for item in chosen if item[1] in args.conditions]
     return chosen
 
@@ -331,6 +358,76 @@ def run_local(runs: Sequence[Run], max_parallel: int, threads: int, report: Call
         list(pool.map(one, runs))
 
 
+def _last_row(path: Path) -> dict[str, str]:
+    """The last row of a CSV file that may be being written (``{}`` if none yet)."""
+    try:
+        with path.open(newline="") as file:
+            rows = list(csv.DictReader(file))
+    except OSError:
+        return {}
+    return rows[-1] if rows else {}
+
+
+def run_progress(run_dir: Path) -> tuple[int, dict[str, float]]:
+    """Episodes a run has trained so far (rows of its ``monitor/`` files) and its latest success rates (``eval.csv``)."""
+    episodes = 0
+    for path in (run_dir / "monitor").glob("*.monitor.csv"):
+        with path.open() as file:
+            episodes += max(sum(1 for _ in file) - 2, 0)  # a JSON comment and the header, then one row per episode
+    rates = {}
+    for key, value in _last_row(run_dir / "eval.csv").items():
+        if key is not None and key.startswith("sr_") and value:
+            rates[key] = float(value)
+    return episodes, rates
+
+
+def _duration(seconds: float) -> str:
+    minutes = round(seconds / 60)
+    return f"{minutes // 60} h {minutes % 60:02d} min" if minutes >= 60 else f"{minutes} min"
+
+
+def status_line(runs: Sequence[Run], total_episodes: int, elapsed: float) -> str:
+    """Runs finished, each running run's episode and latest SR on train / test goals, and the time left.
+
+    The time left assumes the episodes still to train go at the rate of those trained since the runner started.
+    """
+    finished = [run for run in runs if run.returncode is not None]
+    trained, parts = total_episodes * len(finished), []
+    for run in runs:
+        if run.returncode is None and (run.run_dir / "running.pid").exists():
+            episodes, rates = run_progress(run.run_dir)
+            trained += min(episodes, total_episodes)
+            shown = "".join(f", SR {key[3:]} {rates[key]:.2f}" for key in ("sr_train", "sr_test") if key in rates)
+            parts.append(f"{run.experiment}/{run.condition}/seed_{run.seed} episode {episodes:,}/{total_episodes:,}{shown}")
+    left = total_episodes * len(runs) - trained
+    eta = f"about {_duration(elapsed * left / trained)} left" if trained else "time left unknown yet"
+    running = f"; running: {'; '.join(parts)}" if parts else ""
+    return f"[{time.strftime('%H:%M')}] {len(finished)}/{len(runs)} runs finished{running}; {eta}"
+
+
+@contextmanager
+def status_every(
+    seconds: float, runs: Sequence[Run], total_episodes: int, report: Callable[[str], None] = print
+) -> Iterator[None]:
+    """Print :func:`status_line` every ``seconds`` (none if ``seconds`` <= 0) while the block runs."""
+    if seconds <= 0 or not runs:
+        yield
+        return
+    start, stop = time.perf_counter(), threading.Event()
+
+    def loop() -> None:
+        while not stop.wait(seconds):
+            report(status_line(runs, total_episodes, time.perf_counter() - start))
+
+    thread = threading.Thread(target=loop, daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        thread.join()
+
+
 def import_ray() -> Any:
     """The ray module, or a clear error when Ray is not installed."""
     try:
@@ -356,7 +453,10 @@ def run_ray(runs: Sequence[Run], threads: int, address: str | None, report: Call
 def main(args: Args) -> Plan:
     if args.backend == "ray" and not args.dry_run:
         import_ray()  # fail before touching any run folder
-    plan = plan_runs(args)
+    try:
+        plan = plan_runs(args)
+    except ValueError as error:
+        raise SystemExit(str(error)) from None
     threads = threads_per_run(args)
     for run in plan.runs:
         if run.status == "link":
@@ -374,10 +474,11 @@ def main(args: Args) -> Plan:
         return plan
     for run in plan.with_status("link"):
         make_link(run)
-    if args.backend == "ray":
-        run_ray(to_run, threads, args.ray_address)
-    else:
-        run_local(to_run, args.max_parallel, threads)
+    with status_every(args.status_freq, to_run, args.total_episodes, functools.partial(print, flush=True)):
+        if args.backend == "ray":
+            run_ray(to_run, threads, args.ray_address)
+        else:
+            run_local(to_run, args.max_parallel, threads)
     failed = [run for run in to_run if run.returncode != 0 or not run.done]
     if failed:
         print(f"{len(failed)} runs failed: " + ", ".join(str(run.run_dir) for run in failed), file=sys.stderr)
@@ -385,5 +486,5 @@ def main(args: Args) -> Plan:
 
 
 if __name__ == "__main__":
-    result = main(tyro.cli(Args))
+    result = main(tyro.cli(Args, description=__doc__))
     sys.exit(1 if any(run.returncode not in (None, 0) for run in result.runs) else 0)

@@ -19,6 +19,12 @@ with open(os.environ["FAKE_CALLS"], "a") as calls:
 print("training in", out)
 if os.environ.get("FAKE_FAIL"):
     sys.exit(3)
+if os.environ.get("FAKE_SLEEP"):
+    (out / "monitor").mkdir()
+    (out / "monitor" / "0.monitor.csv").write_text("#{}\\nr,l,t\\n" + "-50,50,0.1\\n" * 30)
+    (out / "eval.csv").write_text("episodes,sr_train,sr_test\\n30,0.25,0.125\\n")
+    import time
+    time.sleep(float(os.environ["FAKE_SLEEP"]))
 (out / "final.json").write_text('{"sr": {"test": 0.5}}')
 """
 
@@ -123,7 +129,7 @@ def test_condition_selection(runner, tmp_path):
         ("mechanisms", "random", 1),
         ("mechanisms", "random", 2),
     ]
-    with pytest.raises(ValueError, match="unknown conditions"):
+    with pytest.raises(ValueError, match=r"not in the experiments chosen \(onset\): cgh is in mechanisms"):
         runner.plan_runs(runner.Args(experiments=("onset",), conditions=("cgh",)))
 
 
@@ -221,3 +227,41 @@ def test_the_command_line(tmp_path):
     # 9 conditions x 2 seeds; relaxations' full_(no_)imagination are onset's early and never
     assert "--feedback-episodes 100" in result.stdout and "14 runs to train, 0 done, 4 links" in result.stdout
     assert not any(tmp_path.iterdir())
+
+
+def test_status_line_reads_episodes_and_success_rates_of_running_runs(runner, tmp_path):
+    plan = runner.plan_runs(runner.Args(runs_dir=tmp_path, experiments=("onset",), conditions=("early", "never"), seeds=(0,)))
+    early, never = plan.runs
+    (early.run_dir / "monitor").mkdir(parents=True)
+    (early.run_dir / "running.pid").write_text("1")
+    for rank, n_episodes in ((0, 30), (1, 20)):
+        rows = "#{}\nr,l,t\n" + "-50,50,0.1\n" * n_episodes
+        (early.run_dir / "monitor" / f"{rank}.monitor.csv").write_text(rows)
+    (early.run_dir / "eval.csv").write_text("episodes,sr_train,sr_test\n40,0.1,0.0\n48,0.5,0.25\n")
+    assert runner.run_progress(early.run_dir) == (50, {"sr_train": 0.5, "sr_test": 0.25})
+    line = runner.status_line(plan.runs, total_episodes=100, elapsed=600.0)
+    # 50 of 200 episodes in 10 minutes: 30 minutes left.
+    assert "0/2 runs finished; running: onset/early/seed_0 episode 50/100, SR train 0.50, SR test 0.25" in line
+    assert line.endswith("about 30 min left") and "never" not in line
+    never.returncode = 0
+    assert "1/2 runs finished" in runner.status_line(plan.runs, total_episodes=100, elapsed=600.0)
+
+
+def test_the_runner_prints_status_lines_while_runs_train(runner, fake, tmp_path, monkeypatch, capsys):
+    script, _ = fake
+    monkeypatch.setenv("FAKE_SLEEP", "1.5")
+    args = runner.Args(runs_dir=tmp_path / "runs", conditions=("never",), seeds=(0,), train_script=script)
+    args.status_freq, args.total_episodes = 0.4, 60
+    runner.main(args)
+    lines = [line for line in capsys.readouterr().out.splitlines() if "runs finished" in line]
+    assert lines and "onset/never/seed_0 episode 30/60, SR train 0.25, SR test 0.12" in lines[0]
+    assert "left" in lines[0]
+
+
+def test_command_line_errors_are_messages_not_tracebacks(tmp_path):
+    base = [sys.executable, str(EXAMPLES / "run_experiments.py"), "--dry-run", "--runs-dir", str(tmp_path)]
+    unknown = subprocess.run([*base, "--conditions", "cgi"], capture_output=True, text=True, timeout=60, check=False)
+    assert unknown.returncode == 2 and "Traceback" not in unknown.stderr and "no_imagination" in unknown.stderr
+    elsewhere = [*base, "--experiments", "onset", "--conditions", "cgh"]
+    result = subprocess.run(elsewhere, capture_output=True, text=True, timeout=60, check=False)
+    assert result.returncode == 1 and "Traceback" not in result.stderr and "cgh is in mechanisms" in result.stderr
