@@ -29,8 +29,8 @@ def resident_bytes() -> int:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--transitions", type=int, default=1_000_000)
-    parser.add_argument("--n-envs", type=int, default=6)
+    parser.add_argument("--transitions", type=int, default=1_000_000, help="transitions stored (the buffer's capacity)")
+    parser.add_argument("--n-envs", type=int, default=6, help="parallel envs writing episodes")
     args = parser.parse_args()
     env = PlaygroundEnv()
     vec_env = make_vec_env(PlaygroundEnv)  # the buffer reads episode_constant_features from it

@@ -39,7 +39,7 @@ def run(env: PlaygroundEnv, n_episodes: int, expert: bool, seed: int = 0) -> flo
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--episodes", type=int, default=400)
+    parser.add_argument("--episodes", type=int, default=400, help="episodes per timed repeat (3 repeats)")
     parser.add_argument("--profile", action="store_true", help="print where the time goes (random actions)")
     args = parser.parse_args()
     env = PlaygroundEnv()

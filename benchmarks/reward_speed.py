@@ -33,14 +33,14 @@ def best_time(function: Callable[[], object], n_repeats: int) -> float:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--torch-threads", type=int, default=2, help="torch threads")
     parser.add_argument("--n-states", type=int, default=256, help="states per relabelling call")
     parser.add_argument("--n-goals", type=int, default=50, help="candidate goals per relabelling call")
     parser.add_argument("--n-known-goals", type=int, default=191, help="goals in the reward memory")
-    parser.add_argument("--memory-size", type=int, default=50_000)
-    parser.add_argument("--n-repeats", type=int, default=20)
+    parser.add_argument("--memory-size", type=int, default=50_000, help="labelled final states in the reward memory")
+    parser.add_argument("--n-repeats", type=int, default=20, help="timed repeats (the fastest is reported)")
     args = parser.parse_args()
-    th.set_num_threads(args.threads)
+    th.set_num_threads(args.torch_threads)
     rng = np.random.default_rng(0)
     th.manual_seed(0)
 

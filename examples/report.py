@@ -72,6 +72,7 @@ SEED_DIR = re.compile(r"^seed_(\d+)$")
 @dataclass
 class Args:
     runs_dir: Path = Path("runs")
+    """folder of the runs (run_experiments.py's --runs-dir): <runs-dir>/<experiment>/<condition>/seed_<k>/"""
     output_dir: Path | None = None
     """where report.md and the figures go (default: <runs-dir>/report)"""
     experiments: tuple[str, ...] = ()

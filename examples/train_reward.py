@@ -2,7 +2,7 @@
 
     python examples/train_reward.py                                  # the defaults: 50,000 episodes, one fit
     python examples/train_reward.py --imagination none               # goals from the heard (train) goals only
-    python examples/train_reward.py --n-fits 5 --output reward.json --save reward.pt
+    python examples/train_reward.py --n-fits 5 --output-dir runs/reward   # writes reward.json and reward.pt there
 
 The episodes stand in for an agent's (imagine.md section 1). A goal generator picks the target as
 the agent's does: the empty goal until something is heard, then uniformly among the goals heard so
@@ -46,8 +46,8 @@ from sb3_imagine.reward import RewardMemory, RewardNetwork, RewardTrainer, macro
 
 @dataclass
 class Args:
-    n_episodes: int = 50_000
-    """training episodes (the reference's reward memory holds the last 50,000 final states)"""
+    total_episodes: int = 50_000
+    """training episodes collected (the reference's reward memory holds the last 50,000 final states)"""
     imagination: Literal["cgh", "none"] = "cgh"
     """the goal generator: half of the targets imagined by CGH from the heard goals (as IMAGINE), or only heard goals"""
     random_action_prob: float = 0.2
@@ -59,9 +59,13 @@ class Args:
     n_fits: int = 1
     """reward updates, one after each equal share of the episodes (the agent refits every 1,200 episodes)"""
     batch_size: int = 512
+    """goal slots per batch of the fit"""
     n_batches_per_epoch: int = 200
+    """batches between two held-out evaluations"""
     max_epochs: int = 100
+    """epochs per fit at most"""
     patience: int = 15
+    """epochs without held-out improvement before a learning-rate drop or the end of the fit"""
     n_held_out: int = 1_000
     """most recent states held out of a fit for early stopping (the reference: 120, too few to show most goals' errors)"""
     learning_rate: float = 3e-3
@@ -70,18 +74,18 @@ class Args:
     """AdamW's decoupled weight decay (the reference: 0); it keeps the goal gates from saturating"""
     lr_drops: int = 1
     """held-out plateaus met by dividing the learning rate by 10 before stopping (the reference: 0)"""
-    n_eval_episodes: int = 5_000
-    """fresh episodes, collected like the training ones, to score the reward function on"""
+    eval_episodes: int = 5_000
+    """fresh episodes in all, collected like the training ones, to score the reward function on"""
     n_test_episodes_per_goal: int = 20
     """fresh episodes per test goal, in scenes the SP organised for it"""
     seed: int = 0
+    """seed of the training episodes and of the fit"""
     eval_seed: int = 1
-    threads: int = 1
-    """torch threads"""
-    output: Path | None = None
-    """write the figures to this JSON file"""
-    save: Path | None = None
-    """save the trained network's state_dict to this file"""
+    """seed of the fresh scoring episodes"""
+    torch_threads: int = 1
+    """torch threads (0: torch's default, one per core)"""
+    output_dir: Path | None = None
+    """if given, write the figures (reward.json) and the trained network's state_dict (reward.pt) there"""
 
 
 def play_episode(
@@ -131,7 +135,8 @@ def collect_for_goals(goals: list[str], args: Args, seed: int) -> np.ndarray:
 
 
 def main(args: Args) -> dict:
-    th.set_num_threads(args.threads)
+    if args.torch_threads:
+        th.set_num_threads(args.torch_threads)
     th.manual_seed(args.seed)
     vocabulary = Vocabulary(playground_env.VOCABULARY)
     network = RewardNetwork(vocabulary.size)
@@ -153,12 +158,12 @@ def main(args: Args) -> dict:
 
     # 1. Collect the agent-like episodes.
     start = time.perf_counter()
-    states, descriptions = collect_as_agent(args.n_episodes, args, args.seed)
+    states, descriptions = collect_as_agent(args.total_episodes, args, args.seed)
     collect_seconds = time.perf_counter() - start
 
     # 2. Fill the memory as the agent does (exhaustive SP: negatives=None) and fit after each share of it.
     fits = []
-    bounds = np.linspace(0, args.n_episodes, args.n_fits + 1).astype(int)
+    bounds = np.linspace(0, args.total_episodes, args.n_fits + 1).astype(int)
     for begin, end in itertools.pairwise(bounds):
         for state, said in zip(states[begin:end], descriptions[begin:end], strict=True):
             memory.add(state, said)
@@ -172,7 +177,7 @@ def main(args: Args) -> dict:
     # 3. Score against the oracle: train goals on fresh agent-like episodes, test goals also on scenes set up for them.
     start = time.perf_counter()
     test_goals = list(playground_env.TEST_GOALS)
-    eval_states, _ = collect_as_agent(args.n_eval_episodes, args, args.eval_seed)
+    eval_states, _ = collect_as_agent(args.eval_episodes, args, args.eval_seed)
     test_states = collect_for_goals(np.repeat(test_goals, args.n_test_episodes_per_goal).tolist(), args, args.eval_seed)
     eval_seconds = time.perf_counter() - start
     goal_sets = {
@@ -202,12 +207,10 @@ def main(args: Args) -> dict:
         "worst_goals": worst,
     }
     report(summary)
-    if args.output is not None:
-        args.output.parent.mkdir(parents=True, exist_ok=True)
-        args.output.write_text(json.dumps(summary, indent=2, default=str))
-    if args.save is not None:
-        args.save.parent.mkdir(parents=True, exist_ok=True)
-        th.save(network.state_dict(), args.save)
+    if args.output_dir is not None:
+        args.output_dir.mkdir(parents=True, exist_ok=True)
+        (args.output_dir / "reward.json").write_text(json.dumps(summary, indent=2, default=str))
+        th.save(network.state_dict(), args.output_dir / "reward.pt")
     return summary
 
 

@@ -19,10 +19,8 @@ import gymnasium as gym
 import numpy as np
 import tyro
 from PIL import Image
-from stable_baselines3.common.env_util import make_vec_env
 
 import playground_env  # registers Playground-v1
-from playground_env.objects import EPISODE_LENGTH
 from sb3_imagine import ImagineDDPG
 from sb3_imagine.language import Vocabulary
 from sb3_imagine.play import play
@@ -36,8 +34,8 @@ class Args:
     """the sentence to pursue, e.g. "grasp red cat" """
     model: Path = SHIPPED_MODEL
     """the agent to load (a model.zip written by examples/train_imagine.py)"""
-    output: Path | None = None
-    """where to write the GIF (default: the sentence with underscores, .gif, in the current folder)"""
+    output_dir: Path = Path(".")
+    """folder of the GIF, named after the sentence (grasp_red_cat.gif)"""
     human: bool = False
     """open a window instead of writing a GIF (needs pygame: pip install "sb3-imagine[render]")"""
     episodes: int = 1
@@ -62,10 +60,8 @@ def main(args: Args) -> list[bool]:
     except ValueError as error:
         raise SystemExit(str(error)) from None
     env = gym.make("Playground-v1", render_mode="human" if args.human else "rgb_array")
-    # Watching needs no replay memory: a buffer of one episode instead of the saved capacity (SB3 builds
-    # the buffer at load time, and a HerReplayBuffer needs the env).
-    vec_env = make_vec_env("playground_env:Playground-v1", n_envs=1)
-    model = ImagineDDPG.load(args.model, env=vec_env, device="cpu", buffer_size=EPISODE_LENGTH)
+    # Watching needs no env in the model and no replay memory: the smallest buffer instead of the saved capacity.
+    model = ImagineDDPG.load(args.model, device="cpu", buffer_size=1)
     frames: list[np.ndarray] = []
     successes = []
     for index in range(args.episodes):
@@ -76,8 +72,8 @@ def main(args: Args) -> list[bool]:
         print(f"episode {index + 1}: {'success' if episode.success else 'failure'}; the social partner said: {said}")
     env.close()
     if not args.human:
-        output = args.output or Path(goal.replace(" ", "_") + ".gif")
-        output.parent.mkdir(parents=True, exist_ok=True)
+        output = args.output_dir / (goal.replace(" ", "_") + ".gif")
+        args.output_dir.mkdir(parents=True, exist_ok=True)
         images = [Image.fromarray(frame) for frame in frames]
         images[0].save(output, save_all=True, append_images=images[1:], duration=1000 // args.fps, loop=0)
         print(f"wrote {output} ({len(images)} frames)")

@@ -10,17 +10,17 @@ SCRIPT = Path(__file__).resolve().parents[1] / "examples" / "train_reward.py"
 
 
 def test_train_reward_runs_and_writes_figures(tmp_path: Path) -> None:
-    output, weights = tmp_path / "reward.json", tmp_path / "reward.pt"
+    output, weights = tmp_path / "out" / "reward.json", tmp_path / "out" / "reward.pt"
     tiny_budget = [
-        "--n-episodes", "60",
+        "--total-episodes", "60",
         "--n-fits", "2",
         "--max-epochs", "2",
         "--n-batches-per-epoch", "3",
         "--batch-size", "64",
-        "--n-eval-episodes", "20",
+        "--eval-episodes", "20",
         "--n-test-episodes-per-goal", "1",
     ]  # fmt: skip
-    command = [sys.executable, str(SCRIPT), *tiny_budget, "--output", str(output), "--save", str(weights)]
+    command = [sys.executable, str(SCRIPT), *tiny_budget, "--torch-threads", "1", "--output-dir", str(tmp_path / "out")]
     completed = subprocess.run(command, capture_output=True, text=True, timeout=120)
     assert completed.returncode == 0, completed.stderr
     summary = json.loads(output.read_text())

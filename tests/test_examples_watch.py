@@ -24,9 +24,9 @@ def watch(*arguments: str) -> subprocess.CompletedProcess:
 
 def test_watch_writes_a_gif_of_the_episode_and_refuses_unknown_words(tmp_path):
     model = tiny_model(tmp_path / "agent")
-    gif = tmp_path / "cat.gif"
+    gif = tmp_path / "gifs" / "grasp_red_tree.gif"
     # A test sentence the agent never heard: any sentence of known words can be watched.
-    result = watch("grasp red tree", "--model", str(model), "--output", str(gif), "--fps", "5")
+    result = watch("grasp red tree", "--model", str(model), "--output-dir", str(gif.parent), "--fps", "5")
     assert result.returncode == 0, result.stderr
     assert "episode 1:" in result.stdout and "the social partner said" in result.stdout
     with Image.open(gif) as image:
@@ -36,8 +36,8 @@ def test_watch_writes_a_gif_of_the_episode_and_refuses_unknown_words(tmp_path):
             image.seek(index)
             durations.append(image.info["duration"])
     assert sum(durations) == (51 + 5) * 200
-    result = watch("grasp red unicorn", "--model", str(model), "--output", str(tmp_path / "no.gif"))
+    result = watch("grasp red unicorn", "--model", str(model), "--output-dir", str(tmp_path / "no"))
     assert result.returncode != 0 and "unknown word 'unicorn'" in result.stderr
-    assert not (tmp_path / "no.gif").exists()
+    assert not (tmp_path / "no").exists()
     result = watch("go left", "--model", str(tmp_path / "missing.zip"))
     assert result.returncode != 0 and "no model at" in result.stderr

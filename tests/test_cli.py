@@ -1,0 +1,85 @@
+"""One command-line vocabulary across examples/ and benchmarks/: help on every flag, the same names everywhere,
+and no README or Makefile command with a flag its script does not have."""
+
+import ast
+import re
+import shlex
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+SCRIPTS = sorted([*ROOT.glob("examples/*.py"), *ROOT.glob("benchmarks/*.py")])
+# One name per idea (issue 14): the left-hand names are gone.
+RENAMED = {"--threads": "--torch-threads", "--output": "--output-dir", "--n-episodes": "--total-episodes"}
+RENAMED["--n-eval-episodes"] = "--eval-episodes"
+
+
+def args_fields(tree: ast.Module) -> list[tuple[str, bool, bool]]:
+    """(flag, has a help string, is a bool) of each field of a tyro ``Args`` dataclass."""
+    fields = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ClassDef) and node.name == "Args":
+            body = node.body
+            for index, item in enumerate(body):
+                if isinstance(item, ast.AnnAssign) and isinstance(item.target, ast.Name):
+                    following = body[index + 1] if index + 1 < len(body) else None
+                    documented = isinstance(following, ast.Expr) and isinstance(following.value, ast.Constant)
+                    positional = "Positional" in ast.unparse(item.annotation)
+                    flag = item.target.id if positional else "--" + item.target.id.replace("_", "-")
+                    fields.append((flag, documented, ast.unparse(item.annotation) == "bool"))
+    return fields
+
+
+def argparse_flags(tree: ast.Module) -> list[tuple[str, bool, bool]]:
+    """(flag, has help=, is a store_true) of each ``add_argument`` call."""
+    flags = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute) and node.func.attr == "add_argument":
+            keywords = {keyword.arg: keyword.value for keyword in node.keywords}
+            names = [arg.value for arg in node.args if isinstance(arg, ast.Constant)]
+            store_true = isinstance(keywords.get("action"), ast.Constant) and keywords["action"].value == "store_true"
+            flags += [(name, "help" in keywords, store_true) for name in names]
+    return flags
+
+
+def script_flags(path: Path) -> list[tuple[str, bool, bool]]:
+    tree = ast.parse(path.read_text())
+    return args_fields(tree) + argparse_flags(tree)
+
+
+def accepted(path: Path) -> set[str]:
+    """Every flag the script's command line takes (tyro's --no-X for booleans included)."""
+    flags = {"--help", "-h"}
+    for flag, _, is_bool in script_flags(path):
+        flags.add(flag)
+        if is_bool and path.parent.name == "examples":
+            flags.add("--no-" + flag[2:])
+    return flags
+
+
+@pytest.mark.parametrize("path", SCRIPTS, ids=lambda path: f"{path.parent.name}/{path.name}")
+def test_every_flag_has_help_and_the_shared_names(path):
+    flags = script_flags(path)
+    assert flags, f"{path.name} has no command-line flags?"
+    assert [flag for flag, documented, _ in flags if not documented] == []
+    assert [flag for flag, _, _ in flags if flag in RENAMED] == []
+
+
+def commands(text: str) -> list[list[str]]:
+    """Command lines that run a script of examples/ or benchmarks/, continuation lines joined."""
+    text = text.replace("\\\n", " ")
+    found = []
+    for match in re.finditer(r"python3? ((?:examples|benchmarks)/\w+\.py)([^\n`|;&]*)", text):
+        found.append([match.group(1), *shlex.split(match.group(2).split("#")[0])])
+    return found
+
+
+@pytest.mark.parametrize("document", ["README.md", "RESULTS.md", "Makefile", "benchmarks/gpu.sh"])
+def test_documented_commands_use_flags_their_script_has(document):
+    found = commands((ROOT / document).read_text())
+    assert found
+    for script, *arguments in found:
+        known = accepted(ROOT / script)
+        unknown = [a.split("=")[0] for a in arguments if a.startswith("-") and a.split("=")[0] not in known]
+        assert not unknown, f"{document}: {script} has no {unknown}"
