@@ -201,6 +201,10 @@ class RewardTrainer:
     learning-rate drops: when ``patience`` runs out, training goes on from the best weights at a
     tenth of the learning rate, and stops at the plateau after the last drop. Each fit starts at
     ``learning_rate``. ``examples/train_reward.py`` uses both (README, "Learning the reward function").
+    Why not torch's ``ReduceLROnPlateau``: it would time the drops the same (``mode="max"``, ``threshold=0``,
+    ``patience - 1``), but a plateau here does two more things, going back to the best weights and ending the fit
+    after the last drop, which it does not do; and it multiplies by 0.1 where this divides by 10, which differs in the
+    last bit for some rates (3e-4 at its second drop), so fits would stop being bit-identical to earlier ones.
 
     :param network: the reward network (its encoder, cast and object MLP are trained, the OR is not)
     :param memory: labelled final states

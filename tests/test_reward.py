@@ -19,6 +19,7 @@ from playground_env.objects import (
     sample_object,
 )
 from sb3_imagine.reward import (
+    ClassificationMetrics,
     RewardMemory,
     RewardNetwork,
     RewardTrainer,
@@ -444,3 +445,30 @@ def test_trainer_rejects_a_bad_encoder() -> None:
     trainer = RewardTrainer(network(), memory, lambda goals: np.zeros((len(goals), 3), dtype=np.int64))
     with pytest.raises(ValueError, match=r"encode must return word ids of shape \(1, 4\)"):
         trainer.predict(np.zeros((2, STATE_FEATURES)), ["go left"])
+
+
+def test_lr_drops_fall_where_torchs_reduce_lr_on_plateau_would_put_them(
+    train_states: np.ndarray, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # Scripted held-out F1s; RewardTrainer also reloads the best weights at each drop and stops after the last.
+    scores = [0.5, 0.6, 0.6, 0.55, 0.7, 0.7, 0.7, 0.8, 0.8, 0.8, 0.8, 0.9]
+    trainer = small_trainer(filled_memory(train_states[:300]), learning_rate=1e-3, patience=2, max_epochs=12, lr_drops=2)
+    epoch_lrs: list[float] = []
+
+    def scripted(*args):
+        epoch_lrs.append(trainer.optimizer.param_groups[0]["lr"])
+        return ClassificationMetrics(f1=scores[len(epoch_lrs) - 1], precision=1.0, recall=1.0)
+
+    monkeypatch.setattr(trainer, "_evaluate", scripted)
+    metrics = trainer.fit()
+    optimizer = th.optim.SGD([th.zeros(1, requires_grad=True)], lr=1e-3)
+    scheduler = th.optim.lr_scheduler.ReduceLROnPlateau(
+        optimizer, mode="max", factor=0.1, patience=1, threshold=0.0, threshold_mode="abs", eps=0.0
+    )
+    torch_lrs = []
+    for score in scores[: metrics.n_epochs]:
+        torch_lrs.append(optimizer.param_groups[0]["lr"])
+        scheduler.step(score)
+    # Two epochs without a better F1 after epochs 4 and 7 (1-based): drops; after epoch 10: the end of the fit.
+    assert metrics.n_epochs == 10 and metrics.f1 == 0.8
+    assert epoch_lrs == torch_lrs == [1e-3] * 4 + [1e-4] * 3 + [1e-5] * 3

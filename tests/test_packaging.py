@@ -1,0 +1,97 @@
+"""The distribution's metadata: one version, typed packages, extras without repeats, installable entry points,
+and the env-only install of the README."""
+
+import importlib
+import re
+import subprocess
+import venv
+from pathlib import Path
+
+import pytest
+
+import playground_env
+import sb3_imagine
+
+tomllib = pytest.importorskip("tomllib")  # Python 3.11+
+
+ROOT = Path(__file__).resolve().parents[1]
+PROJECT = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+AGENT_STACK = {"torch", "stable-baselines3", "tqdm", "rich"}
+
+
+def name_of(requirement: str) -> str:
+    return re.split(r"[\[<>=!~; ]", requirement, maxsplit=1)[0].lower().replace("_", "-")
+
+
+def test_one_version():
+    assert PROJECT["version"] == playground_env.__version__ == sb3_imagine.__version__
+
+
+def test_both_packages_are_typed_and_ship_their_data():
+    package_data = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["package-data"]
+    for package in ("playground_env", "sb3_imagine"):
+        assert (ROOT / package / "py.typed").exists() and "py.typed" in package_data[package]
+    assert "hyperparams/*.yml" in package_data["sb3_imagine"] and (ROOT / "sb3_imagine/hyperparams/imagine_ddpg.yml").exists()
+
+
+def test_extras_repeat_nothing_and_tests_include_the_others():
+    extras = PROJECT["optional-dependencies"]
+    tests = extras["tests"]
+    included = {
+        name
+        for requirement in tests
+        if name_of(requirement) == "sb3-imagine"
+        for name in re.findall(r"\w+", requirement.split("[")[1])
+    }
+    assert included == {"render", "examples", "zoo"}
+    names = [name_of(r) for extra in extras.values() for r in extra if name_of(r) != "sb3-imagine"]
+    core = [name_of(r) for r in PROJECT["dependencies"]]
+    assert len(names) == len(set(names)) and not set(names) & set(core)
+    assert extras["ray"] == ["ray>=2.9"]  # core Ray: run_experiments.py uses ray.init, ray.remote and ray.get only
+
+
+def test_classifiers_name_every_supported_python():
+    versions = sorted(
+        c.rsplit(" ", 1)[1] for c in PROJECT["classifiers"] if re.fullmatch(r"Programming Language :: Python :: 3\.\d+", c)
+    )
+    assert versions[0] == PROJECT["requires-python"].removeprefix(">=") and "Typing :: Typed" in PROJECT["classifiers"]
+
+
+def test_entry_points_resolve():
+    for target in PROJECT["scripts"].values():
+        module, function = target.split(":")
+        assert callable(getattr(importlib.import_module(module), function))
+
+
+def test_the_readme_env_only_install_names_the_envs_requirements():
+    readme = (ROOT / "README.md").read_text()
+    line = next(
+        line for line in readme.splitlines() if line.startswith("pip install") and "playground_env's requirements" in line
+    )
+    named = sorted(name_of(token.strip('"')) for token in line.split("#")[0].split()[2:])
+    assert named == sorted(name_of(r) for r in PROJECT["dependencies"] if name_of(r) not in AGENT_STACK)
+
+
+@pytest.mark.slow
+def test_env_only_install_in_a_fresh_venv(tmp_path):
+    """The README's env-only install, for real: pip, then the env snippet, with no torch anywhere."""
+    venv.create(tmp_path / "venv", with_pip=True)
+    python = str(tmp_path / "venv" / "bin" / "python")
+    env_requirements = [r for r in PROJECT["dependencies"] if name_of(r) not in AGENT_STACK]
+    for command in (
+        [python, "-m", "pip", "install", "-q", *env_requirements],
+        [python, "-m", "pip", "install", "-q", "--no-deps", str(ROOT)],
+    ):
+        installed = subprocess.run(command, capture_output=True, text=True, timeout=900)
+        assert installed.returncode == 0, installed.stderr[-3000:]
+    code = (
+        "import importlib.util, gymnasium as gym, playground_env\n"
+        "env = gym.make('Playground-v1')\n"
+        "env.reset(seed=0, options={'goal': 'grow any animal'})\n"
+        "for _ in range(50): info = env.step(env.action_space.sample())[-1]\n"
+        "assert importlib.util.find_spec('torch') is None and isinstance(info['descriptions'], list)\n"
+        "print(playground_env.__version__)"
+    )
+    result = subprocess.run([python, "-c", code], capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert result.stdout.strip() == PROJECT["version"]
