@@ -47,7 +47,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--package-root", type=Path, default=None, help="a checkout whose sb3_imagine to measure")
     parser.add_argument("--torch-threads", type=int, default=2, help="torch threads")
-    parser.add_argument("--repeats", type=int, default=3, help="timings of 50 gradient steps")
+    parser.add_argument("--n-repeats", type=int, default=3, help="timings of 50 gradient steps")
     args = parser.parse_args()
     if args.package_root is not None:
         sys.path.insert(0, str(args.package_root.resolve()))
@@ -70,7 +70,7 @@ def main() -> None:
     )
     model.learn(240 * 50, callback=callback)
     model.train(gradient_steps=30, batch_size=model.batch_size)  # warm-up
-    for _ in range(args.repeats):
+    for _ in range(args.n_repeats):
         bare = yardstick()
         start = time.perf_counter()
         model.train(gradient_steps=50, batch_size=model.batch_size)

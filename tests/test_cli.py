@@ -13,6 +13,7 @@ SCRIPTS = sorted([*ROOT.glob("examples/*.py"), *ROOT.glob("benchmarks/*.py")])
 # One name per idea (issue 14): the left-hand names are gone.
 RENAMED = {"--threads": "--torch-threads", "--output": "--output-dir", "--n-episodes": "--total-episodes"}
 RENAMED["--n-eval-episodes"] = "--eval-episodes"
+RENAMED["--repeats"] = "--n-repeats"
 
 
 def args_fields(tree: ast.Module) -> list[tuple[str, bool, bool]]:
