@@ -2,7 +2,8 @@
 PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
-# The CPU build of torch; any torch >= 2.8 works with the package.
+# torch first: 2.13.0 is a CPU build on this project's machines (it lies on disk); elsewhere PyPI's Linux wheel is
+# the CUDA build, so put a CPU torch in $(VENV) first for a CPU-only machine (README, Install). Any torch >= 2.8 works.
 TORCH_SPEC ?= torch==2.13.0
 PYTEST_WORKERS ?= 2
 SOURCES := $(wildcard playground_env sb3_imagine tests examples benchmarks)
