@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import csv
 import functools
+import json
 import os
 import shlex
 import subprocess
@@ -172,8 +173,9 @@ class Args:
     """training episodes per run, all envs together"""
     scale_onsets: bool = True
     """scale the imagination onsets (6,000 and 48,000 of 100,200 episodes) to --total-episodes"""
-    runs_dir: Path = Path("runs")
-    """folder of the runs: <runs-dir>/<experiment>/<condition>/seed_<k>/"""
+    runs_dir: Path = Path("results/runs")
+    """folder of the runs: <runs-dir>/<experiment>/<condition>/seed_<k>/; the default is where finished runs' small
+    files are committed, so committed runs count as done (a finished run with other settings stops the runner)"""
     max_parallel: int = os.cpu_count() or 1
     """runs at once (local backend)"""
     torch_threads: int = 0
@@ -286,6 +288,32 @@ def _identity(command: list[str]) -> tuple[str, ...]:
     return tuple(command[:at] + command[at + 2 :])
 
 
+# Settings that do not change what a run learns: a finished run made with other values still counts as done.
+_NOT_COMPARED = frozenset({"output_dir", "torch_threads", "checkpoint_freq", "progress_bar", "device", "vec_env"})
+
+
+def _settings_of(command: Sequence[str]) -> dict[str, str]:
+    """The ``--flag value`` pairs of a train_imagine.py command, keyed as its args.json keys them."""
+    settings, words = {}, list(command)
+    for at, word in enumerate(words[:-1]):
+        if word.startswith("--") and not words[at + 1].startswith("--"):
+            settings[word[2:].replace("-", "_")] = words[at + 1]
+    return settings
+
+
+def finished_with_other_settings(run: Run) -> list[str]:
+    """Where a finished run's args.json disagrees with the command asked for it: 'name: theirs != asked'."""
+    try:
+        recorded = json.loads((run.run_dir / "args.json").read_text())
+    except (OSError, ValueError):
+        return []
+    return [
+        f"{key}: {recorded[key]} != {value}"
+        for key, value in _settings_of(run.command).items()
+        if key in recorded and key not in _NOT_COMPARED and str(recorded[key]) != value
+    ]
+
+
 def plan_runs(args: Args) -> Plan:
     """Every run asked for, with what to do about it: run, rerun, done, running (elsewhere) or link (to an identical run)."""
     plan = Plan()
@@ -294,6 +322,12 @@ def plan_runs(args: Args) -> Plan:
             run_dir = args.runs_dir / experiment / name / f"seed_{seed}"
             run = Run(experiment, name, seed, run_dir, train_command(args, condition, seed, run_dir))
             if run.done:
+                mismatches = finished_with_other_settings(run)
+                if mismatches:
+                    raise SystemExit(
+                        f"{run_dir} holds a finished run with other settings ({'; '.join(mismatches)}): "
+                        "choose another --runs-dir, or move that run away to train this one"
+                    )
                 run.status = "done"
             elif _running_elsewhere(run_dir):
                 run.status = "running"

@@ -190,6 +190,20 @@ def test_a_run_claimed_by_a_live_process_is_left_alone(runner, tmp_path):
     assert runner.plan_runs(args).runs[0].status == "rerun"
 
 
+def test_a_finished_run_counts_as_done_only_with_the_settings_asked_for(runner, tmp_path):
+    run_dir = tmp_path / "runs" / "onset" / "never" / "seed_0"
+    run_dir.mkdir(parents=True)
+    (run_dir / "final.json").write_text("{}")
+    recorded = {"total_episodes": 7200, "seed": 0, "imagination": "none", "torch_threads": 1, "output_dir": "elsewhere"}
+    (run_dir / "args.json").write_text(json.dumps(recorded))
+    # Committed runs (thread count and folder differ, which does not change what was learnt) count as done.
+    args = runner.Args(runs_dir=tmp_path / "runs", conditions=("never",), seeds=(0,), total_episodes=7200, torch_threads=2)
+    assert runner.plan_runs(args).runs[0].status == "done"
+    # Asking for another budget does not silently reuse it.
+    with pytest.raises(SystemExit, match=r"total_episodes: 7200 != 14400"):
+        runner.plan_runs(runner.Args(runs_dir=tmp_path / "runs", conditions=("never",), seeds=(0,), total_episodes=14400))
+
+
 def test_the_ray_backend_without_ray_says_how_to_install_it(runner, tmp_path, monkeypatch):
     monkeypatch.setitem(sys.modules, "ray", None)  # makes `import ray` fail even where Ray is installed
     with pytest.raises(SystemExit, match=r"pip install \"sb3-imagine\[ray\]\""):
@@ -254,8 +268,9 @@ def test_the_runner_prints_status_lines_while_runs_train(runner, fake, tmp_path,
     args.status_freq, args.total_episodes = 0.4, 60
     runner.main(args)
     lines = [line for line in capsys.readouterr().out.splitlines() if "runs finished" in line]
-    assert lines and "onset/never/seed_0 episode 30/60, SR train 0.25, SR test 0.12" in lines[0]
-    assert "left" in lines[0]
+    # The first line may come before the run wrote anything (a loaded machine); a later one shows its progress.
+    assert any("onset/never/seed_0 episode 30/60, SR train 0.25, SR test 0.12" in line for line in lines), lines
+    assert all("left" in line for line in lines)
 
 
 def test_command_line_errors_are_messages_not_tracebacks(tmp_path):
