@@ -12,6 +12,7 @@ from typing import Any, NamedTuple
 import numpy as np
 import torch as th
 from gymnasium import spaces
+from gymnasium.wrappers import FlattenObservation
 from stable_baselines3.common.buffers import BaseBuffer
 from stable_baselines3.common.type_aliases import DictReplayBufferSamples
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
@@ -120,11 +121,7 @@ class ImagineReplayBuffer(HerReplayBuffer):
             and isinstance(observation_space.spaces.get("achieved_goal"), spaces.Box)
             and isinstance(observation_space.spaces.get("desired_goal"), spaces.MultiDiscrete)
         ):
-            raise ValueError(
-                "ImagineReplayBuffer needs a goal env: a Dict observation space with Box 'observation' and "
-                "'achieved_goal' and MultiDiscrete 'desired_goal' (word ids), such as Playground-v1's; "
-                f"got {observation_space}"
-            )
+            raise ValueError(_not_a_goal_env(observation_space, env))
         if optimize_memory_usage:
             raise ValueError("ImagineReplayBuffer does not support optimize_memory_usage (it stores each state once already)")
         if reward_source not in REWARD_SOURCES:
@@ -529,6 +526,23 @@ class ImagineReplayBuffer(HerReplayBuffer):
         candidate_keys = th.rand(positive.shape, generator=self._generator, device=self.device)
         choice = th.argmax(th.where(wanted, candidate_keys, -1.0), dim=1)
         return choice, wants_positive
+
+
+def _not_a_goal_env(observation_space: spaces.Space, env: VecEnv | None) -> str:
+    """Why ``observation_space`` cannot be stored, and what to do about it."""
+    message = (
+        "ImagineReplayBuffer needs a goal env: a Dict observation space with Box 'observation' and 'achieved_goal' "
+        "and MultiDiscrete 'desired_goal' (word ids), such as Playground-v1's"
+    )
+    if env is not None and isinstance(observation_space, spaces.Box) and any(env.env_is_wrapped(FlattenObservation)):
+        return (
+            f"{message}; the env's observations are flattened into a Box of shape {observation_space.shape} by "
+            "gymnasium's FlattenObservation wrapper: remove it (the policy reads the goal's word ids from the Dict)"
+        )
+    if isinstance(observation_space, spaces.Dict):
+        shown = ", ".join(f"{key!r}: {type(space).__name__}" for key, space in observation_space.spaces.items())
+        return f"{message}; got a Dict with {{{shown}}}"
+    return f"{message}; got {type(observation_space).__name__} of shape {observation_space.shape}"
 
 
 def _episode_constant_features(env: VecEnv | None, state_dim: int) -> np.ndarray:

@@ -1,10 +1,13 @@
 """Acting on sentences: one episode for a person to watch, or many in lockstep for evaluation.
 
-Both drive envs that take their goal from ``reset(options={"goal": ...})``, as Playground-v1 does.
+Both drive envs that take their goal from ``reset(options={"goal": ...})``, as Playground-v1 does. A
+sentence outside the env's grammar is still played (imagined goals need not be grammatical, so the env
+takes any sentence of known words), with a warning: no state satisfies it, so it scores 0.
 """
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
@@ -47,6 +50,7 @@ def play(model: BaseAlgorithm, env: gym.Env, goal: str, seed: int | None = None,
     :param seed: seed of the reset
     :param deterministic: act without exploration noise
     """
+    warn_outside_grammar(env, [goal])
     obs, _ = env.reset(seed=seed, options={"goal": goal})
     episode = Episode(goal=goal, observations=[obs])
     keep_frames = env.render_mode == "rgb_array"
@@ -107,6 +111,8 @@ def run_episode_ends(
             jobs = list(zip(options[start : start + n_parallel], seeds[start : start + n_parallel], strict=True))
             while len(envs) < len(jobs):
                 envs.append(env_fn())
+            if start == 0:
+                warn_outside_grammar(envs[0], goals)
             results += _run_batch(model, envs[: len(jobs)], jobs, deterministic)
     finally:
         for env in envs:
@@ -128,6 +134,24 @@ def run_episodes(
     :func:`run_episode_ends` without the final observations; same parameters.
     """
     return [end.info for end in run_episode_ends(model, env_fn, goals, seeds, n_parallel, deterministic, scenes)]
+
+
+def warn_outside_grammar(env: gym.Env, goals: Sequence[str]) -> None:
+    """Warn about the goals that are none of the env's goal sentences (its ``train_goals`` and ``test_goals``, as
+    Playground-v1 lists them); an env that lists none is not checked.
+
+    The env accepts such a goal, e.g. ``"grasp red"``, but its oracle never holds, so it scores 0.
+    """
+    grammar = {*getattr(env.unwrapped, "train_goals", ()), *getattr(env.unwrapped, "test_goals", ())}
+    outside = [goal for goal in dict.fromkeys(goals) if goal not in grammar]
+    if grammar and outside:
+        shown = ", ".join(repr(goal) for goal in outside[:5]) + (f" and {len(outside) - 5} more" if len(outside) > 5 else "")
+        warnings.warn(
+            f"{shown} {'is' if len(outside) == 1 else 'are'} outside the env's grammar (none of its train or test goals): "
+            "the env takes such a goal, but no state satisfies it, so it scores 0",
+            UserWarning,
+            stacklevel=3,
+        )
 
 
 def _run_batch(

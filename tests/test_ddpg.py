@@ -2,6 +2,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
+from gymnasium.wrappers import FlattenObservation
 from stable_baselines3 import DDPG
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
@@ -216,5 +217,20 @@ def test_sb3_arguments_and_a_non_goal_env_get_clear_answers():
 
     with pytest.raises(ValueError, match="action_noise is not used"):
         ImagineDDPG("ImaginePolicy", env, action_noise=NormalActionNoise(np.zeros(3), np.ones(3)), **SMALL)
-    with pytest.raises(ValueError, match="needs a goal env"):
+    with pytest.raises(ValueError, match=r"needs a goal env.*got Box of shape"):
         ImagineDDPG("ImaginePolicy", make_vec_env("Pendulum-v1", n_envs=1), **SMALL)
+
+
+@pytest.mark.parametrize(
+    "make_env",
+    [
+        lambda: FlattenObservation(gym.make("Playground-v1")),
+        lambda: make_vec_env("playground_env:Playground-v1", n_envs=2, wrapper_class=FlattenObservation),
+    ],
+    ids=["env", "vec-env"],
+)
+def test_a_flattened_playground_is_named(make_env):
+    with pytest.raises(
+        ValueError, match=r"flattened into a Box of shape \(684,\) by gymnasium.s FlattenObservation wrapper: remove it"
+    ):
+        ImagineDDPG("ImaginePolicy", make_env(), **SMALL)

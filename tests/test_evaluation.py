@@ -1,5 +1,6 @@
 import csv
 import math
+import warnings
 from types import SimpleNamespace
 
 import gymnasium as gym
@@ -42,11 +43,12 @@ from sb3_imagine.evaluation import (
     oracle_labels,
     reward_function_scores,
     reward_predictions,
+    success_rates,
     success_rates_of,
     supply_shares,
 )
 from sb3_imagine.language import Vocabulary
-from sb3_imagine.play import EpisodeEnd, run_episode_ends, run_episodes
+from sb3_imagine.play import EpisodeEnd, play, run_episode_ends, run_episodes
 from sb3_imagine.reward import RewardNetwork
 
 SETS = {"train": ["a", "b"], "test": ["c"], "extra": ["x"]}
@@ -68,6 +70,13 @@ class Expert:
 class Still:
     def predict(self, obs, deterministic=True):
         return np.zeros((len(obs["observation"]), 3)), None
+
+
+class StillOne:
+    """Still, on one (non-vectorised) observation."""
+
+    def predict(self, obs, deterministic=True):
+        return np.zeros(3, dtype=np.float32), None
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -217,6 +226,21 @@ def test_run_episode_ends_keeps_final_observations_and_scenes():
 # ---------------------------------------------------------------------------------------------------
 # Success rates, the reward function against the oracle, the imagined set
 # ---------------------------------------------------------------------------------------------------
+def test_sentences_outside_the_grammar_are_played_with_a_warning():
+    with pytest.warns(UserWarning, match="'grasp red' is outside the env's grammar.*scores 0"):
+        rates = success_rates(Expert(), make_env, ["grasp red", "go left"], n_episodes=2)
+    assert rates == {"grasp red": 0.0, "go left": 1.0}  # the env took it
+    with pytest.warns(UserWarning, match="'grow red door' is outside"):
+        episode = play(StillOne(), PlaygroundEnv(), "grow red door", seed=0)
+    with pytest.warns(UserWarning, match="'go', 'grow red door' are outside"):
+        run_episode_ends(Expert(), make_env, ["go", "go left", "grow red door"], [0, 1, 2])
+    assert episode.goal == "grow red door" and not episode.success
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        success_rates(Expert(), make_env, ["grasp red cat", "go left"], n_episodes=1)
+        play(StillOne(), PlaygroundEnv(), "grow any flower", seed=0)  # a test goal
+
+
 def test_success_rates_of_episodes_laid_out_goal_by_goal():
     ends = [EpisodeEnd({"is_success": s}, {}) for s in (True, False, True, True)]
     assert success_rates_of(["a", "b"], ends) == {"a": 0.5, "b": 1.0}
