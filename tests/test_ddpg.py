@@ -8,19 +8,22 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
 import playground_env  # noqa: F401 (registers Playground-v1 for the subprocess workers)
-from playground_env import PlaygroundEnv
+from playground_env import TEST_GOALS, TRAIN_GOALS, PlaygroundEnv
 from sb3_imagine import ImagineDDPG, ImagineReplayBuffer, LearnedRewardCallback
 from sb3_imagine.callbacks import save_atomically
 from sb3_imagine.ddpg import bf16_is_fast
 from sb3_imagine.evaluation import success_rates
 from sb3_imagine.play import play, run_episodes
 
+SENTENCES = [*TRAIN_GOALS, *TEST_GOALS]
 SMALL = {"buffer_size": 20_000, "batch_size": 32, "gradient_steps": 5}
 FAST_REWARD = {"n_batches_per_epoch": 5, "max_epochs": 2, "batch_size": 64}
 
 
-class NoisyReward(gym.Wrapper):
-    """Replaces the env's reward and success flag by noise from a generator of its own."""
+class NoisyOracle(gym.Wrapper):
+    """Replaces all the oracle says by noise from a generator of its own: the four channels through which an agent
+    could learn from the env's judgement instead of the social partner's words (the step reward, ``is_success``,
+    ``oracle_descriptions`` and ``compute_reward``)."""
 
     def __init__(self, env):
         super().__init__(env)
@@ -28,7 +31,14 @@ class NoisyReward(gym.Wrapper):
 
     def step(self, action):
         obs, _, terminated, truncated, info = self.env.step(action)
-        return obs, float(self.noise.normal()), terminated, truncated, {**info, "is_success": bool(self.noise.random() < 0.5)}
+        info = {**info, "is_success": bool(self.noise.random() < 0.5)}
+        if "oracle_descriptions" in info:
+            info["oracle_descriptions"] = list(self.noise.choice(SENTENCES, size=5, replace=False))
+        return obs, float(self.noise.normal()), terminated, truncated, info
+
+    def compute_reward(self, achieved_goal, desired_goal, info):
+        # (..., state_dim) -> (...,) rewards in {-1, 0}
+        return -self.noise.integers(0, 2, size=np.shape(achieved_goal)[:-1]).astype(float)
 
 
 def small_run(n_episodes=16, seed=0, wrapper=None, vec_env_cls=DummyVecEnv, imagination="cgh", **kwargs):
@@ -63,16 +73,21 @@ def test_short_training_run_completes(vec_env_cls):
         model.get_env().close()
 
 
-def test_same_seed_same_run_and_the_env_reward_is_never_read():
+def test_same_seed_same_run_and_the_oracle_is_never_read():
     first, _ = small_run(seed=3)
     again, _ = small_run(seed=3)
-    noisy, _ = small_run(seed=3, wrapper=NoisyReward)
+    noisy, _ = small_run(seed=3, wrapper=NoisyOracle)  # learned rewards: the agent hears only the partner's words
     reference = parameters(first)
     for other in (again, noisy):
         for name, value in parameters(other).items():
             assert th.equal(value, reference[name]), name
     different, _ = small_run(seed=4)
     assert any(not th.equal(value, reference[name]) for name, value in parameters(different).items())
+    # The noise does reach an agent that asks the oracle (reward_source="oracle", through compute_reward).
+    oracle = {"imagination": None, "replay_buffer_kwargs": {"reward_source": "oracle"}}
+    honest, _ = small_run(seed=3, **oracle)
+    fooled, _ = small_run(seed=3, wrapper=NoisyOracle, **oracle)
+    assert any(not th.equal(value, parameters(honest)[name]) for name, value in parameters(fooled).items())
 
 
 def test_rl_updates_leave_the_language_encoder_alone():
