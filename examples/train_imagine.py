@@ -4,13 +4,16 @@
     python examples/train_imagine.py --total-episodes 1200 --n-envs 2 # a small run
     python examples/train_imagine.py --imagination none               # the no-imagination baseline
     python examples/train_imagine.py --reward-source oracle --goal-family go  # sanity check on the 9 go goals
+    python examples/train_imagine.py --output-dir runs/imagine --resume  # go on from the run's latest checkpoint
 
 Writes to ``--output-dir``: ``args.json``, ``progress.csv`` (SB3 logger: imagine/*, train/*, eval/*,
 with the interesting-interaction counts eval/ic_* every 600 episodes), ``eval.csv`` (periodic
 evaluations: success rates, R vs the oracle, behavioural adaptation, imagined-set coverage and
-precision, IC), ``checkpoints/``, ``model.zip`` and ``final.json`` (success rate per goal, judged by
-the oracle, and the run's figures: the same measures on the final evaluation, IC over the last 600
-training episodes).
+precision, IC), ``checkpoints/`` (every ``--checkpoint-freq`` episodes, at the end and on SIGTERM; the
+newest named in ``checkpoints/latest``), ``model.zip`` and ``final.json`` (success rate per goal, judged
+by the oracle, and the run's figures: the same measures on the final evaluation, IC over the last 600
+training episodes). ``--resume`` continues a stopped or finished run exactly where its latest checkpoint
+left it: on one torch thread it ends bit-identical to a run never stopped (README, "Stopping and resuming").
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ from __future__ import annotations
 import json
 import math
 import shutil
+import signal
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -26,22 +30,29 @@ from typing import Literal
 import gymnasium as gym
 import torch as th
 import tyro
-from stable_baselines3.common.callbacks import CallbackList
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.logger import configure
-from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 
 import playground_env
 from playground_env.objects import COLOURS, PLANTS
 from sb3_imagine import ImagineDDPG, LearnedRewardCallback
-from sb3_imagine.callbacks import EpisodeCheckpointCallback, FeedbackScheduleCallback, save_atomically
+from sb3_imagine.callbacks import FeedbackScheduleCallback
+from sb3_imagine.checkpoint import (
+    EpisodeCheckpointCallback,
+    continued_csv_logger,
+    latest_checkpoint,
+    load_checkpoint,
+    save_atomically,
+)
 from sb3_imagine.evaluation import GoalEvalCallback, InteractionCountCallback, evaluate_agent, goal_sets, grow_plant_scenes
 
 
 @dataclass
 class Args:
-    total_episodes: int = 100_200
-    """training episodes, all envs together (the paper: 167 epochs of 600)"""
+    total_episodes: int | None = None
+    """training episodes, all envs together (default 100,200, the paper's 167 epochs of 600; with --resume, the run's)"""
     n_envs: int = 6
     """parallel envs (the reference ran 6 MPI workers)"""
     vec_env: Literal["dummy", "subproc"] = "dummy"
@@ -85,11 +96,14 @@ class Args:
     final_eval_episodes: int = 30
     """episodes per goal in the final evaluation"""
     checkpoint_freq: int = 6_000
-    """episodes between checkpoints (0: none)"""
+    """episodes between checkpoints (0: only at the end of training and on SIGTERM)"""
     output_dir: Path = Path("runs/imagine")
-    """folder of the run's files; one that already holds a run is refused unless --overwrite"""
+    """folder of the run's files; one that already holds a run is refused unless --overwrite or --resume"""
     overwrite: bool = False
     """replace the run already in --output-dir (its files are deleted first)"""
+    resume: bool = False
+    """continue the run in --output-dir from its latest checkpoint, with its settings (args.json); --total-episodes
+    may extend it"""
     progress_bar: bool = True
     device: str = "auto"
     torch_threads: int = 1
@@ -97,31 +111,48 @@ class Args:
     2 cores and slow several-fold when another busy process shares them (README, "The learner's speed")"""
 
 
+DEFAULT_TOTAL_EPISODES = 100_200
+# What a resumed run may set anew (where given otherwise than the default); every other setting comes from args.json.
+RESUME_OVERRIDES = ("total_episodes", "progress_bar", "device", "output_dir", "resume")
+
+
 def main(args: Args) -> dict:
+    checkpoint = None
+    if args.resume:
+        args = resumed_args(args)
+        checkpoint = latest_checkpoint(args.output_dir / "checkpoints")
+        if checkpoint is None:
+            raise SystemExit(
+                f"{args.output_dir} holds no checkpoint to resume from (a run writes one every --checkpoint-freq "
+                "episodes, at its end and on SIGTERM): start it again with --overwrite"
+            )
+    else:
+        prepare_output_dir(args.output_dir, args.overwrite)
+        args.total_episodes = args.total_episodes or DEFAULT_TOTAL_EPISODES
     if args.torch_threads:
         th.set_num_threads(args.torch_threads)
-    prepare_output_dir(args.output_dir, args.overwrite)
-    (args.output_dir / "args.json").write_text(json.dumps(asdict(args), default=str, indent=2))
     env_kwargs = {"sp_presence": args.sp_presence, "sp_mode": args.sp_mode}
     vec_env_cls = SubprocVecEnv if args.vec_env == "subproc" else DummyVecEnv
     env = make_vec_env(
-        "playground_env:Playground-v1", n_envs=args.n_envs, seed=args.seed, env_kwargs=env_kwargs, vec_env_cls=vec_env_cls
+        "playground_env:Playground-v1",
+        n_envs=args.n_envs,
+        seed=args.seed,
+        env_kwargs=env_kwargs,
+        vec_env_cls=vec_env_cls,
+        # SIGTERM is the trainer's to handle (it checkpoints, then closes the workers), also when sent to the group.
+        wrapper_class=_ignore_sigterm if args.vec_env == "subproc" else None,
     )
+    try:
+        return train(args, env, checkpoint)
+    finally:
+        env.close()
+
+
+def train(args: Args, env: VecEnv, checkpoint: Path | None) -> dict:
+    total_episodes = args.total_episodes
+    assert total_episodes is not None
     train_goals, test_goals = playground_env.TRAIN_GOALS, playground_env.TEST_GOALS
     allowed = None if args.goal_family == "all" else [g for g in train_goals if g.split()[0] == args.goal_family]
-
-    model = ImagineDDPG(
-        "ImaginePolicy",
-        env,
-        batch_size=args.batch_size,
-        mixed_precision=args.mixed_precision,
-        gradient_steps=args.gradient_steps,
-        replay_buffer_kwargs={"reward_source": args.reward_source, "seed": args.seed},
-        policy_kwargs={"architecture": args.architecture, "goal_encoder": args.goal_encoder},
-        seed=args.seed,
-        device=args.device,
-    )
-    model.set_logger(configure(str(args.output_dir), ["csv"]))
     reward_callback = LearnedRewardCallback(
         imagination=args.imagination,
         imagination_onset=args.imagination_onset,
@@ -135,7 +166,7 @@ def main(args: Args) -> dict:
         },
         verbose=1,
     )
-    callbacks = [reward_callback]
+    callbacks: list[BaseCallback] = [reward_callback]
     if args.feedback_episodes is not None:
         callbacks.append(FeedbackScheduleCallback(args.feedback_episodes))
     evaluated = goal_sets(train_goals, test_goals) if allowed is None else {"train": allowed}
@@ -148,7 +179,7 @@ def main(args: Args) -> dict:
     eval_callback = GoalEvalCallback(
         lambda: gym.make("Playground-v1"),
         evaluated,
-        eval_freq=args.eval_freq or args.total_episodes + 1,
+        eval_freq=args.eval_freq or total_episodes + 1,
         n_episodes=args.eval_episodes,
         csv_path=args.output_dir / "eval.csv",
         interaction_counter=ic_callback.counter,
@@ -158,13 +189,56 @@ def main(args: Args) -> dict:
         verbose=1,
     )
     callbacks += [ic_callback, eval_callback]
-    if args.checkpoint_freq:
-        callbacks.append(EpisodeCheckpointCallback(args.checkpoint_freq, args.output_dir / "checkpoints"))
+    checkpoint_callback = EpisodeCheckpointCallback(
+        args.checkpoint_freq or None, args.output_dir / "checkpoints", callbacks=list(callbacks), verbose=1
+    )
+    callbacks.append(checkpoint_callback)
+
+    if checkpoint is None:
+        model = ImagineDDPG(
+            "ImaginePolicy",
+            env,
+            batch_size=args.batch_size,
+            mixed_precision=args.mixed_precision,
+            gradient_steps=args.gradient_steps,
+            replay_buffer_kwargs={"reward_source": args.reward_source, "seed": args.seed},
+            policy_kwargs={"architecture": args.architecture, "goal_encoder": args.goal_encoder},
+            seed=args.seed,
+            device=args.device,
+        )
+        model.set_logger(configure(str(args.output_dir), ["csv"]))
+    else:
+        model = load_checkpoint(checkpoint, env, callbacks, device=args.device)
+        # A run stops at the first round of updates that reaches its budget.
+        steps_per_round = model.train_freq.frequency * args.n_envs
+        if model.num_timesteps > -(-total_episodes * 50 // steps_per_round) * steps_per_round:
+            raise SystemExit(
+                f"{checkpoint} is at {checkpoint_callback.n_episodes} episodes, past --total-episodes {total_episodes}"
+            )
+        forget_after(args.output_dir, checkpoint_callback)
+        model.set_logger(continued_csv_logger(args.output_dir, model.num_timesteps))
+        print(f"resuming from {checkpoint} ({checkpoint_callback.n_episodes} episodes, {model.num_timesteps} steps)")
+    (args.output_dir / "args.json").write_text(json.dumps(asdict(args), default=str, indent=2))
 
     start = time.perf_counter()
-    total_timesteps = args.total_episodes * 50
-    model.learn(total_timesteps, callback=CallbackList(callbacks), progress_bar=args.progress_bar, log_interval=120)
+    model.learn(
+        max(0, total_episodes * 50 - model.num_timesteps),
+        callback=CallbackList(callbacks),
+        progress_bar=args.progress_bar,
+        log_interval=120,
+        reset_num_timesteps=checkpoint is None,
+    )
     train_seconds = time.perf_counter() - start
+    if checkpoint_callback.stopped:
+        print(
+            f"\nstopped by SIGTERM after {reward_callback.n_episodes} episodes; checkpoint "
+            f"{checkpoint_callback.last_checkpoint}; continue with: --output-dir {args.output_dir} --resume"
+        )
+        return {
+            "stopped": True,
+            "episodes": reward_callback.n_episodes,
+            "checkpoint": str(checkpoint_callback.last_checkpoint),
+        }
     save_atomically(model, args.output_dir / "model")
 
     final = evaluate_agent(
@@ -185,6 +259,7 @@ def main(args: Args) -> dict:
         "env_steps": model.num_timesteps,
         "gradient_steps": model._n_updates,
         "train_seconds": train_seconds,
+        "resumed_from": None if checkpoint is None else checkpoint.name,
         "n_known": len(reward_callback.known_goals),
         "n_imagined": len(reward_callback.imagined_goals),
         "reward_f1": None if reward_callback.last_reward_metrics is None else reward_callback.last_reward_metrics.f1,
@@ -204,6 +279,48 @@ def main(args: Args) -> dict:
     return summary
 
 
+def _ignore_sigterm(env: gym.Env) -> gym.Env:
+    """Run in each SubprocVecEnv worker as it builds its env: a SIGTERM to the process group leaves the worker be."""
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    return env
+
+
+def resumed_args(args: Args) -> Args:
+    """The run's settings from its args.json, with those of :data:`RESUME_OVERRIDES` that the command line sets.
+
+    Any other setting given on the command line must agree with the run's: a resumed run is the same run.
+    """
+    path = args.output_dir / "args.json"
+    if args.overwrite:
+        raise SystemExit("--resume continues the run in --output-dir and --overwrite deletes it: pass one of them")
+    if not path.exists():
+        raise SystemExit(f"{args.output_dir} holds no run to resume (no args.json)")
+    saved = json.loads(path.read_text())
+    given, defaults = _as_json(args), _as_json(Args())
+    conflicts = [
+        f"--{name.replace('_', '-')} {given[name]} (the run's: {saved.get(name, defaults[name])})"
+        for name in given
+        if name not in RESUME_OVERRIDES and given[name] != defaults[name] and given[name] != saved.get(name, defaults[name])
+    ]
+    if conflicts:
+        raise SystemExit(
+            f"a resumed run keeps its settings (args.json); these differ: {', '.join(conflicts)}. Only "
+            f"{', '.join('--' + name.replace('_', '-') for name in RESUME_OVERRIDES[:3])} may change"
+        )
+    merged = {**defaults, **saved}
+    for name in RESUME_OVERRIDES:
+        if given[name] != defaults[name]:
+            merged[name] = given[name]
+    if merged["total_episodes"] is None:
+        merged["total_episodes"] = DEFAULT_TOTAL_EPISODES
+    merged.update(output_dir=args.output_dir, resume=True, overwrite=False)
+    return Args(**merged)
+
+
+def _as_json(args: Args) -> dict:
+    return json.loads(json.dumps(asdict(args), default=str))
+
+
 # What a run writes into its --output-dir (run_experiments.py adds train.log and running.pid beside them).
 RUN_FILES = ("args.json", "progress.csv", "eval.csv", "final.json", "model.zip", "checkpoints")
 
@@ -216,8 +333,8 @@ def prepare_output_dir(output_dir: Path, overwrite: bool) -> None:
     existing = [name for name in RUN_FILES if (output_dir / name).exists()]
     if existing and not overwrite:
         raise SystemExit(
-            f"{output_dir} already holds a run ({', '.join(existing)}): pass --overwrite to replace it, or choose another "
-            "--output-dir"
+            f"{output_dir} already holds a run ({', '.join(existing)}): pass --resume to continue it, --overwrite to "
+            "replace it, or choose another --output-dir"
         )
     for name in existing:
         path = output_dir / name
@@ -226,6 +343,16 @@ def prepare_output_dir(output_dir: Path, overwrite: bool) -> None:
         else:
             path.unlink()
     output_dir.mkdir(parents=True, exist_ok=True)
+
+
+def forget_after(output_dir: Path, checkpoints: EpisodeCheckpointCallback) -> None:
+    """Delete what the run wrote after the checkpoint it resumes from, which the resumed run writes again (eval.csv
+    and progress.csv are cut back by the evaluation callback and the logger)."""
+    (output_dir / "final.json").unlink(missing_ok=True)
+    (output_dir / "model.zip").unlink(missing_ok=True)
+    for episodes, path in checkpoints.checkpoints():
+        if episodes > checkpoints.n_episodes:
+            shutil.rmtree(path)
 
 
 def report(summary: dict) -> None:

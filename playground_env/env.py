@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import pickle
 from collections.abc import Sequence
 from typing import Any
 
@@ -257,6 +258,24 @@ class PlaygroundEnv(gym.Env):
     def objects(self) -> list[SceneObject]:
         return self.world.objects
 
+    # ------------------------------------------------------------------------------------------------
+    # Snapshots, for resuming a training run exactly
+    # ------------------------------------------------------------------------------------------------
+    def get_state(self) -> bytes:
+        """A snapshot of everything that decides what the env does next, as bytes.
+
+        The scene and its physics, the goal, the step count, the goal pool and its weights, the social
+        partner's settings and ``np_random``; not the render mode or window. :meth:`set_state` puts it
+        back, in this env or in another one (through ``VecEnv.env_method``, also in a ``SubprocVecEnv``
+        worker). Wrappers keep their own counters (``TimeLimit``): snapshot between episodes, as
+        ``sb3_imagine.checkpoint`` does.
+        """
+        return pickle.dumps({key: value for key, value in self.__dict__.items() if key not in _NOT_IN_SNAPSHOTS})
+
+    def set_state(self, state: bytes) -> None:
+        """Put back a :meth:`get_state` snapshot (unpickled: only restore snapshots you made yourself)."""
+        self.__dict__.update(pickle.loads(state))
+
     def _draw_goal(self) -> str:
         if not self._goal_pool:
             return ""
@@ -288,6 +307,10 @@ class PlaygroundEnv(gym.Env):
     def _get_info(self, obs: dict[str, np.ndarray]) -> dict[str, Any]:
         success = holds_one(obs["achieved_goal"], self._goal_index)
         return {"goal": self.goal, "is_success": success}
+
+
+# What a snapshot leaves out: how the env is displayed, not what it does.
+_NOT_IN_SNAPSHOTS = frozenset({"render_mode", "_renderer", "spec"})
 
 
 def _check_action(action: Any) -> np.ndarray:

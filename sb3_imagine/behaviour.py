@@ -91,6 +91,16 @@ class InteractionCounter:
         """IC per episode of the window (comparable while the window is not yet full); NaN before any episode."""
         return {name: count / self.n_episodes if self.n_episodes else math.nan for name, count in self.counts().items()}
 
+    def state_dict(self) -> dict[str, Any]:
+        """The window's counts and the episode total, for a checkpoint."""
+        return {"n_total": self.n_total, "recent": list(self._recent)}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Take back a :meth:`state_dict`, in place (a :class:`GoalEvalCallback` may share this counter)."""
+        self.n_total = int(state["n_total"])
+        self._recent.clear()
+        self._recent.extend(tuple(counts) for counts in state["recent"])
+
 
 def _final_oracle_descriptions(locals_: dict[str, Any]) -> list[list[str]]:
     """The ``oracle_descriptions`` of the episodes that ended at this step of an SB3 rollout."""
@@ -136,6 +146,13 @@ class InteractionCountCallback(BaseCallback):
             raise ValueError(f"log_freq must be a positive number of episodes, got {log_freq}")
         self.counter = InteractionCounter(interaction_sets(train_goals, test_goals, extra_descriptions), window)
         self.log_freq = log_freq
+
+    def state_dict(self) -> dict[str, Any]:
+        """The counter's state (a checkpoint keeps it: IC over the last ``window`` episodes spans a resume)."""
+        return self.counter.state_dict()
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.counter.load_state_dict(state)
 
     def _on_step(self) -> bool:
         before = self.counter.n_total

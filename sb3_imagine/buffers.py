@@ -245,6 +245,42 @@ class ImagineReplayBuffer(HerReplayBuffer):
         self._generator = th.Generator(device=self.device)
         self._generator.set_state(generator_state)
 
+    def decision_cache(self) -> dict[str, Any]:
+        """The decision bits of the stored episodes and the scorer version they hold for, for a checkpoint that also
+        keeps the reward network (``sb3_imagine.checkpoint``); the pickled buffer leaves them out.
+
+        Rescoring after a load would give the same bits but for float rounding at exactly 0.5, which depends on how
+        states are grouped into matrix products: keeping them is what makes a resumed run bit-identical.
+        """
+        n_stored = min(self.n_allocated, self.n_slots)
+        scorer_version = None if self.reward_source == "learned" and self._reward_network is None else self._scorer_version()
+        return {
+            "decisions": self._decisions[:n_stored].cpu().clone(),
+            "scored_version": self._scored_version.copy(),
+            "scored_columns": self._scored_columns.copy(),
+            "scorer_version": scorer_version,
+        }
+
+    def restore_decision_cache(self, cache: dict[str, Any], network: RewardNetwork | None) -> None:
+        """Put back the bits of :meth:`decision_cache`, which ``network`` computed (it is attached here, whatever
+        its ``version`` now): the episodes scored at the saved scorer version count as scored at the current one."""
+        if network is not None:
+            self.attach_reward_network(network)
+        if cache["scorer_version"] is None:
+            return
+        decisions = cache["decisions"]
+        if decisions.shape[1:] != self._decisions.shape[1:] or len(cache["scored_version"]) != self.n_slots:
+            raise ValueError("the decision cache does not fit this buffer: restore it into the buffer it was taken from")
+        self._decisions[: len(decisions)] = decisions.to(self.device)
+        scored = cache["scored_version"] == cache["scorer_version"]
+        self._scored_version = np.where(scored, self._scorer_version(), -1).astype(np.int64)
+        self._scored_columns = cache["scored_columns"].copy()
+
+    @property
+    def n_episodes_in_progress(self) -> int:
+        """Episodes being written (an env between its reset and its episode's end)."""
+        return int((self._env_episode >= 0).sum())
+
     def truncate_last_trajectory(self) -> None:
         """Drop the episodes that were being written (SB3 calls it after ``load_replay_buffer``).
 

@@ -5,13 +5,9 @@ Karch, Lair, Colas et al. (2020), Algorithm 1; imagine.md sections 1, 3 and 6; s
 
 from __future__ import annotations
 
-import os
-import tempfile
-from pathlib import Path
 from typing import Any
 
 import numpy as np
-from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_imagine.buffers import ImagineReplayBuffer
@@ -115,6 +111,7 @@ class LearnedRewardCallback(BaseCallback):
         self.n_episodes = 0
         self.last_reward_metrics: RewardMetrics | None = None
         self.memory = RewardMemory(memory_capacity)
+        self._resumed_state: dict[str, Any] | None = None  # a checkpoint's state, applied when training starts
 
     # ------------------------------------------------------------------------------------------------
     # Set-up
@@ -157,12 +154,63 @@ class LearnedRewardCallback(BaseCallback):
             self.imagined_goals = list(saved["imagined_goals"])
             self.n_episodes = int(saved["n_episodes"])
         self._next_reward_update = self._first_update_after(self.n_episodes)
-        buffer = getattr(self.model, "replay_buffer", None)
-        if isinstance(buffer, ImagineReplayBuffer):
-            buffer.attach_reward_network(policy.reward_network)
-        if self.imaginer is not None and self.n_episodes >= self.imagination_onset:
+        buffer.attach_reward_network(policy.reward_network)
+        if self._resumed_state is not None:
+            self._resume(self._resumed_state)
+            self._resumed_state = None
+        elif self.imaginer is not None and self.n_episodes >= self.imagination_onset:
             self.imagined_goals = self.imaginer.update(self.known_goals)
         self._publish_goals()
+
+    # ------------------------------------------------------------------------------------------------
+    # Checkpoints (sb3_imagine.checkpoint)
+    # ------------------------------------------------------------------------------------------------
+    def state_dict(self) -> dict[str, Any]:
+        """What resuming the run exactly needs beyond the model: the goals, the episode count and the reward schedule,
+        the reward memory, the reward fit's optimiser and generator, and the imagination's random state.
+
+        The reward network's weights are not in it: the policy owns them (``model.save``). Live objects: pickle the
+        result at once, as :func:`sb3_imagine.checkpoint.save_checkpoint` does.
+        """
+        trainer_state = self.trainer.state_dict()
+        del trainer_state["network"]
+        return {
+            "known_goals": list(self.known_goals),
+            "imagined_goals": list(self.imagined_goals),
+            "n_episodes": self.n_episodes,
+            "next_reward_update": self._next_reward_update,
+            "last_reward_metrics": self.last_reward_metrics,
+            "memory": self.memory,
+            "trainer": trainer_state,
+            "imaginer": self.imaginer,
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Take back a :meth:`state_dict`; the trainer's part is applied when training starts (it is built then)."""
+        memory = state["memory"]
+        if memory.capacity != self.memory_capacity:
+            raise ValueError(
+                f"the checkpoint's reward memory holds {memory.capacity} states but this callback was built with "
+                f"memory_capacity={self.memory_capacity}: build it with the run's settings"
+            )
+        saved_method = None if state["imaginer"] is None else state["imaginer"].method
+        if saved_method != self.imagination:
+            raise ValueError(
+                f"the checkpoint was made with imagination={saved_method!r} but this callback has {self.imagination!r}: "
+                "build it with the run's settings"
+            )
+        self.memory = memory
+        self._resumed_state = state
+
+    def _resume(self, state: dict[str, Any]) -> None:
+        self.known_goals = list(state["known_goals"])
+        self._known_set = set(self.known_goals)
+        self.imagined_goals = list(state["imagined_goals"])
+        self.n_episodes = int(state["n_episodes"])
+        self._next_reward_update = int(state["next_reward_update"])
+        self.last_reward_metrics = state["last_reward_metrics"]
+        self.trainer.load_state_dict(state["trainer"])
+        self.imaginer = state["imaginer"]
 
     def _first_update_after(self, n_episodes: int) -> int:
         if n_episodes < self.first_reward_update:
@@ -184,6 +232,9 @@ class LearnedRewardCallback(BaseCallback):
             goals_changed = True
         if goals_changed:
             self._publish_goals()
+        else:
+            # Exact at every step, so that a model saved mid-rollout (SB3's CheckpointCallback) records its episodes.
+            getattr(self.model, STATE_ATTRIBUTE)["n_episodes"] = self.n_episodes
         if self.n_episodes >= self._next_reward_update:
             self._update_reward()
             self._next_reward_update = self._first_update_after(self.n_episodes)
@@ -247,9 +298,6 @@ class LearnedRewardCallback(BaseCallback):
         return self.vocabulary.encode_batch(goals) if goals else np.zeros((0, self.vocabulary.max_length), dtype=np.int64)
 
     def _on_rollout_end(self) -> None:
-        state = getattr(self.model, STATE_ATTRIBUTE, None)
-        if state is not None:
-            state["n_episodes"] = self.n_episodes
         self.logger.record("imagine/n_episodes", self.n_episodes)
         self.logger.record("imagine/n_known", len(self.known_goals))
         self.logger.record("imagine/n_imagined", len(self.imagined_goals))
@@ -260,57 +308,6 @@ class LearnedRewardCallback(BaseCallback):
             self.logger.record("imagine/n_candidate_goals", buffer.last_stats.n_candidates)
         if self.last_reward_metrics is not None:
             self.logger.record("imagine/reward_f1", self.last_reward_metrics.f1)
-
-
-def save_atomically(model: BaseAlgorithm, path: str | os.PathLike) -> Path:
-    """``model.save(path)`` through a temporary file and a rename, so a crash never leaves a torn checkpoint.
-
-    :return: the path written (with its ``.zip`` suffix)
-    """
-    path = Path(path)
-    if path.suffix != ".zip":
-        path = path.with_name(path.name + ".zip")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.NamedTemporaryFile(dir=path.parent, prefix=f".{path.stem}.", suffix=".zip", delete=False) as tmp:
-        tmp_path = Path(tmp.name)
-    try:
-        model.save(tmp_path)
-        os.replace(tmp_path, path)
-    finally:
-        tmp_path.unlink(missing_ok=True)
-    return path
-
-
-class EpisodeCheckpointCallback(BaseCallback):
-    """Saves the model every ``save_freq`` episodes (all envs together), atomically.
-
-    Each checkpoint is ``<save_path>/<name_prefix>_<episodes>_episodes.zip``; ``<name_prefix>_latest.zip``
-    always points at the newest content.
-
-    :param save_freq: episodes between two checkpoints
-    :param save_path: folder of the checkpoints
-    :param name_prefix: file name prefix
-    :param verbose: 1 to print each save
-    """
-
-    def __init__(self, save_freq: int, save_path: str | os.PathLike, name_prefix: str = "model", verbose: int = 0) -> None:
-        super().__init__(verbose)
-        if save_freq < 1:
-            raise ValueError(f"save_freq must be a positive number of episodes, got {save_freq}")
-        self.save_freq = save_freq
-        self.save_path = Path(save_path)
-        self.name_prefix = name_prefix
-        self.n_episodes = 0
-
-    def _on_step(self) -> bool:
-        for _ in np.flatnonzero(self.locals["dones"]):
-            self.n_episodes += 1
-            if self.n_episodes % self.save_freq == 0:
-                path = save_atomically(self.model, self.save_path / f"{self.name_prefix}_{self.n_episodes}_episodes")
-                save_atomically(self.model, self.save_path / f"{self.name_prefix}_latest")
-                if self.verbose >= 1:
-                    print(f"saved {path}")
-        return True
 
 
 class FeedbackScheduleCallback(BaseCallback):
@@ -342,3 +339,10 @@ class FeedbackScheduleCallback(BaseCallback):
     def _silence(self) -> None:
         self.training_env.env_method("set_sp_presence", 0.0)
         self.silenced = True
+
+    def state_dict(self) -> dict[str, Any]:
+        """The episode count and whether the partner was silenced (the envs' presence travels in their snapshots)."""
+        return {"n_episodes": self.n_episodes, "silenced": self.silenced}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.n_episodes, self.silenced = int(state["n_episodes"]), bool(state["silenced"])

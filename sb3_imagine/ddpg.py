@@ -151,7 +151,7 @@ class ImagineDDPG(DDPG):
         self.clip_target = clip_target
         self.mixed_precision = mixed_precision
         self._stats_window_size = stats_window_size  # TD3 takes it; SB3's DDPG does not pass it on
-        self._noise_free_round = False
+        self._noise_free_round: bool | None = None  # drawn at a round's first action
         if _init_setup_model:
             self._setup_model()
 
@@ -170,12 +170,16 @@ class ImagineDDPG(DDPG):
         learning_starts: int = 0,
         log_interval: int | None = None,
     ) -> RolloutReturn:
-        self._noise_free_round = bool(self.exploration_rng.random() < self.noise_free_fraction)
+        # Whether this round explores is drawn at its first action, after the callbacks' on_rollout_start: a
+        # checkpoint taken there (sb3_imagine.checkpoint) holds the generator before the draw.
+        self._noise_free_round = None
         return super().collect_rollouts(env, callback, train_freq, replay_buffer, action_noise, learning_starts, log_interval)
 
     def _sample_action(
         self, learning_starts: int, action_noise: ActionNoise | None = None, n_envs: int = 1
     ) -> tuple[np.ndarray, np.ndarray]:
+        if self._noise_free_round is None:
+            self._noise_free_round = bool(self.exploration_rng.random() < self.noise_free_fraction)
         if self.num_timesteps < learning_starts:
             return super()._sample_action(learning_starts, action_noise, n_envs)
         assert self._last_obs is not None

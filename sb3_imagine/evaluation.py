@@ -425,13 +425,33 @@ class GoalEvalCallback(BaseCallback):
         self.vocabulary: Sequence[str] | None = None
         self.n_training_episodes = 0
         self.history: list[dict[str, float]] = []
+        self._seconds_before = 0.0  # training seconds of the run before it was resumed
+        self._start = time.perf_counter()
 
     def _init_callback(self) -> None:
         if self.reward_sets:
             self.vocabulary = self.training_env.get_attr("vocabulary", indices=[0])[0]
 
     def _on_training_start(self) -> None:
-        self._start = time.perf_counter()
+        self._start = time.perf_counter() - self._seconds_before
+
+    def state_dict(self) -> dict[str, Any]:
+        """The episode count, the rows so far and the seconds of training, for a checkpoint."""
+        return {
+            "n_training_episodes": self.n_training_episodes,
+            "history": [dict(row) for row in self.history],
+            "seconds": time.perf_counter() - self._start,
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Take back a :meth:`state_dict`; ``csv_path`` is rewritten with its rows, dropping any written after it."""
+        self.n_training_episodes = int(state["n_training_episodes"])
+        self.history = [dict(row) for row in state["history"]]
+        self._seconds_before = float(state["seconds"])
+        if self.csv_path is not None:
+            self.csv_path.unlink(missing_ok=True)
+            for row in self.history:
+                append_csv_row(self.csv_path, row)
 
     def _on_step(self) -> bool:
         n_done = int(np.sum(self.locals["dones"]))

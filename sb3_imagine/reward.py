@@ -406,8 +406,13 @@ class RewardTrainer:
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        """Restore what :meth:`state_dict` returned; cached goal embeddings are dropped."""
-        self.network.load_state_dict(state["network"])
+        """Restore what :meth:`state_dict` returned; cached goal embeddings are dropped.
+
+        Without its ``"network"`` entry (the weights kept elsewhere, e.g. in the policy that owns the
+        network), only the optimiser and the generator are restored, and the network's ``version`` stays.
+        """
+        if "network" in state:
+            self.network.load_state_dict(state["network"])
         self.optimizer.load_state_dict(state["optimizer"])
         self._rng.bit_generator.state = state["rng"]
         self._embeddings.clear()

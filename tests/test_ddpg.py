@@ -10,7 +10,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 import playground_env  # noqa: F401 (registers Playground-v1 for the subprocess workers)
 from playground_env import TEST_GOALS, TRAIN_GOALS, PlaygroundEnv
 from sb3_imagine import ImagineDDPG, ImagineReplayBuffer, LearnedRewardCallback
-from sb3_imagine.callbacks import save_atomically
+from sb3_imagine.checkpoint import save_atomically
 from sb3_imagine.ddpg import bf16_is_fast
 from sb3_imagine.evaluation import success_rates
 from sb3_imagine.play import play, run_episodes

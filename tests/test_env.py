@@ -148,6 +148,28 @@ def test_env_pickles_and_continues_identically():
             copy.reset()
 
 
+@pytest.mark.parametrize("steps_before", [0, 7, 50], ids=["at-reset", "mid-episode", "at-the-end"])
+def test_a_snapshot_continues_identically_in_another_env(steps_before):
+    env = PlaygroundEnv(sp_mode="one_pos_one_neg", sp_presence=0.5)
+    env.set_goal_pool(["go left", "grasp any cat", "grow red rose"], [0.2, 0.3, 0.5])
+    env.reset(seed=5)
+    actions = np.random.default_rng(0).uniform(-1, 1, size=(steps_before + 160, 3))
+    for action in actions[:steps_before]:
+        env.step(action)
+    other = PlaygroundEnv(render_mode="rgb_array")  # another env, seeded otherwise, that may render
+    other.reset(seed=99)
+    other.set_state(env.get_state())
+    assert other.render_mode == "rgb_array" and other.goal_pool == env.goal_pool
+    for action in actions[steps_before:]:
+        a, b = env.step(action), other.step(action)
+        np.testing.assert_array_equal(a[0]["observation"], b[0]["observation"])
+        assert a[1:] == b[1:]
+        if a[3]:  # a goal drawn from the pool, a scene organised and a partner that may speak: all from np_random
+            np.testing.assert_array_equal(env.reset()[0]["observation"], other.reset()[0]["observation"])
+            assert env.goal == other.goal
+    assert other.render().ndim == 3
+
+
 def test_reset_goal_option_is_validated():
     env = PlaygroundEnv()
     with pytest.raises(ValueError, match="unknown word 'flowr'"):

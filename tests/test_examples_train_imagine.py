@@ -36,7 +36,8 @@ def test_train_imagine_runs_end_to_end(tmp_path):
     assert len(final["sr_per_goal"]) == 255
     eval_rows = (out / "eval.csv").read_text().splitlines()
     assert eval_rows[0].startswith("episodes,") and len(eval_rows) == 3
-    assert (out / "checkpoints" / "model_8_episodes.zip").exists() and (out / "progress.csv").exists()
+    assert (out / "checkpoints" / "model_8_episodes" / "model.zip").exists() and (out / "progress.csv").exists()
+    assert (out / "checkpoints" / "latest").read_text() == "model_8_episodes\n"
     model = ImagineDDPG.load(out / "model.zip", env=PlaygroundEnv())
     obs, _ = PlaygroundEnv().reset(seed=0)
     assert np.all(np.abs(model.predict(obs, deterministic=True)[0]) <= 1)

@@ -1,0 +1,439 @@
+"""Checkpoints that resume a training run exactly, written so that a crash never leaves a torn file.
+
+A checkpoint is a folder, written whole under a temporary name and renamed into place:
+
+- ``model.zip``: ``model.save`` (the policy with the language encoder and R, the optimisers, the counters,
+  the last observation and the goal repertoire); it loads on its own with ``ImagineDDPG.load``;
+- ``replay_buffer.pkl``: ``model.save_replay_buffer``;
+- ``state.pkl``: the rest of what decides what the run does next: the callbacks' states (reward memory,
+  the reward fit's optimiser, imagination, counters), every random generator (Python's, NumPy's,
+  torch's, the exploration's, the action space's), every env's snapshot (``get_state``) and the replay
+  buffer's decision cache.
+
+:func:`load_checkpoint` rebuilds the model and puts all of it back, so that a run stopped at a checkpoint
+and trained on ends bit-identical to one never stopped (README, "Stopping and resuming").
+:class:`EpisodeCheckpointCallback` takes them between rounds of updates, at the end of training and on
+SIGTERM, and names the newest in ``<save_path>/latest``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import os
+import pickle
+import random
+import re
+import shutil
+import signal
+import tempfile
+import threading
+import warnings
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch as th
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.logger import CSVOutputFormat, Logger
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+from stable_baselines3.common.type_aliases import GymEnv, TrainFrequencyUnit
+
+from sb3_imagine.buffers import ImagineReplayBuffer
+from sb3_imagine.policies import ImaginePolicy
+
+CHECKPOINT_FILES = ("model.zip", "replay_buffer.pkl", "state.pkl")
+LATEST = "latest"  # the file naming the newest checkpoint folder
+_FORMAT = 1  # of state.pkl
+_TEMP_SUFFIX = ".tmp"  # every temporary name in a checkpoint folder ends so; stale ones are removed
+
+
+# ---------------------------------------------------------------------------------------------------
+# Files that appear whole or not at all
+# ---------------------------------------------------------------------------------------------------
+def _default_mode(directory: bool = False) -> int:
+    """The mode ``open`` (0o666) or ``mkdir`` (0o777) gives under the process's umask: 0o644 / 0o755 with 022."""
+    umask = os.umask(0)
+    os.umask(umask)
+    return (0o777 if directory else 0o666) & ~umask
+
+
+def _fsync(path: Path) -> None:
+    # A directory is fsynced so that the names in it (a rename) reach the disk too.
+    descriptor = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(descriptor)
+    finally:
+        os.close(descriptor)
+
+
+def _remove_stale(folder: Path, pattern: str) -> None:
+    """Remove what earlier, interrupted writes left under ``folder`` (one writer per folder: train_imagine.py's)."""
+    for path in folder.glob(pattern):
+        if path.is_dir():
+            shutil.rmtree(path, ignore_errors=True)
+        else:
+            path.unlink(missing_ok=True)
+
+
+def save_atomically(model: BaseAlgorithm, path: str | os.PathLike) -> Path:
+    """``model.save(path)`` through a temporary file, fsync and a rename, so a crash never leaves a torn file.
+
+    The file gets the mode ``model.save`` gives (0o644 under the usual umask); temporary files that an
+    interrupted earlier save left beside it are removed first.
+
+    :return: the path written (with its ``.zip`` suffix)
+    """
+    path = Path(path)
+    if path.suffix != ".zip":
+        path = path.with_name(path.name + ".zip")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    _remove_stale(path.parent, f".{path.stem}.*.zip")
+    with tempfile.NamedTemporaryFile(dir=path.parent, prefix=f".{path.stem}.", suffix=".zip", delete=False) as tmp:
+        tmp_path = Path(tmp.name)
+    try:
+        model.save(tmp_path)
+        os.chmod(tmp_path, _default_mode())
+        _fsync(tmp_path)
+        os.replace(tmp_path, path)
+        _fsync(path.parent)
+    finally:
+        tmp_path.unlink(missing_ok=True)
+    return path
+
+
+def _write_text_atomically(path: Path, text: str) -> None:
+    with tempfile.NamedTemporaryFile("w", dir=path.parent, prefix=f".{path.name}.", suffix=_TEMP_SUFFIX, delete=False) as tmp:
+        tmp.write(text)
+        tmp.flush()
+        os.fsync(tmp.fileno())
+    os.chmod(tmp.name, _default_mode())
+    os.replace(tmp.name, path)
+    _fsync(path.parent)
+
+
+@contextlib.contextmanager
+def _atomic_folder(path: Path) -> Iterator[Path]:
+    """Yield an empty temporary folder; on success its files are fsynced and it is renamed to ``path``."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    _remove_stale(path.parent, f".*{_TEMP_SUFFIX}")
+    tmp = Path(tempfile.mkdtemp(dir=path.parent, prefix=f".{path.name}.", suffix=_TEMP_SUFFIX))
+    try:
+        yield tmp
+        for file in tmp.iterdir():
+            os.chmod(file, _default_mode())
+            _fsync(file)
+        os.chmod(tmp, _default_mode(directory=True))
+        _fsync(tmp)
+        if path.exists():  # the same checkpoint again (a rename cannot replace a folder that holds files)
+            old = path.with_name(f".{path.name}.old{_TEMP_SUFFIX}")
+            os.replace(path, old)
+            os.replace(tmp, path)
+            shutil.rmtree(old)
+        else:
+            os.replace(tmp, path)
+        _fsync(path.parent)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+# ---------------------------------------------------------------------------------------------------
+# Saving and loading
+# ---------------------------------------------------------------------------------------------------
+def save_checkpoint(model: OffPolicyAlgorithm, path: str | os.PathLike, callbacks: Sequence[BaseCallback] = ()) -> Path:
+    """Write the checkpoint folder ``path`` (see the module's docstring), atomically.
+
+    Take it between rounds of updates with no episode in progress (:class:`EpisodeCheckpointCallback` does):
+    the envs' wrappers and SB3's rollout are not in it.
+
+    :param model: the model, training with an ``ImagineReplayBuffer`` on envs that have ``get_state`` (Playground-v1)
+    :param path: the folder to write (replaced if it exists)
+    :param callbacks: callbacks whose ``state_dict()`` to keep; give the same ones, in the same order, to
+        :func:`load_checkpoint`
+    :return: ``path``
+    """
+    buffer, env = model.replay_buffer, model.get_env()
+    if not isinstance(buffer, ImagineReplayBuffer) or env is None:
+        raise ValueError("save_checkpoint needs a model with its env and an ImagineReplayBuffer (ImagineDDPG has both)")
+    if buffer.n_episodes_in_progress:
+        raise RuntimeError(
+            f"{buffer.n_episodes_in_progress} episodes are in progress: a checkpoint is taken between episodes (a "
+            "rollout of SB3 must end with its episodes: train_freq a whole number of episodes per env)"
+        )
+    stateless = [type(callback).__name__ for callback in callbacks if not hasattr(callback, "state_dict")]
+    if stateless:
+        raise ValueError(f"callbacks {stateless} have no state_dict(): keep only the callbacks that hold training state")
+    try:
+        env_states = env.env_method("get_state")
+    except AttributeError as error:
+        raise ValueError(
+            "an exact checkpoint needs envs with get_state() and set_state(state) (Playground-v1 has them)"
+        ) from error
+    state = {
+        "format": _FORMAT,
+        "algorithm": type(model),
+        "callbacks": [(type(callback).__name__, callback.state_dict()) for callback in callbacks],  # type: ignore[attr-defined]
+        "random": _random_states(model),
+        "envs": env_states,
+        "decision_cache": buffer.decision_cache(),
+    }
+    path = Path(path)
+    with _atomic_folder(path) as tmp:
+        model.save(tmp / "model.zip")
+        model.save_replay_buffer(tmp / "replay_buffer.pkl")
+        with (tmp / "state.pkl").open("wb") as file:
+            pickle.dump(state, file, protocol=pickle.HIGHEST_PROTOCOL)
+    return path
+
+
+def load_checkpoint(
+    path: str | os.PathLike, env: GymEnv, callbacks: Sequence[BaseCallback] = (), device: th.device | str = "auto"
+) -> OffPolicyAlgorithm:
+    """The model of a :func:`save_checkpoint` folder, with everything that decides its future put back.
+
+    Train on with ``model.learn(more_steps, callback=..., reset_num_timesteps=False)`` and the same
+    callbacks: it continues as the saved run would have. The envs are reset, then set to their snapshots.
+
+    :param path: the checkpoint folder (e.g. :func:`latest_checkpoint`)
+    :param env: envs built as the run's were (same id, number and settings)
+    :param callbacks: the callbacks given to :func:`save_checkpoint`, built with the run's settings, in the same order
+    :param device: torch device of the model
+    """
+    path = Path(path)
+    missing = [name for name in CHECKPOINT_FILES if not (path / name).exists()]
+    if missing:
+        raise FileNotFoundError(f"{path} is not a complete checkpoint: it lacks {', '.join(missing)}")
+    with (path / "state.pkl").open("rb") as file:
+        state = pickle.load(file)
+    if state.get("format") != _FORMAT:
+        raise ValueError(f"{path} was written in checkpoint format {state.get('format')}; this version reads {_FORMAT}")
+    saved_names = [name for name, _ in state["callbacks"]]
+    names = [type(callback).__name__ for callback in callbacks]
+    if names != saved_names:
+        raise ValueError(f"{path} holds the states of callbacks {saved_names}, got {names}: pass the same, in that order")
+    model = state["algorithm"].load(path / "model.zip", env=env, device=device, force_reset=False)
+    vec_env = model.get_env()
+    if len(state["envs"]) != vec_env.num_envs:
+        raise ValueError(f"{path} was taken with {len(state['envs'])} envs, got {vec_env.num_envs}")
+    model.load_replay_buffer(path / "replay_buffer.pkl", truncate_last_traj=False)
+    network = model.policy.reward_network if isinstance(model.policy, ImaginePolicy) else None
+    model.replay_buffer.restore_decision_cache(state["decision_cache"], network)
+    # After the load, which seeded the global generators and rebuilt the exploration one.
+    _set_random_states(model, state["random"])
+    vec_env.reset()  # the wrappers want a reset before a step; the snapshots then overwrite what it drew
+    for index, env_state in enumerate(state["envs"]):
+        vec_env.env_method("set_state", env_state, indices=[index])
+    for callback, (_, callback_state) in zip(callbacks, state["callbacks"], strict=True):
+        callback.load_state_dict(callback_state)  # type: ignore[attr-defined]
+    return model
+
+
+def latest_checkpoint(folder: str | os.PathLike) -> Path | None:
+    """The checkpoint that ``<folder>/latest`` names, or None if there is none."""
+    pointer = Path(folder) / LATEST
+    if not pointer.exists():
+        return None
+    path = Path(folder) / pointer.read_text().strip()
+    if not all((path / name).exists() for name in CHECKPOINT_FILES):
+        raise FileNotFoundError(f"{pointer} names {path.name}, which is not a complete checkpoint")
+    return path
+
+
+def _random_states(model: BaseAlgorithm) -> dict[str, Any]:
+    exploration = getattr(model, "exploration_rng", None)  # ImagineDDPG's
+    return {
+        "python": random.getstate(),
+        "numpy": np.random.get_state(),  # noqa: NPY002 (SB3 seeds NumPy's global generator)
+        "torch": th.get_rng_state(),
+        "cuda": th.cuda.get_rng_state_all() if th.cuda.is_available() else [],
+        "action_space": model.action_space.np_random.bit_generator.state,
+        "exploration": None if exploration is None else exploration.bit_generator.state,
+    }
+
+
+def _set_random_states(model: BaseAlgorithm, states: dict[str, Any]) -> None:
+    random.setstate(states["python"])
+    np.random.set_state(states["numpy"])  # noqa: NPY002
+    th.set_rng_state(states["torch"])
+    if states["cuda"] and th.cuda.is_available() and len(states["cuda"]) == th.cuda.device_count():
+        th.cuda.set_rng_state_all(states["cuda"])
+    model.action_space.np_random.bit_generator.state = states["action_space"]
+    if states["exploration"] is not None:
+        model.exploration_rng.bit_generator.state = states["exploration"]  # type: ignore[attr-defined]
+
+
+# ---------------------------------------------------------------------------------------------------
+# The callback
+# ---------------------------------------------------------------------------------------------------
+class EpisodeCheckpointCallback(BaseCallback):
+    """Checkpoints every ``save_freq`` episodes, at the end of training and on SIGTERM; each one resumes exactly.
+
+    A checkpoint is taken between rounds of updates (at the next ``on_rollout_start``), where no episode is in
+    progress: the first boundary after every ``save_freq``-th episode (all envs together). Each is the
+    :func:`save_checkpoint` folder ``<save_path>/<name_prefix>_<episodes>_episodes``, keeping the state of
+    ``callbacks`` and of this callback; ``<save_path>/latest`` names the newest. The ``n_resumable`` newest
+    keep what resuming needs; older ones keep ``model.zip`` only (a replay buffer takes about 0.2 GB per
+    million transitions).
+
+    On SIGTERM (a scheduler's stop, ``kill``) training goes on to the end of the round, checkpoints and stops;
+    :attr:`stopped` is then True. Resume with :func:`load_checkpoint` and the same callbacks, this one last.
+
+    :param save_freq: episodes between two checkpoints (None: only at the end of training and on SIGTERM)
+    :param save_path: folder of the checkpoints
+    :param callbacks: the other callbacks whose state to keep (e.g. ``LearnedRewardCallback``, ``GoalEvalCallback``)
+    :param name_prefix: folder name prefix
+    :param n_resumable: how many of the newest checkpoints keep their replay buffer and state (None: all)
+    :param handle_sigterm: checkpoint and stop on SIGTERM (only where training runs in the main thread)
+    :param verbose: 1 to print each checkpoint
+    """
+
+    def __init__(
+        self,
+        save_freq: int | None,
+        save_path: str | os.PathLike,
+        callbacks: Sequence[BaseCallback] = (),
+        name_prefix: str = "model",
+        n_resumable: int | None = 2,
+        handle_sigterm: bool = True,
+        verbose: int = 0,
+    ) -> None:
+        super().__init__(verbose)
+        if save_freq is not None and (isinstance(save_freq, bool) or not isinstance(save_freq, int) or save_freq < 1):
+            raise ValueError(f"save_freq must be a positive number of episodes or None, got {save_freq!r}")
+        if n_resumable is not None and n_resumable < 1:
+            raise ValueError(f"n_resumable must be a positive number of checkpoints or None, got {n_resumable}")
+        self.save_freq = save_freq
+        self.save_path = Path(save_path)
+        self.callbacks = list(callbacks)
+        self.name_prefix = name_prefix
+        self.n_resumable = n_resumable
+        self.handle_sigterm = handle_sigterm
+        self.n_episodes = 0
+        self.last_checkpoint: Path | None = None
+        self.stopped = False  # True once a SIGTERM's checkpoint is written
+        self._due = False
+        self._stop_requested = False
+        self._saved_at_timesteps: int | None = None
+        self._previous_handler: Any = None
+
+    def _init_callback(self) -> None:
+        buffer, train_freq = self.model.replay_buffer, self.model.train_freq  # type: ignore[attr-defined]
+        if not isinstance(buffer, ImagineReplayBuffer):
+            raise ValueError(f"EpisodeCheckpointCallback needs an ImagineReplayBuffer, got {type(buffer).__name__}")
+        if train_freq.unit == TrainFrequencyUnit.STEP and train_freq.frequency % buffer.max_episode_steps:
+            raise ValueError(
+                f"checkpoints are taken between rounds of updates, which must end with episodes: train_freq "
+                f"({train_freq.frequency} steps per env) must be a multiple of the episode length ({buffer.max_episode_steps})"
+            )
+        self.save_path.mkdir(parents=True, exist_ok=True)
+        _remove_stale(self.save_path, f".*{_TEMP_SUFFIX}")
+
+    def _on_training_start(self) -> None:
+        if self.handle_sigterm and threading.current_thread() is threading.main_thread():
+            self._previous_handler = signal.signal(signal.SIGTERM, self._request_stop)
+
+    def _request_stop(self, signum: int, frame: Any) -> None:
+        self._stop_requested = True
+
+    def _on_step(self) -> bool:
+        if self.stopped:
+            return False  # the first step after the SIGTERM's checkpoint: SB3 stops before storing it
+        for _ in np.flatnonzero(self.locals["dones"]):
+            self.n_episodes += 1
+            if self.save_freq is not None and self.n_episodes % self.save_freq == 0:
+                self._due = True
+        return True
+
+    def _on_rollout_start(self) -> None:
+        if self._due or self._stop_requested:
+            self.save()
+            self.stopped = self._stop_requested
+
+    def _on_training_end(self) -> None:
+        if self._previous_handler is not None:
+            signal.signal(signal.SIGTERM, self._previous_handler)
+            self._previous_handler = None
+        # Saved already: a SIGTERM's checkpoint (training then took one more step), or a resumed run with nothing to train.
+        if not self.stopped and self._saved_at_timesteps != self.num_timesteps:
+            if self.model.replay_buffer.n_episodes_in_progress:  # type: ignore[attr-defined]
+                warnings.warn(
+                    "training stopped in the middle of a round (another callback returned False): no final "
+                    f"checkpoint; the latest is {self.last_checkpoint}",
+                    stacklevel=2,
+                )
+            else:
+                self.save()
+        self.stopped = self.stopped or self._stop_requested
+
+    def save(self) -> Path:
+        """Write a checkpoint now (between rounds: see the class docstring) and point ``latest`` at it."""
+        self._due = False
+        self._saved_at_timesteps = self.num_timesteps
+        path = self.save_path / f"{self.name_prefix}_{self.n_episodes}_episodes"
+        save_checkpoint(self.model, path, [*self.callbacks, self])  # type: ignore[arg-type]
+        _write_text_atomically(self.save_path / LATEST, path.name + "\n")
+        self.last_checkpoint = path
+        self._prune()
+        if self.verbose >= 1:
+            print(f"checkpoint {path}")
+        return path
+
+    def checkpoints(self) -> list[tuple[int, Path]]:
+        """(episodes, folder) of the checkpoints in ``save_path``, oldest first."""
+        pattern = re.compile(rf"{re.escape(self.name_prefix)}_(\d+)_episodes")
+        found = [(int(m.group(1)), p) for p in self.save_path.glob("*") if (m := pattern.fullmatch(p.name)) and p.is_dir()]
+        return sorted(found)
+
+    def _prune(self) -> None:
+        """Older checkpoints than the ``n_resumable`` newest keep ``model.zip`` only."""
+        if self.n_resumable is None:
+            return
+        for _, path in self.checkpoints()[: -self.n_resumable]:
+            for name in CHECKPOINT_FILES[1:]:
+                (path / name).unlink(missing_ok=True)
+
+    def state_dict(self) -> dict[str, Any]:
+        """The episode count and the timesteps of the checkpoint being written."""
+        return {"n_episodes": self.n_episodes, "saved_at_timesteps": self._saved_at_timesteps}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.n_episodes = int(state["n_episodes"])
+        self._saved_at_timesteps = state["saved_at_timesteps"]
+
+
+# ---------------------------------------------------------------------------------------------------
+# The log of a resumed run
+# ---------------------------------------------------------------------------------------------------
+class ContinuedCSVOutputFormat(CSVOutputFormat):
+    """SB3's CSV log, continuing an existing file: its rows up to ``max_timesteps`` are kept, later ones dropped.
+
+    SB3's own format starts the file afresh. Rows past the checkpoint were written by the stopped run
+    after the checkpoint it resumes from; the resumed run writes them again.
+
+    :param filename: the CSV file (e.g. ``progress.csv``), which may not exist yet
+    :param max_timesteps: keep the rows whose ``time/total_timesteps`` is at most this
+    """
+
+    def __init__(self, filename: str | os.PathLike, max_timesteps: int) -> None:
+        path = Path(filename)
+        rows: list[dict[str, str]] = []
+        keys: list[str] = []
+        if path.exists():
+            with path.open(newline="") as file:
+                reader = csv.DictReader(file)
+                keys = list(reader.fieldnames or [])
+                rows = [row for row in reader if float(row.get("time/total_timesteps") or 0) <= max_timesteps]
+        super().__init__(str(path))  # opens the file afresh
+        if keys:
+            writer = csv.DictWriter(self.file, fieldnames=keys, lineterminator="\n")
+            writer.writeheader()
+            writer.writerows(rows)
+            self.file.flush()
+        self.keys = keys  # new columns extend these, as in SB3's format
+
+
+def continued_csv_logger(folder: str | os.PathLike, max_timesteps: int) -> Logger:
+    """A logger writing ``<folder>/progress.csv`` as ``configure(folder, ["csv"])`` does, continuing the file."""
+    return Logger(str(folder), [ContinuedCSVOutputFormat(Path(folder) / "progress.csv", max_timesteps)])

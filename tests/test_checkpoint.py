@@ -1,0 +1,228 @@
+import copy
+import os
+import pickle
+import stat
+import zipfile
+
+import numpy as np
+import pytest
+import torch as th
+from stable_baselines3.common.callbacks import StopTrainingOnMaxEpisodes
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+from playground_env import EXTRA_DESCRIPTIONS, TEST_GOALS, TRAIN_GOALS, PlaygroundEnv
+from sb3_imagine import ImagineDDPG, LearnedRewardCallback
+from sb3_imagine.callbacks import FeedbackScheduleCallback
+from sb3_imagine.checkpoint import (
+    CHECKPOINT_FILES,
+    EpisodeCheckpointCallback,
+    continued_csv_logger,
+    latest_checkpoint,
+    load_checkpoint,
+    save_atomically,
+    save_checkpoint,
+)
+from sb3_imagine.evaluation import GoalEvalCallback, InteractionCountCallback
+
+SMALL = {"buffer_size": 20_000, "batch_size": 32, "gradient_steps": 3}
+FAST_REWARD = {"n_batches_per_epoch": 5, "max_epochs": 2, "batch_size": 64}
+
+
+def make_env(n_envs=2, vec_env_cls=DummyVecEnv):
+    # The partner speaks in 80% of the episodes: its draws, too, must continue across a resume.
+    return make_vec_env(
+        "playground_env:Playground-v1", n_envs=n_envs, seed=7, vec_env_cls=vec_env_cls, env_kwargs={"sp_presence": 0.8}
+    )
+
+
+def make_callbacks(folder, save_freq=8):
+    """Every callback that holds training state; imagination "random" draws from a generator of its own."""
+    reward = LearnedRewardCallback(
+        imagination="random",
+        imagination_onset=4,
+        first_reward_update=6,
+        reward_update_freq=8,
+        reward_trainer_kwargs=FAST_REWARD,
+    )
+    interactions = InteractionCountCallback(TRAIN_GOALS, TEST_GOALS, EXTRA_DESCRIPTIONS, window=10)
+    evaluation = GoalEvalCallback(
+        PlaygroundEnv,
+        {"train": ["go left", "grasp any animal"]},
+        eval_freq=8,
+        n_episodes=1,
+        csv_path=folder / "eval.csv",
+        interaction_counter=interactions.counter,
+    )
+    stateful = [reward, FeedbackScheduleCallback(20), interactions, evaluation]
+    return [*stateful, EpisodeCheckpointCallback(save_freq, folder / "checkpoints", callbacks=stateful)]
+
+
+def new_model(**kwargs):
+    return ImagineDDPG("ImaginePolicy", make_env(**kwargs), seed=7, **SMALL)
+
+
+def assert_same_run(model, callbacks, other, other_callbacks):
+    for name, value in model.policy.state_dict().items():
+        assert th.equal(value, other.policy.state_dict()[name]), name
+    for optimizer, other_optimizer in (
+        (model.actor.optimizer, other.actor.optimizer),
+        (model.critic.optimizer, other.critic.optimizer),
+        (callbacks[0].trainer.optimizer, other_callbacks[0].trainer.optimizer),
+    ):
+        for state, other_state in zip(optimizer.state.values(), other_optimizer.state.values(), strict=True):
+            assert all(th.equal(state[key], other_state[key]) for key in state)
+    assert (model.num_timesteps, model._n_updates, model._episode_num) == (
+        other.num_timesteps,
+        other._n_updates,
+        other._episode_num,
+    )
+    assert model.imagine_state == other.imagine_state
+    reward, other_reward = callbacks[0], other_callbacks[0]
+    assert (reward.known_goals, reward.imagined_goals) == (other_reward.known_goals, other_reward.imagined_goals)
+    np.testing.assert_array_equal(reward.memory.labels, other_reward.memory.labels)
+    np.testing.assert_array_equal(reward.memory.states, other_reward.memory.states)
+    assert callbacks[2].counter.counts() == other_callbacks[2].counter.counts()
+    rows = [{k: v for k, v in row.items() if k != "seconds"} for row in callbacks[3].history]
+    assert rows == [{k: v for k, v in row.items() if k != "seconds"} for row in other_callbacks[3].history]
+    # What comes next is the same too: the buffer's draws, and every env's state.
+    batch, other_batch = next_batch(model), next_batch(other)
+    assert th.equal(batch.observations["desired_goal"], other_batch.observations["desired_goal"])
+    assert th.equal(batch.rewards, other_batch.rewards) and th.equal(batch.actions, other_batch.actions)
+    assert env_states(model) == env_states(other)
+
+
+def next_batch(model):
+    """The batch the model's buffer would draw next, drawn from a copy (the run itself is left as it is)."""
+    buffer = copy.deepcopy(model.replay_buffer)
+    buffer.attach_reward_network(model.policy.reward_network)
+    return buffer.sample(64)
+
+
+def env_states(model):
+    """Each env's snapshot, attribute by attribute (whole pickles also differ in which equal objects are shared)."""
+    return [
+        {key: pickle.dumps(value) for key, value in pickle.loads(state).items()}
+        for state in model.get_env().env_method("get_state")
+    ]
+
+
+def test_a_run_resumed_from_any_checkpoint_ends_bit_identical(tmp_path):
+    callbacks = make_callbacks(tmp_path / "straight")
+    straight = new_model()
+    straight.learn(24 * 50, callback=callbacks)
+    # A checkpoint taken mid-run (after 16 episodes), resumed by a new process: new envs, model and callbacks.
+    mid_run = tmp_path / "straight" / "checkpoints" / "model_16_episodes"
+    from_mid = make_callbacks(tmp_path / "from_mid")
+    resumed = load_checkpoint(mid_run, make_env(), from_mid)
+    resumed.learn(24 * 50 - resumed.num_timesteps, callback=from_mid, reset_num_timesteps=False)
+    assert_same_run(straight, callbacks, resumed, from_mid)
+    # A run that ended after 16 episodes, extended to 24.
+    first = make_callbacks(tmp_path / "extended")
+    new_model().learn(16 * 50, callback=first)
+    assert (
+        latest_checkpoint(tmp_path / "extended" / "checkpoints") == tmp_path / "extended" / "checkpoints" / "model_16_episodes"
+    )
+    again = make_callbacks(tmp_path / "extended")
+    extended = load_checkpoint(latest_checkpoint(tmp_path / "extended" / "checkpoints"), make_env(), again)
+    extended.learn(24 * 50 - extended.num_timesteps, callback=again, reset_num_timesteps=False)
+    assert_same_run(straight, callbacks, extended, again)
+    # Counters went on: no checkpoint was overwritten, eval.csv was continued, and each checkpoint knows its episodes.
+    assert [episodes for episodes, _ in again[-1].checkpoints()] == [8, 16, 24]
+    assert (tmp_path / "extended" / "eval.csv").read_text().count("\n") == 1 + 3
+    with zipfile.ZipFile(tmp_path / "extended" / "checkpoints" / "model_8_episodes" / "model.zip") as archive:
+        assert '"n_episodes": 8' in archive.read("data").decode()
+
+
+def test_checkpoint_files_modes_and_pruning(tmp_path):
+    callbacks = make_callbacks(tmp_path, save_freq=4)
+    new_model().learn(12 * 50, callback=callbacks)
+    folder = tmp_path / "checkpoints"
+    assert sorted(p.name for p in folder.iterdir()) == [
+        "latest",
+        "model_12_episodes",
+        "model_4_episodes",
+        "model_8_episodes",
+    ]
+    assert (folder / "latest").read_text() == "model_12_episodes\n"
+    # The two newest can be resumed from; older ones keep the model only.
+    assert sorted(p.name for p in (folder / "model_4_episodes").iterdir()) == ["model.zip"]
+    for name in ("model_8_episodes", "model_12_episodes"):
+        assert sorted(p.name for p in (folder / name).iterdir()) == sorted(CHECKPOINT_FILES)
+    umask = os.umask(0)
+    os.umask(umask)
+    assert stat.S_IMODE((folder / "model_12_episodes").stat().st_mode) == 0o777 & ~umask
+    for path in [folder / "latest", *(folder / "model_12_episodes").iterdir()]:
+        assert stat.S_IMODE(path.stat().st_mode) == 0o666 & ~umask, path
+
+
+def test_stale_temporary_files_are_removed_and_saves_are_synced_before_the_rename(tmp_path, monkeypatch):
+    model = new_model()
+    # What a save killed half-way leaves: a temporary model file, a temporary checkpoint folder.
+    (tmp_path / ".model.k3j2_x.zip").write_bytes(b"torn")
+    (tmp_path / "checkpoints" / ".model_8_episodes.abc.tmp").mkdir(parents=True)
+    (tmp_path / "checkpoints" / ".model_8_episodes.abc.tmp" / "model.zip").write_bytes(b"torn")
+    events = []
+    real_fsync, real_replace = os.fsync, os.replace
+    monkeypatch.setattr(os, "fsync", lambda fd: (events.append("fsync"), real_fsync(fd))[1])
+    monkeypatch.setattr(os, "replace", lambda a, b: (events.append("rename"), real_replace(a, b))[1])
+    path = save_atomically(model, tmp_path / "model")
+    assert path == tmp_path / "model.zip" and sorted(p.name for p in tmp_path.iterdir()) == ["checkpoints", "model.zip"]
+    assert events[: events.index("rename")].count("fsync") >= 1 and events[-1] == "fsync"  # the file, then the folder
+    umask = os.umask(0)
+    os.umask(umask)
+    assert stat.S_IMODE(path.stat().st_mode) == 0o666 & ~umask  # as model.save gives, not a temporary file's 0o600
+    # A checkpoint callback clears its folder of the torn checkpoint when training starts.
+    model.learn(4 * 50, callback=make_callbacks(tmp_path, save_freq=None))
+    assert sorted(p.name for p in (tmp_path / "checkpoints").iterdir()) == ["latest", "model_4_episodes"]
+
+
+def test_a_failed_save_leaves_nothing_behind(tmp_path, monkeypatch):
+    model = new_model()
+
+    def crash(path, *args, **kwargs):
+        open(path, "wb").write(b"half a zip")  # noqa: SIM115
+        raise OSError("disk full")
+
+    monkeypatch.setattr(model, "save", crash)
+    with pytest.raises(OSError, match="disk full"):
+        save_atomically(model, tmp_path / "model")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_misuse_is_refused_clearly(tmp_path):
+    model = new_model()
+    with pytest.raises(ValueError, match=r"train_freq .* must be a multiple of the episode length"):
+        ImagineDDPG("ImaginePolicy", make_env(), train_freq=30, **SMALL).learn(
+            60, callback=EpisodeCheckpointCallback(None, tmp_path / "c")
+        )
+    with pytest.raises(ValueError, match="positive number of episodes or None"):
+        EpisodeCheckpointCallback(0, tmp_path)
+    callbacks = make_callbacks(tmp_path)
+    model.learn(4 * 50, callback=callbacks)
+    checkpoint = latest_checkpoint(tmp_path / "checkpoints")
+    with pytest.raises(ValueError, match=r"holds the states of callbacks \['LearnedRewardCallback', .*pass the same"):
+        load_checkpoint(checkpoint, make_env(), callbacks[:1])
+    with pytest.raises(ValueError, match="taken with 2 envs, got 3"):
+        load_checkpoint(checkpoint, make_env(n_envs=3), make_callbacks(tmp_path / "other"))
+    with pytest.raises(ValueError, match="imagination='random' but this callback has 'cgh'"):
+        load_checkpoint(checkpoint, make_env(), [LearnedRewardCallback(), *make_callbacks(tmp_path / "other")[1:]])
+    with pytest.raises(ValueError, match=r"callbacks \['StopTrainingOnMaxEpisodes'\] have no state_dict"):
+        save_checkpoint(model, tmp_path / "x", [StopTrainingOnMaxEpisodes(10)])
+    (checkpoint / "replay_buffer.pkl").unlink()
+    with pytest.raises(FileNotFoundError, match="not a complete checkpoint"):
+        latest_checkpoint(tmp_path / "checkpoints")
+
+
+def test_the_csv_log_continues_from_the_checkpoint(tmp_path):
+    log = tmp_path / "progress.csv"
+    log.write_text("time/total_timesteps,train/loss\n100,0.5\n200,0.4\n300,0.3\n")
+    logger = continued_csv_logger(tmp_path, max_timesteps=200)
+    logger.record("time/total_timesteps", 300)
+    logger.record("train/loss", 0.25)
+    logger.record("imagine/n_known", 7)  # a new column: SB3's format rewrites the header
+    logger.dump(300)
+    logger.close()
+    lines = log.read_text().splitlines()
+    assert lines[0].split(",")[:2] == ["time/total_timesteps", "train/loss"] and "imagine/n_known" in lines[0]
+    assert [line.split(",")[:2] for line in lines[1:]] == [["100", "0.5"], ["200", "0.4"], ["300", "0.25"]]
