@@ -1,6 +1,7 @@
 import copy
 import os
 import pickle
+import random
 import stat
 import zipfile
 
@@ -111,12 +112,18 @@ def test_a_run_resumed_from_any_checkpoint_ends_bit_identical(tmp_path):
     callbacks = make_callbacks(tmp_path / "straight")
     straight = new_model()
     straight.learn(24 * 50, callback=callbacks)
-    # A checkpoint taken mid-run (after 16 episodes), resumed by a new process: new envs, model and callbacks.
+    # A checkpoint taken mid-run (after 16 episodes), resumed by a new process (new envs, model and callbacks) in the
+    # same folder, as after a crash: what was written after the checkpoint is written again, not twice.
     mid_run = tmp_path / "straight" / "checkpoints" / "model_16_episodes"
-    from_mid = make_callbacks(tmp_path / "from_mid")
+    from_mid = make_callbacks(tmp_path / "straight")
     resumed = load_checkpoint(mid_run, make_env(), from_mid)
     resumed.learn(24 * 50 - resumed.num_timesteps, callback=from_mid, reset_num_timesteps=False)
     assert_same_run(straight, callbacks, resumed, from_mid)
+    assert [line.split(",")[0] for line in (tmp_path / "straight" / "eval.csv").read_text().splitlines()[1:]] == [
+        "8.0",
+        "16.0",
+        "24.0",
+    ]
     # A run that ended after 16 episodes, extended to 24.
     first = make_callbacks(tmp_path / "extended")
     new_model().learn(16 * 50, callback=first)
@@ -132,6 +139,25 @@ def test_a_run_resumed_from_any_checkpoint_ends_bit_identical(tmp_path):
     assert (tmp_path / "extended" / "eval.csv").read_text().count("\n") == 1 + 3
     with zipfile.ZipFile(tmp_path / "extended" / "checkpoints" / "model_8_episodes" / "model.zip") as archive:
         assert '"n_episodes": 8' in archive.read("data").decode()
+
+
+def test_load_puts_back_the_global_generators_and_the_decision_cache(tmp_path):
+    """Two things the run above cannot tell apart: training draws nothing from the global generators, and the bits
+    rescored after a load are the same but for float rounding at exactly 0.5."""
+    model = new_model()
+    model.learn(8 * 50, callback=make_callbacks(tmp_path))
+    random.random(), np.random.rand(), th.rand(1)  # noqa: NPY002 (away from the seeded states that the load sets first)
+    save_checkpoint(model, tmp_path / "now")
+    draws = random.random(), np.random.rand(), th.rand(3)  # noqa: NPY002
+    loaded = load_checkpoint(tmp_path / "now", make_env())
+    again = random.random(), np.random.rand(), th.rand(3)  # noqa: NPY002
+    assert draws[:2] == again[:2] and th.equal(draws[2], again[2])
+    buffer, loaded_buffer = model.replay_buffer, loaded.replay_buffer
+    scored = buffer._scored_version == model.policy.reward_network.version
+    assert scored.sum() == min(buffer.n_allocated, buffer.n_slots)  # every stored episode was scored
+    # The loaded buffer holds the same bits, valid for the loaded network (whose version the load bumped).
+    np.testing.assert_array_equal(loaded_buffer._scored_version[scored], loaded.policy.reward_network.version)
+    assert th.equal(loaded_buffer._decisions[scored], buffer._decisions[scored])
 
 
 def test_checkpoint_files_modes_and_pruning(tmp_path):

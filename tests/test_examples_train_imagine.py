@@ -1,9 +1,17 @@
+import csv
+import io
 import json
+import os
+import signal
 import subprocess
 import sys
+import time
+import zipfile
 from pathlib import Path
 
 import numpy as np
+import pytest
+import torch as th
 
 from playground_env import PlaygroundEnv
 from sb3_imagine import ImagineDDPG
@@ -75,3 +83,97 @@ def test_a_second_run_into_the_same_folder_is_refused_unless_overwrite(tmp_path)
     replaced = subprocess.run([*command, "--overwrite"], capture_output=True, text=True, timeout=300)
     assert replaced.returncode == 0, replaced.stderr
     assert len((out / "eval.csv").read_text().splitlines()) == len(rows)  # not appended to the first run's
+
+
+# Small settings with evaluations, checkpoints and imagination inside the 48 episodes; one torch thread.
+RESUME_SETTINGS = ["--n-envs", "2", "--eval-freq", "16", "--eval-episodes", "1", "--final-eval-episodes", "1"]
+RESUME_SETTINGS += ["--checkpoint-freq", "8", "--no-progress-bar", "--batch-size", "32", "--gradient-steps", "2"]
+RESUME_SETTINGS += ["--imagination-onset", "4", "--torch-threads", "1"]
+
+
+def train(out, *flags):
+    command = [sys.executable, str(SCRIPT), *flags, "--output-dir", str(out)]
+    return subprocess.run(command, capture_output=True, text=True, timeout=300)
+
+
+def policy_tensors(path):
+    with zipfile.ZipFile(path) as archive:
+        return th.load(io.BytesIO(archive.read("policy.pth")), weights_only=True)
+
+
+def assert_same_model(path, other):
+    tensors, other_tensors = policy_tensors(path), policy_tensors(other)
+    assert tensors.keys() == other_tensors.keys()
+    differing = [name for name, value in tensors.items() if not th.equal(value, other_tensors[name])]
+    assert not differing, f"{len(differing)} of {len(tensors)} tensors differ: {differing[:5]}"
+
+
+def eval_rows(out):
+    with (out / "eval.csv").open() as file:
+        return [{k: v for k, v in row.items() if k != "seconds"} for row in csv.DictReader(file)]
+
+
+@pytest.fixture(scope="module")
+def straight_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("straight") / "run"
+    result = train(out, *RESUME_SETTINGS, "--total-episodes", "48")
+    assert result.returncode == 0, result.stderr[-3000:]
+    return out
+
+
+def test_a_finished_run_resumed_to_a_larger_budget_ends_bit_identical(straight_run, tmp_path):
+    out = tmp_path / "run"
+    first = train(out, *RESUME_SETTINGS, "--total-episodes", "24")
+    assert first.returncode == 0, first.stderr[-3000:]
+    resumed = train(out, "--resume", "--total-episodes", "48")
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    assert "resuming from" in resumed.stdout and "model_24_episodes (24 episodes, 1200 steps)" in resumed.stdout
+    assert_same_model(straight_run / "model.zip", out / "model.zip")
+    assert eval_rows(out) == eval_rows(straight_run)  # continued, not rewritten nor appended twice
+    final, straight = json.loads((out / "final.json").read_text()), json.loads((straight_run / "final.json").read_text())
+    assert final["episodes"] == 48 and final["resumed_from"] == "model_24_episodes" and final["sr"] == straight["sr"]
+    assert sorted(p.name for p in (out / "checkpoints").iterdir()) == sorted(
+        p.name for p in (straight_run / "checkpoints").iterdir()
+    )
+    assert json.loads((out / "args.json").read_text())["total_episodes"] == 48
+
+
+def test_sigterm_checkpoints_and_the_resumed_run_ends_bit_identical(straight_run, tmp_path):
+    out = tmp_path / "run"
+    # SubprocVecEnv workers, and the signal sent to the whole process group, as a scheduler does.
+    command = [sys.executable, str(SCRIPT), *RESUME_SETTINGS, "--total-episodes", "48", "--vec-env", "subproc"]
+    process = subprocess.Popen(
+        [*command, "--output-dir", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True
+    )
+    deadline = time.monotonic() + 240
+    while not (out / "checkpoints" / "latest").exists() and process.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.02)
+    os.killpg(process.pid, signal.SIGTERM)
+    stdout, stderr = process.communicate(timeout=240)
+    assert process.returncode == 0, stderr[-3000:]
+    assert "stopped by SIGTERM after" in stdout and "--resume" in stdout
+    assert not (out / "final.json").exists() and not (out / "model.zip").exists()
+    stopped_at = (out / "checkpoints" / "latest").read_text().strip()
+    assert stopped_at != "model_8_episodes" and int(stopped_at.split("_")[1]) < 48  # a checkpoint at the SIGTERM
+    resumed = train(out, "--resume")
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    assert_same_model(straight_run / "model.zip", out / "model.zip")  # subprocess envs vs the straight run's dummy ones
+    assert eval_rows(out) == eval_rows(straight_run)
+
+
+def test_resume_refuses_what_would_not_continue_the_same_run(tmp_path):
+    out = tmp_path / "run"
+    assert "holds no run to resume" in train(out, "--resume").stderr
+    small = ["--total-episodes", "8", "--n-envs", "2", "--eval-freq", "0", "--final-eval-episodes", "1"]
+    small += ["--checkpoint-freq", "0", "--no-progress-bar", "--batch-size", "32", "--gradient-steps", "2"]
+    assert train(out, *small).returncode == 0
+    refused = train(out, "--resume", "--seed", "3", "--batch-size", "64")
+    assert refused.returncode != 0 and "--seed 3 (the run's: 0), --batch-size 64 (the run's: 32)" in refused.stderr
+    assert "pass one of them" in train(out, "--resume", "--overwrite").stderr
+    assert (
+        "model_8_episodes is at 8 episodes, past --total-episodes 4" in train(out, "--resume", "--total-episodes", "4").stderr
+    )
+    again = train(out, *small)
+    assert "already holds a run" in again.stderr and "--resume" in again.stderr
+    nothing_left = train(out, "--resume")  # a finished run resumed with its own budget: evaluated again, same model
+    assert nothing_left.returncode == 0 and "trained 8 episodes" in nothing_left.stdout
