@@ -53,8 +53,10 @@ def embed_goals(encoder: LanguageEncoder, goal_ids: th.Tensor) -> th.Tensor:
     unique_codes, inverse = th.unique(codes, return_inverse=True)
     # A row holding each distinct sentence (any of its occurrences): (n_unique,)
     rows = th.empty_like(unique_codes).scatter_(0, inverse, th.arange(len(codes), device=ids.device))
-    # (n_unique, max_length) -> (n_unique, embedding_dim) -> (batch, embedding_dim)
-    return encoder(ids[rows])[inverse]
+    # (n_unique, max_length) -> (n_unique, embedding_dim) -> (batch, embedding_dim). index_select, not [inverse]: the
+    # gradient of an indexing (index_put_ with accumulate) is nondeterministic on a CPU with several threads (torch's
+    # use_deterministic_algorithms documents it; it made 2-thread reward fits differ), index_select's adds in order.
+    return th.index_select(encoder(ids[rows]), 0, inverse)
 
 
 class GoalEmbedder:

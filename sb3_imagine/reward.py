@@ -369,8 +369,11 @@ class RewardTrainer:
                 epochs_since_best = 0
             for _ in range(self.n_batches_per_epoch):
                 slots, state_ids, is_positive = self._sample_batch(samples)
-                # (n_trainable, embedding_dim) -> (batch, embedding_dim): the LSTM runs once per goal
-                embeddings = self.network.embed(trainable_ids)[th.as_tensor(slots, device=self.device)]
+                # (n_trainable, embedding_dim) -> (batch, embedding_dim): the LSTM runs once per goal. index_select, not
+                # [slots]: an indexing's gradient (index_put_ with accumulate) adds the rows of repeated goals in a
+                # racing order on a CPU with several threads, so two 2-thread fits differed; index_select's adds in order.
+                slot_index = th.as_tensor(slots, device=self.device)
+                embeddings = th.index_select(self.network.embed(trainable_ids), 0, slot_index)
                 probabilities = self.network.score(states[th.as_tensor(state_ids)].to(self.device), embeddings)
                 targets = th.as_tensor(is_positive, dtype=th.float32, device=self.device)
                 loss = F.binary_cross_entropy(probabilities, targets)

@@ -77,8 +77,10 @@ def test_same_seed_same_run_and_the_oracle_is_never_read():
     first, _ = small_run(seed=3)
     again, _ = small_run(seed=3)
     noisy, _ = small_run(seed=3, wrapper=NoisyOracle)  # learned rewards: the agent hears only the partner's words
+    subprocesses, _ = small_run(seed=3, vec_env_cls=SubprocVecEnv)
+    subprocesses.get_env().close()
     reference = parameters(first)
-    for other in (again, noisy):
+    for other in (again, noisy, subprocesses):
         for name, value in parameters(other).items():
             assert th.equal(value, reference[name]), name
     different, _ = small_run(seed=4)

@@ -330,6 +330,20 @@ def test_fit_is_deterministic_for_a_seed(train_states: np.ndarray) -> None:
     assert_same_weights(weights(first.network), weights(second.network))
 
 
+def test_fit_is_deterministic_on_two_threads(train_states: np.ndarray) -> None:
+    # With two threads, the gradient of an indexing (index_put_ with accumulate) adds the rows of repeated goals in a
+    # racing order: two fits of 3 batches differed in every one of 3 tries before the fit gathered with index_select.
+    memory = filled_memory(train_states[:300])
+    th.set_num_threads(2)
+    try:
+        fits = [small_trainer(memory, batch_size=512, n_batches_per_epoch=3, max_epochs=1) for _ in range(2)]
+        for trainer in fits:
+            trainer.fit()
+    finally:
+        th.set_num_threads(1)
+    assert_same_weights(weights(fits[0].network), weights(fits[1].network))
+
+
 def test_trainer_state_round_trip_continues_identically(train_states: np.ndarray) -> None:
     memory = filled_memory(train_states[:300])
     original = small_trainer(memory)
