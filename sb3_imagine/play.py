@@ -140,10 +140,12 @@ def warn_outside_grammar(env: gym.Env, goals: Sequence[str]) -> None:
     """Warn about the goals that are none of the env's goal sentences (its ``train_goals`` and ``test_goals``, as
     Playground-v1 lists them); an env that lists none is not checked.
 
-    The env accepts such a goal, e.g. ``"grasp red"``, but its oracle never holds, so it scores 0.
+    The env accepts such a goal, e.g. ``"grasp red"``, but its oracle never holds, so it scores 0. A goal with words
+    outside the env's ``vocabulary`` is left to the env, which refuses it.
     """
     grammar = {*getattr(env.unwrapped, "train_goals", ()), *getattr(env.unwrapped, "test_goals", ())}
-    outside = [goal for goal in dict.fromkeys(goals) if goal not in grammar]
+    words = set(getattr(env.unwrapped, "vocabulary", ()))
+    outside = [goal for goal in dict.fromkeys(goals) if goal not in grammar and (not words or set(goal.split()) <= words)]
     if grammar and outside:
         shown = ", ".join(repr(goal) for goal in outside[:5]) + (f" and {len(outside) - 5} more" if len(outside) > 5 else "")
         warnings.warn(

@@ -239,6 +239,8 @@ def test_sentences_outside_the_grammar_are_played_with_a_warning():
         warnings.simplefilter("error")
         success_rates(Expert(), make_env, ["grasp red cat", "go left"], n_episodes=1)
         play(StillOne(), PlaygroundEnv(), "grow any flower", seed=0)  # a test goal
+        with pytest.raises(ValueError, match="unknown word 'unicorn'"):  # refused by the env, without a warning first
+            play(StillOne(), PlaygroundEnv(), "grasp red unicorn")
 
 
 def test_success_rates_of_episodes_laid_out_goal_by_goal():
