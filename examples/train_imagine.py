@@ -128,7 +128,8 @@ def main(args: Args) -> dict:
             )
     else:
         prepare_output_dir(args.output_dir, args.overwrite)
-        args.total_episodes = args.total_episodes or DEFAULT_TOTAL_EPISODES
+        if args.total_episodes is None:
+            args.total_episodes = DEFAULT_TOTAL_EPISODES
     if args.torch_threads:
         th.set_num_threads(args.torch_threads)
     env_kwargs = {"sp_presence": args.sp_presence, "sp_mode": args.sp_mode}
@@ -307,7 +308,7 @@ def resumed_args(args: Args) -> Args:
             f"a resumed run keeps its settings (args.json); these differ: {', '.join(conflicts)}. Only "
             f"{', '.join('--' + name.replace('_', '-') for name in RESUME_OVERRIDES[:3])} may change"
         )
-    merged = {**defaults, **saved}
+    merged = {**defaults, **{name: value for name, value in saved.items() if name in defaults}}
     for name in RESUME_OVERRIDES:
         if given[name] != defaults[name]:
             merged[name] = given[name]

@@ -194,7 +194,8 @@ def load_checkpoint(
     """The model of a :func:`save_checkpoint` folder, with everything that decides its future put back.
 
     Train on with ``model.learn(more_steps, callback=..., reset_num_timesteps=False)`` and the same
-    callbacks: it continues as the saved run would have. The envs are reset, then set to their snapshots.
+    callbacks: it continues as the saved run would have. The envs are reset, then set to their snapshots. Like
+    SB3's ``load``, this unpickles the checkpoint's files: load only checkpoints you trust.
 
     :param path: the checkpoint folder (e.g. :func:`latest_checkpoint`)
     :param env: envs built as the run's were (same id, number and settings)
