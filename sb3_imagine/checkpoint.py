@@ -330,6 +330,7 @@ class EpisodeCheckpointCallback(BaseCallback):
             )
         self.save_path.mkdir(parents=True, exist_ok=True)
         _remove_stale(self.save_path, f".*{_TEMP_SUFFIX}")
+        _remove_stale(self.save_path, f".{self.name_prefix}_*.zip")  # left by killed saves of the earlier one-file checkpoints
 
     def _on_training_start(self) -> None:
         if self.handle_sigterm and threading.current_thread() is threading.main_thread():

@@ -188,6 +188,7 @@ def test_stale_temporary_files_are_removed_and_saves_are_synced_before_the_renam
     (tmp_path / ".model.k3j2_x.zip").write_bytes(b"torn")
     (tmp_path / "checkpoints" / ".model_8_episodes.abc.tmp").mkdir(parents=True)
     (tmp_path / "checkpoints" / ".model_8_episodes.abc.tmp" / "model.zip").write_bytes(b"torn")
+    (tmp_path / "checkpoints" / ".model_latest.q1w2e3.zip").write_bytes(b"torn")  # an earlier version's temporary
     events = []
     real_fsync, real_replace = os.fsync, os.replace
     monkeypatch.setattr(os, "fsync", lambda fd: (events.append("fsync"), real_fsync(fd))[1])
