@@ -12,6 +12,7 @@ from typing import Any, NamedTuple
 import numpy as np
 import torch as th
 from gymnasium import spaces
+from gymnasium.wrappers import FlattenObservation
 from stable_baselines3.common.buffers import BaseBuffer
 from stable_baselines3.common.type_aliases import DictReplayBufferSamples
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
@@ -121,11 +122,7 @@ class ImagineReplayBuffer(HerReplayBuffer):
             and isinstance(observation_space.spaces.get("achieved_goal"), spaces.Box)
             and isinstance(observation_space.spaces.get("desired_goal"), spaces.MultiDiscrete)
         ):
-            raise ValueError(
-                "ImagineReplayBuffer needs a goal env: a Dict observation space with Box 'observation' and "
-                "'achieved_goal' and MultiDiscrete 'desired_goal' (word ids), such as Playground-v1's; "
-                f"got {observation_space}"
-            )
+            raise ValueError(_not_a_goal_env(observation_space, env))
         if optimize_memory_usage:
             raise ValueError("ImagineReplayBuffer does not support optimize_memory_usage (it stores each state once already)")
         if reward_source not in REWARD_SOURCES:
@@ -247,6 +244,42 @@ class ImagineReplayBuffer(HerReplayBuffer):
         self._scored_version[:] = -1
         self._generator = th.Generator(device=self.device)
         self._generator.set_state(generator_state)
+
+    def decision_cache(self) -> dict[str, Any]:
+        """The decision bits of the stored episodes and the scorer version they hold for, for a checkpoint that also
+        keeps the reward network (``sb3_imagine.checkpoint``); the pickled buffer leaves them out.
+
+        Rescoring after a load would give the same bits but for float rounding at exactly 0.5, which depends on how
+        states are grouped into matrix products: keeping them is what makes a resumed run bit-identical.
+        """
+        n_stored = min(self.n_allocated, self.n_slots)
+        scorer_version = None if self.reward_source == "learned" and self._reward_network is None else self._scorer_version()
+        return {
+            "decisions": self._decisions[:n_stored].cpu().clone(),
+            "scored_version": self._scored_version.copy(),
+            "scored_columns": self._scored_columns.copy(),
+            "scorer_version": scorer_version,
+        }
+
+    def restore_decision_cache(self, cache: dict[str, Any], network: RewardNetwork | None) -> None:
+        """Put back the bits of :meth:`decision_cache`, which ``network`` computed (it is attached here, whatever
+        its ``version`` now): the episodes scored at the saved scorer version count as scored at the current one."""
+        if network is not None:
+            self.attach_reward_network(network)
+        if cache["scorer_version"] is None:
+            return
+        decisions = cache["decisions"]
+        if decisions.shape[1:] != self._decisions.shape[1:] or len(cache["scored_version"]) != self.n_slots:
+            raise ValueError("the decision cache does not fit this buffer: restore it into the buffer it was taken from")
+        self._decisions[: len(decisions)] = decisions.to(self.device)
+        scored = cache["scored_version"] == cache["scorer_version"]
+        self._scored_version = np.where(scored, self._scorer_version(), -1).astype(np.int64)
+        self._scored_columns = cache["scored_columns"].copy()
+
+    @property
+    def n_episodes_in_progress(self) -> int:
+        """Episodes being written (an env between its reset and its episode's end)."""
+        return int((self._env_episode >= 0).sum())
 
     def truncate_last_trajectory(self) -> None:
         """Drop the episodes that were being written (SB3 calls it after ``load_replay_buffer``).
@@ -529,6 +562,23 @@ class ImagineReplayBuffer(HerReplayBuffer):
         candidate_keys = th.rand(positive.shape, generator=self._generator, device=self.device)
         choice = th.argmax(th.where(wanted, candidate_keys, -1.0), dim=1)
         return choice, wants_positive
+
+
+def _not_a_goal_env(observation_space: spaces.Space, env: VecEnv | None) -> str:
+    """Why ``observation_space`` cannot be stored, and what to do about it."""
+    message = (
+        "ImagineReplayBuffer needs a goal env: a Dict observation space with Box 'observation' and 'achieved_goal' "
+        "and MultiDiscrete 'desired_goal' (word ids), such as Playground-v1's"
+    )
+    if env is not None and isinstance(observation_space, spaces.Box) and any(env.env_is_wrapped(FlattenObservation)):
+        return (
+            f"{message}; the env's observations are flattened into a Box of shape {observation_space.shape} by "
+            "gymnasium's FlattenObservation wrapper: remove it (the policy reads the goal's word ids from the Dict)"
+        )
+    if isinstance(observation_space, spaces.Dict):
+        shown = ", ".join(f"{key!r}: {type(space).__name__}" for key, space in observation_space.spaces.items())
+        return f"{message}; got a Dict with {{{shown}}}"
+    return f"{message}; got {type(observation_space).__name__} of shape {observation_space.shape}"
 
 
 def _episode_constant_features(env: VecEnv | None, state_dim: int) -> np.ndarray:

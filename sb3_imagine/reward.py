@@ -373,8 +373,11 @@ class RewardTrainer:
                 epochs_since_best = 0
             for _ in range(self.n_batches_per_epoch):
                 slots, state_ids, is_positive = self._sample_batch(samples)
-                # (n_trainable, embedding_dim) -> (batch, embedding_dim): the LSTM runs once per goal
-                embeddings = self.network.embed(trainable_ids)[th.as_tensor(slots, device=self.device)]
+                # (n_trainable, embedding_dim) -> (batch, embedding_dim): the LSTM runs once per goal. index_select, not
+                # [slots]: an indexing's gradient (index_put_ with accumulate) adds the rows of repeated goals in a
+                # racing order on a CPU with several threads, so two 2-thread fits differed; index_select's adds in order.
+                slot_index = th.as_tensor(slots, device=self.device)
+                embeddings = th.index_select(self.network.embed(trainable_ids), 0, slot_index)
                 probabilities = self.network.score(states[th.as_tensor(state_ids)].to(self.device), embeddings)
                 targets = th.as_tensor(is_positive, dtype=th.float32, device=self.device)
                 loss = F.binary_cross_entropy(probabilities, targets)
@@ -410,8 +413,13 @@ class RewardTrainer:
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        """Restore what :meth:`state_dict` returned; cached goal embeddings are dropped."""
-        self.network.load_state_dict(state["network"])
+        """Restore what :meth:`state_dict` returned; cached goal embeddings are dropped.
+
+        Without its ``"network"`` entry (the weights kept elsewhere, e.g. in the policy that owns the
+        network), only the optimiser and the generator are restored, and the network's ``version`` stays.
+        """
+        if "network" in state:
+            self.network.load_state_dict(state["network"])
         self.optimizer.load_state_dict(state["optimizer"])
         self._rng.bit_generator.state = state["rng"]
         self._embeddings.clear()
