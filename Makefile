@@ -41,6 +41,11 @@ check: lint type test
 demo: setup
 	$(BIN)/python examples/train_imagine.py --total-episodes 3000 --imagination-onset 1500 --eval-freq 0 \
 		--checkpoint-freq 0 --final-eval-episodes 10 --torch-threads 2 --output-dir runs/demo --overwrite
+	@echo
+	@echo "Watch the shipped agent (pretrained/imagine.zip) pursue a sentence, as a GIF or in a window:"
+	@echo "  $(BIN)/python examples/watch.py \"go left\"                  # -> go_left.gif"
+	@echo "  $(BIN)/python examples/watch.py \"grasp any animal\" --human  # a pygame window (pip install \".[render]\")"
+	@echo "  $(BIN)/python examples/watch.py \"grasp blue cat\" --model runs/demo/model.zip   # the agent you just trained"
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache *.egg-info
