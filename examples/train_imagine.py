@@ -72,8 +72,9 @@ class Args:
     """modular attention (MA, the paper's) or the flat baseline (FA) for the actor and critic"""
     goal_encoder: Literal["reward", "own"] = "reward"
     """the actor and critic read the reward's language encoder (the paper), or train their own"""
-    normalize_goals: bool = False
-    """standardise the reward encoder's goal embeddings before the actor and critic read them"""
+    normalize_goals: bool = True
+    """standardise R's goal embeddings before the actor and critic read them (README, "Goal embeddings that stay
+    put"); --no-normalize-goals for the paper's raw embeddings; with --goal-encoder own there is nothing to standardise"""
     reward_source: Literal["learned", "oracle"] = "learned"
     """hindsight rewards from the learned R, or from the env's oracle (a baseline)"""
     goal_family: Literal["all", "go", "grasp", "grow"] = "all"
@@ -230,7 +231,7 @@ def train(args: Args, env: VecEnv, checkpoint: Path | None) -> dict:
             policy_kwargs={
                 "architecture": args.architecture,
                 "goal_encoder": args.goal_encoder,
-                "normalize_goals": args.normalize_goals,
+                "normalize_goals": args.normalize_goals and args.goal_encoder == "reward",
             },
             seed=args.seed,
             device=args.device,

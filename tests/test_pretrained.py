@@ -26,7 +26,8 @@ def test_the_shipped_agent_loads_and_succeeds_on_its_best_goals():
     model = ImagineDDPG.load(PRETRAINED / "imagine.zip", env=None, device="cpu")
     per_goal = json.loads((PRETRAINED / "final.json").read_text())["sr_per_goal"]
     per_goal = {goal: rate for goal, rate in per_goal.items() if goal in playground_env.TRAIN_GOALS}
-    # Its five best train goals, on scenes its final evaluation never saw (another seed).
-    best = sorted(per_goal, key=lambda goal: (-per_goal[goal], goal))[:5]
+    # Its best go goals and its best grasp goals, on scenes its final evaluation never saw (another seed).
+    ranked = sorted(per_goal, key=lambda goal: (-per_goal[goal], goal))
+    best = [goal for goal in ranked if goal.startswith("go ")][:2] + [goal for goal in ranked if goal.startswith("grasp ")][:3]
     rates = success_rates(model, env_fn, best, n_episodes=6, seed=12_345)
     assert np.mean(list(rates.values())) >= 0.6, rates
