@@ -1,7 +1,7 @@
 """Aggregate experiment runs into the paper's tables and figures.
 
     python examples/report.py                                  # runs/ -> runs/report/report.md and PNG figures
-    python examples/report.py --runs-dir runs --output-dir results --experiments onset mechanisms
+    python examples/report.py --runs-dir results/runs --output-dir results --experiments onset mechanisms
 
 Reads ``<runs-dir>/<experiment>/<condition>/seed_<k>/`` (what ``run_experiments.py`` writes; only
 runs with a ``final.json`` count, unfinished ones are listed) and writes ``report.md`` (also
@@ -72,7 +72,7 @@ SEED_DIR = re.compile(r"^seed_(\d+)$")
 
 @dataclass
 class Args:
-    runs_dir: Path = Path("runs")
+    runs_dir: Path = Path("results/runs")
     """folder of the runs (run_experiments.py's --runs-dir): <runs-dir>/<experiment>/<condition>/seed_<k>/"""
     output_dir: Path | None = None
     """where report.md and the figures go (default: <runs-dir>/report)"""
