@@ -1,6 +1,6 @@
 """Aggregate experiment runs into the paper's tables and figures.
 
-    python examples/report.py                                  # runs/ -> runs/report/report.md and PNG figures
+    python examples/report.py                                  # results/runs/ -> results/runs/report/report.md, figures
     python examples/report.py --runs-dir results/runs --output-dir results --experiments onset mechanisms
 
 Reads ``<runs-dir>/<experiment>/<condition>/seed_<k>/`` (what ``run_experiments.py`` writes; only
