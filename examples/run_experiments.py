@@ -217,7 +217,7 @@ class Run:
     seed: int
     run_dir: Path
     command: list[str]
-    status: Literal["run", "rerun", "done", "link", "running"] = "run"
+    status: Literal["run", "rerun", "resume", "done", "link", "running"] = "run"
     link_to: Path | None = None
     returncode: int | None = None
 
@@ -283,9 +283,9 @@ def _running_elsewhere(run_dir: Path) -> bool:
 
 
 def _identity(command: list[str]) -> tuple[str, ...]:
-    """A run's command without its output folder: two runs with the same identity are the same run."""
+    """A run's command without its output folder (and --resume): two runs with the same identity are the same run."""
     at = command.index("--output-dir")
-    return tuple(command[:at] + command[at + 2 :])
+    return tuple(word for word in command[:at] + command[at + 2 :] if word != "--resume")
 
 
 # Settings that do not change what a run learns: a finished run made with other values still counts as done.
@@ -331,6 +331,9 @@ def plan_runs(args: Args) -> Plan:
                 run.status = "done"
             elif _running_elsewhere(run_dir):
                 run.status = "running"
+            elif (run_dir / "checkpoints" / "latest").is_file():
+                # Stopped (a session's end, SIGTERM, a crash) after a checkpoint: train_imagine.py continues it exactly.
+                run.status, run.command = "resume", [*run.command, "--resume"]
             elif run_dir.exists() or run_dir.is_symlink():
                 run.status = "rerun"
             plan.runs.append(run)
@@ -340,9 +343,9 @@ def plan_runs(args: Args) -> Plan:
             groups.setdefault(_identity(run.command), []).append(run)
         for group in groups.values():
             # Train the first of identical runs, unless one is already done or running.
-            source = min(group, key=lambda r: ("done", "running", "run", "rerun").index(r.status))
+            source = min(group, key=lambda r: ("done", "running", "resume", "run", "rerun").index(r.status))
             for run in group:
-                if run is not source and run.status in ("run", "rerun"):
+                if run is not source and run.status in ("run", "rerun", "resume"):
                     run.status, run.link_to = "link", source.run_dir
     return plan
 
@@ -368,14 +371,17 @@ def make_link(run: Run) -> None:
 
 
 def execute(command: list[str], run_dir: str, threads: int) -> int:
-    """Run one training in ``run_dir`` (moving a failed attempt aside first); its output goes to ``train.log``."""
+    """Run one training in ``run_dir``; its output goes to ``train.log``. A fresh run first moves a failed attempt
+    aside; a resumed one (``--resume`` in ``command``) continues in its folder and appends to its log."""
     path = Path(run_dir)
-    _move_aside(path)
-    path.mkdir(parents=True)
+    resume = "--resume" in command
+    if not resume:
+        _move_aside(path)
+    path.mkdir(parents=True, exist_ok=resume)
     (path / "running.pid").write_text(str(os.getpid()))
     env = {**os.environ, "OMP_NUM_THREADS": str(threads), "MKL_NUM_THREADS": str(threads)}
     try:
-        with (path / "train.log").open("w") as log:
+        with (path / "train.log").open("a" if resume else "w") as log:
             return subprocess.run(command, stdout=log, stderr=subprocess.STDOUT, env=env, check=False).returncode
     finally:
         (path / "running.pid").unlink(missing_ok=True)
@@ -499,10 +505,11 @@ def main(args: Args) -> Plan:
             print(f"{run.status:5s} {run.run_dir}")
         else:
             print(f"{run.status:5s} {shlex.join(run.command)}")
-    to_run = plan.with_status("run", "rerun")
+    to_run = plan.with_status("run", "rerun", "resume")
     print(
         f"{len(to_run)} runs to train, {len(plan.with_status('done'))} done, {len(plan.with_status('link'))} links, "
-        f"{len(plan.with_status('running'))} running elsewhere; {threads} torch threads per run"
+        f"{len(plan.with_status('running'))} running elsewhere; {threads} torch threads per run; "
+        f"{len(plan.with_status('resume'))} of the runs to train resume from a checkpoint"
     )
     if args.dry_run:
         return plan

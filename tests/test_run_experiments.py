@@ -204,6 +204,25 @@ def test_a_finished_run_counts_as_done_only_with_the_settings_asked_for(runner, 
         runner.plan_runs(runner.Args(runs_dir=tmp_path / "runs", conditions=("never",), seeds=(0,), total_episodes=14400))
 
 
+def test_a_stopped_run_with_a_checkpoint_is_resumed_in_its_folder(runner, fake, tmp_path):
+    script, calls = fake
+    run_dir = tmp_path / "runs" / "onset" / "never" / "seed_0"
+    (run_dir / "checkpoints").mkdir(parents=True)
+    (run_dir / "checkpoints" / "latest").write_text("model_24_episodes\n")
+    (run_dir / "train.log").write_text("the first sitting\n")
+    args = runner.Args(runs_dir=tmp_path / "runs", conditions=("never", "early"), seeds=(0,), train_script=script)
+    plan = runner.plan_runs(args)
+    never, early = (next(r for r in plan.runs if r.condition == name) for name in ("never", "early"))
+    assert never.status == "resume" and never.command[-1] == "--resume"
+    assert early.status == "run" and "--resume" not in early.command
+    runner.main(args)
+    assert never.run_dir.is_dir() and not list(never.run_dir.parent.glob("seed_0.failed-*"))  # not moved aside
+    assert (run_dir / "train.log").read_text().startswith("the first sitting\ntraining in")
+    assert (run_dir / "final.json").exists()
+    lines = calls.read_text().splitlines()
+    assert sum(line.endswith("--resume") for line in lines) == 1
+
+
 def test_the_ray_backend_without_ray_says_how_to_install_it(runner, tmp_path, monkeypatch):
     monkeypatch.setitem(sys.modules, "ray", None)  # makes `import ray` fail even where Ray is installed
     with pytest.raises(SystemExit, match=r"pip install \"sb3-imagine\[ray\]\""):
