@@ -366,8 +366,9 @@ def append_csv_row(path: str | Path, row: Mapping[str, float]) -> None:
 class GoalEvalCallback(BaseCallback):
     """Evaluates the agent every ``eval_freq`` episodes; logs ``eval/sr_<set>`` and the other measures asked for.
 
-    Each evaluation also appends a row (episodes, env steps, seconds since training start, one
-    ``sr_<set>`` column per set, then the optional columns) to ``csv_path`` when given:
+    Each evaluation also appends a row (episodes, env steps, wall-clock and CPU seconds of this process since
+    training start, evaluations included, one ``sr_<set>`` column per set, then the optional columns) to
+    ``csv_path`` when given:
 
     - ``ic_<set>`` and ``ic_n_episodes``: the counts of ``interaction_counter`` (fed by an
       :class:`InteractionCountCallback` placed before this one);
@@ -426,7 +427,9 @@ class GoalEvalCallback(BaseCallback):
         self.n_training_episodes = 0
         self.history: list[dict[str, float]] = []
         self._seconds_before = 0.0  # training seconds of the run before it was resumed
+        self._cpu_seconds_before = 0.0
         self._start = time.perf_counter()
+        self._cpu_start = time.process_time()
 
     def _init_callback(self) -> None:
         if self.reward_sets:
@@ -434,6 +437,7 @@ class GoalEvalCallback(BaseCallback):
 
     def _on_training_start(self) -> None:
         self._start = time.perf_counter() - self._seconds_before
+        self._cpu_start = time.process_time() - self._cpu_seconds_before
 
     def state_dict(self) -> dict[str, Any]:
         """The episode count, the rows so far and the seconds of training, for a checkpoint."""
@@ -441,6 +445,7 @@ class GoalEvalCallback(BaseCallback):
             "n_training_episodes": self.n_training_episodes,
             "history": [dict(row) for row in self.history],
             "seconds": time.perf_counter() - self._start,
+            "cpu_seconds": time.process_time() - self._cpu_start,
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -448,6 +453,7 @@ class GoalEvalCallback(BaseCallback):
         self.n_training_episodes = int(state["n_training_episodes"])
         self.history = [dict(row) for row in state["history"]]
         self._seconds_before = float(state["seconds"])
+        self._cpu_seconds_before = float(state.get("cpu_seconds", 0.0))  # absent in checkpoints written before it
         if self.csv_path is not None:
             self.csv_path.unlink(missing_ok=True)
             for row in self.history:
@@ -481,13 +487,14 @@ class GoalEvalCallback(BaseCallback):
             "episodes": float(self.n_training_episodes),
             "timesteps": float(self.num_timesteps),
             "seconds": time.perf_counter() - self._start,
+            "cpu_seconds": time.process_time() - self._cpu_start,
         }
         row.update(evaluation.row())
         if self.interaction_counter is not None:
             row.update({f"ic_{name}": float(count) for name, count in self.interaction_counter.counts().items()})
             row["ic_n_episodes"] = float(self.interaction_counter.n_episodes)
         for name, value in row.items():
-            if name not in ("episodes", "timesteps", "seconds"):
+            if name not in ("episodes", "timesteps", "seconds", "cpu_seconds"):
                 self.logger.record(f"eval/{name}", value)
         # Written now, as SB3's EvalCallback does: each evaluation is its own point in progress.csv and tensorboard.
         self.logger.dump(self.num_timesteps)

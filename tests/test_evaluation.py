@@ -362,7 +362,7 @@ def test_callbacks_in_a_tiny_training_run(tmp_path):
     with (tmp_path / "eval.csv").open() as file:
         rows = list(csv.DictReader(file))
     assert [float(r["episodes"]) for r in rows] == [4.0, 8.0]
-    expected = ["episodes", "timesteps", "seconds", *(f"sr_{name}" for name in sets)]
+    expected = ["episodes", "timesteps", "seconds", "cpu_seconds", *(f"sr_{name}" for name in sets)]
     expected += [f"reward_{m}_{s}" for s in ("train", "test") for m in ("f1", "precision", "recall")]
     expected += ["water_share", "food_share", "adaptation_sr", "coverage", "precision", "n_imagined"]
     expected += ["ic_train", "ic_test", "ic_extra", "ic_n_episodes"]

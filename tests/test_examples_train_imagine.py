@@ -140,7 +140,7 @@ def assert_same_model(path, other):
 
 def eval_rows(out):
     with (out / "eval.csv").open() as file:
-        return [{k: v for k, v in row.items() if k != "seconds"} for row in csv.DictReader(file)]
+        return [{k: v for k, v in row.items() if k not in ("seconds", "cpu_seconds")} for row in csv.DictReader(file)]
 
 
 @pytest.fixture(scope="module")
