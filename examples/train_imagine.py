@@ -42,7 +42,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 import playground_env
 from playground_env.objects import COLOURS, PLANTS
 from sb3_imagine import ImagineDDPG, LearnedRewardCallback
-from sb3_imagine.callbacks import FeedbackScheduleCallback
+from sb3_imagine.callbacks import REWARD_TRAINER_DEFAULTS, FeedbackScheduleCallback
 from sb3_imagine.checkpoint import (
     EpisodeCheckpointCallback,
     continued_csv_logger,
@@ -103,6 +103,10 @@ class Args:
     """AdamW weight decay of the reward fits (the reference: 0, plain Adam)"""
     reward_lr_drops: int = 1
     """held-out plateaus met by a tenfold learning-rate drop in each reward fit (the reference: 0)"""
+    reward_batches_per_epoch: int = REWARD_TRAINER_DEFAULTS["n_batches_per_epoch"]
+    """batches between two held-out evaluations of a reward fit (the paper: 100; the 2020 release: 200)"""
+    reward_patience: int = REWARD_TRAINER_DEFAULTS["patience"]
+    """epochs without held-out improvement that end a reward fit or drop its learning rate (the paper: 10; release: 15)"""
     eval_freq: int = 6_000
     """episodes (all envs together, not env steps as SB3's *_freq) between periodic evaluations (0: none)"""
     eval_episodes: int = 5
@@ -188,6 +192,8 @@ def train(args: Args, env: VecEnv, checkpoint: Path | None) -> dict:
             "learning_rate": args.reward_learning_rate,
             "weight_decay": args.reward_weight_decay,
             "lr_drops": args.reward_lr_drops,
+            "n_batches_per_epoch": args.reward_batches_per_epoch,
+            "patience": args.reward_patience,
         },
         verbose=1,
     )

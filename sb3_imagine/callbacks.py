@@ -19,8 +19,15 @@ from sb3_imagine.reward import RewardMemory, RewardMetrics, RewardTrainer
 # Where the goal repertoire is kept on the model, so that model.save() / load() keep it.
 STATE_ATTRIBUTE = "imagine_state"
 # The agent's reward fit (README, "Learning the reward function"): AdamW with decoupled weight decay 0.5 and
-# one tenfold learning-rate drop, from 3e-3. RewardTrainer's own defaults are the reference's (Adam 1e-3).
-REWARD_TRAINER_DEFAULTS: dict[str, Any] = {"learning_rate": 3e-3, "weight_decay": 0.5, "lr_drops": 1}
+# one tenfold learning-rate drop, from 3e-3, on the 2020 release's schedule (epochs of 200 batches, patience 15).
+# RewardTrainer's own defaults are the release's (Adam 1e-3).
+REWARD_TRAINER_DEFAULTS: dict[str, Any] = {
+    "learning_rate": 3e-3,
+    "weight_decay": 0.5,
+    "lr_drops": 1,
+    "n_batches_per_epoch": 200,
+    "patience": 15,
+}
 
 
 class LearnedRewardCallback(BaseCallback):
