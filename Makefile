@@ -8,7 +8,7 @@ TORCH_SPEC ?= torch==2.13.0
 PYTEST_WORKERS ?= 2
 SOURCES := $(wildcard playground_env sb3_imagine tests examples benchmarks)
 
-.PHONY: setup format lint type test check demo clean
+.PHONY: setup format lint type test docs check demo clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -35,7 +35,11 @@ type: setup
 test: setup
 	$(BIN)/python -m pytest -n $(PYTEST_WORKERS) --durations=10
 
-check: lint type test
+# The documentation site (docs/ and the API pages from the docstrings) into site/; any warning fails it.
+docs: setup
+	$(BIN)/mkdocs build --strict
+
+check: lint type test docs
 
 # A small IMAGINE run with the reference settings and a short budget; prints what the agent learned.
 demo: setup
@@ -48,4 +52,4 @@ demo: setup
 	@echo "  $(BIN)/python examples/watch.py \"grasp blue cat\" --model runs/demo/model.zip   # the agent you just trained"
 
 clean:
-	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache *.egg-info
+	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache *.egg-info site

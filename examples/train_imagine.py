@@ -195,7 +195,7 @@ def train(args: Args, env: VecEnv, checkpoint: Path | None) -> dict:
     if args.feedback_episodes is not None:
         callbacks.append(FeedbackScheduleCallback(args.feedback_episodes))
     evaluated = goal_sets(train_goals, test_goals) if allowed is None else {"train": allowed}
-    # Evaluation only (imagine.md section 7): IC from the env's oracle, R scored against the oracle,
+    # Evaluation only (the paper, Section 4 and Supp. Section 8): IC from the env's oracle, R scored against the oracle,
     # behavioural adaptation on the grow-plant test goals (T5) with both supplies in the scene.
     ic_callback = InteractionCountCallback(train_goals, test_goals, playground_env.EXTRA_DESCRIPTIONS, window=600)
     full = allowed is None

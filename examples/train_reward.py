@@ -4,7 +4,7 @@
     python examples/train_reward.py --imagination none               # goals from the heard (train) goals only
     python examples/train_reward.py --n-fits 5 --output-dir runs/reward   # writes reward.json and reward.pt there
 
-The episodes stand in for an agent's (imagine.md section 1). A goal generator picks the target as
+The episodes stand in for an agent's (the paper, Algorithm 1). A goal generator picks the target as
 the agent's does: the empty goal until something is heard, then uniformly among the goals heard so
 far, or with imagination half of the time among the goals that the construction-grammar heuristic
 (CGH) imagines from them. The social partner (SP) organises the scene for the target; a scripted
@@ -12,14 +12,14 @@ expert pursues it, with random actions mixed in (and some episodes acted entirel
 that the final states also show near-misses and accidents. The SP describes each final state in
 train sentences only; the reward memory stores it as the agent's does (positives: what was said;
 negatives: every other goal heard, inferred from the exhaustive SP's silence) and the reward
-function is fitted on it (imagine.md section 3), with three departures from the reference's fit that the README
+function is fitted on it (the paper, Supp. Section 11.2), with three departures from the reference's fit that the README
 measures: AdamW weight decay, a tenfold learning-rate drop at the first held-out plateau, and 1,000 held-out states.
 
 The score is the macro F1 over goals against the oracle on fresh episodes collected the same way
 (another seed), plus episodes whose scenes the SP organised for each test goal, so that test
 positives exist: (a) train goals, (b) test goals without ``flower``, which the reward function has
 never heard (zero-shot), (c) the 8 ``flower`` goals, whose word it has never even read. The 2020
-reference checkpoint measures 0.996 and 0.95 on (a) and (b) (imagine.md section 8).
+reference checkpoint measures 0.996 and 0.95 on (a) and (b) (README, "Learning the reward function").
 """
 
 from __future__ import annotations
@@ -120,7 +120,7 @@ def collect_as_agent(n_episodes: int, args: Args, seed: int) -> tuple[np.ndarray
         if any(goal not in known for goal in said):
             known.update(dict.fromkeys(said))
             imagined = [] if imaginer is None else imaginer.update(known)
-            # Half known, half imagined once there is something to imagine (imagine.md section 6).
+            # Half known, half imagined once there is something to imagine (the paper, Section 3.2).
             weights = [0.5 / len(known)] * len(known) + [0.5 / len(imagined)] * len(imagined) if imagined else None
             env.set_goal_pool([*known, *imagined], weights)
     return np.stack(states), descriptions

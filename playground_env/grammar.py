@@ -1,6 +1,6 @@
 """The Playground's language: sentences, the train/test split, the vocabulary, and when a sentence holds.
 
-Everything here follows playground.md section 3. Sentences are lower case, single-spaced, one token
+The paper, Supp. Section 7 and Table 1; docs/environment.md, "Language". Sentences are lower case, single-spaced, one token
 per word (``living_thing`` is one word). The truth of a sentence is read from a 240-value state
 ``s_T = [o_T, o_T - o_0]`` alone, so the same code serves the social partner's descriptions, the
 env's reward and ``compute_reward`` on batches of relabelled goals.
@@ -55,7 +55,7 @@ def _object_sentences(predicate: str, nouns: tuple[str, ...]) -> list[str]:
 
 
 def is_test_sentence(sentence: str) -> bool:
-    """The split rule: a test sentence contains one of the held-out compounds (playground.md section 3)."""
+    """The split rule: a test sentence contains one of the held-out compounds (the paper, Table 1)."""
     held_out = ["red tree", "green dog", "blue door", "flower"]
     for q in QUANTIFIERS:
         held_out += [f"grasp {q} animal", f"grasp {q} fly"]

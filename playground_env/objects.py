@@ -30,7 +30,7 @@ CATEGORIES: dict[str, tuple[str, ...]] = {
 }
 COLOURS = ("red", "blue", "green")
 
-# Two shade boxes (light, dark) per colour: (low, high) RGB corners, playground.md section 1.
+# Two shade boxes (light, dark) per colour: (low, high) RGB corners (the paper, Supp. Section 7).
 SHADE_BOXES: dict[str, tuple[tuple[tuple[float, float, float], tuple[float, float, float]], ...]] = {
     "red": (((0.9, 0.4, 0.35), (1.0, 0.6, 0.65)), ((0.5, 0.0, 0.0), (0.7, 0.1, 0.1))),
     "blue": (((0.3, 0.7, 0.9), (0.5, 0.8, 1.0)), ((0.0, 0.0, 0.8), (0.2, 0.2, 0.9))),
@@ -69,7 +69,7 @@ _CHANNEL_TO_COLOUR = np.array([COLOURS.index("red"), COLOURS.index("green"), COL
 
 
 # ---------------------------------------------------------------------------------------------------
-# World constants (playground.md section 1)
+# World constants (the paper, Supp. Section 7; docs/environment.md)
 # ---------------------------------------------------------------------------------------------------
 N_OBJECTS = 3
 AGENT_SIZE = 0.05
@@ -85,7 +85,7 @@ MOVE_SCALE = 0.15
 EPISODE_LENGTH = 50
 
 # ---------------------------------------------------------------------------------------------------
-# Feature layout (playground.md section 2). o_t = body (3) + N_OBJECTS x 39; s_t = [o_t, o_t - o_0].
+# Feature layout (docs/environment.md, "Observations"). o_t = body (3) + N_OBJECTS x 39; s_t = [o_t, o_t - o_0].
 # ---------------------------------------------------------------------------------------------------
 BODY_FEATURES = 3  # agent x, agent y, gripper (+1 closed, -1 open)
 TYPE_SLICE = slice(0, N_TYPES)  # type one-hot

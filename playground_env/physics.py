@@ -2,7 +2,7 @@
 
 pymunk is the contact layer. Every body is kinematic and every shape a sensor, so the space
 detects overlaps without any collision response: the agent never pushes objects and objects may
-overlap (playground.md section 1). The rules themselves (move, grow, grasp, carry) are the
+overlap (docs/environment.md). The rules themselves (move, grow, grasp, carry) are the
 reference's, applied object by object in scene order, and a test checks that pymunk's contact
 queries agree with the distance rules they stand for.
 """
@@ -74,7 +74,7 @@ class PlaygroundWorld:
         self._sync_agent()
 
     def step(self, action: np.ndarray) -> None:
-        """Apply one (already validated) action, in the reference's order (playground.md section 1)."""
+        """Apply one (already validated) action, in the reference's order (docs/environment.md, "Dynamics")."""
         action = np.clip(action, -1.0, 1.0)
         self.agent_position = np.clip(self.agent_position + MOVE_SCALE * action[:2], -AGENT_BOUND, AGENT_BOUND)
         self.gripper_closed = bool(action[2] > 0)

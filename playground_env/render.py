@@ -1,7 +1,7 @@
 """Drawing the Playground: frames for ``render_mode="rgb_array"`` and a window for ``render_mode="human"``.
 
 pygame is an optional extra (``sb3-imagine[render]``) imported only when something is drawn, so the env
-works and pickles without it (playground.md section 7). Frames are drawn on an off-screen
+works and pickles without it (docs/environment.md). Frames are drawn on an off-screen
 ``pygame.Surface``, so ``rgb_array`` needs no display; only :class:`Renderer` opens a window.
 
 A frame is the arena seen from above (world y up is image up) with a text panel under it: the goal

@@ -1,6 +1,6 @@
 """The social partner (SP): it organises the scene for the agent's goal and describes what happened.
 
-Paper section 2 and supplementary section 7; playground.md section 4. The SP knows only the train
+Paper section 2 and Supp. Sections 7 and 10; docs/environment.md. The SP knows only the train
 sentences: test and extra sentences are never uttered, so whatever the agent learns about them it
 learns by imagination and generalisation.
 """
@@ -53,7 +53,7 @@ class SocialPartner:
         self.shuffle_objects = shuffle_objects
 
     def organise_scene(self, goal: str, rng: np.random.Generator) -> list[SceneObject]:
-        """The objects of a scene that makes ``goal`` achievable, positions drawn (playground.md section 4).
+        """The objects of a scene that makes ``goal`` achievable, positions drawn (the paper, Supp. Section 7).
 
         ``grow`` goals get an object matching the goal's words and a supply that makes it grow;
         other goals naming an object get that object; ``go`` goals and the empty goal get nothing.

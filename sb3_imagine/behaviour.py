@@ -178,7 +178,7 @@ class InteractionCountCallback(BaseCallback):
 # Behavioural adaptation (paper Fig. 3b)
 # ---------------------------------------------------------------------------------------------------
 class StateLayout(NamedTuple):
-    """Where objects live in a flat state s_t = [o_t, o_t - o_0]; the defaults are the Playground's (playground.md section 2).
+    """Where objects live in a flat state s_t = [o_t, o_t - o_0]; the defaults are the Playground's (docs/environment.md).
 
     o_t is ``body_features`` values, then ``n_objects`` blocks of ``object_features``; inside a block,
     the centre (x, y) sits at ``position_offset`` and the diameter at ``size_offset``.
@@ -277,7 +277,7 @@ def behavioural_adaptation(
     One deterministic episode per (goal, scene) pair (reset seed ``seed + i``), with the scene's
     objects in its order: target, water, food (see :func:`grow_plant_scenes`). Judged on the final
     state: a supply "was brought" if it ends in contact with the target. Objects are never placed
-    in contact at reset (playground.md section 1), so a contact at the end is the agent's doing.
+    in contact at reset (the paper, Supp. Section 7), so a contact at the end is the agent's doing.
 
     :return: ``water_share``, ``food_share`` (shares of episodes; both supplies can touch) and
         ``adaptation_sr`` (the oracle's success rate on these episodes)

@@ -1,6 +1,6 @@
 """The IMAGINE loop around SB3's training: descriptions in, goals and a learned reward out.
 
-Karch, Lair, Colas et al. (2020), Algorithm 1; imagine.md sections 1, 3 and 6; sb3.md.
+Karch, Lair, Colas et al. (2020), Algorithm 1 and Supp. Section 11.2; the path of an episode in docs/architecture.md.
 """
 
 from __future__ import annotations
@@ -275,7 +275,7 @@ class LearnedRewardCallback(BaseCallback):
         goals = self.known_goals + self.imagined_goals
         weights = None
         if self.known_goals and self.imagined_goals:
-            # Half known, half imagined (imagine.md section 6).
+            # Half known, half imagined (the paper, Section 3.2: the goal generator).
             weights = [0.5 / len(self.known_goals)] * len(self.known_goals)
             weights += [0.5 / len(self.imagined_goals)] * len(self.imagined_goals)
         if not self.known_goals:

@@ -1,9 +1,10 @@
 """DDPG with IMAGINE's update schedule (the reference's HER-DDPG settings), as a small DDPG subclass.
 
-imagine.md section 5. What plain ``DDPG("ImaginePolicy", env, ...)`` cannot express, and this class does:
-one polyak update per round of gradient steps (not per step), the action L2 penalty in the actor
-loss, targets clipped to [-1 / (1 - gamma), 0], and the reference's exploration (Gaussian noise, a
-share of uniform random actions, and noise-free rounds).
+The paper, Supp. Section 11.2, and the reference release (docs/departures.md). What plain
+``DDPG("ImaginePolicy", env, ...)`` cannot express, and this class does: one polyak update per round
+of gradient steps (not per step), the action L2 penalty in the actor loss, targets clipped to
+[-1 / (1 - gamma), 0], and the reference's exploration (Gaussian noise, a share of uniform random
+actions, and noise-free rounds).
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Evaluating an IMAGINE agent: what the paper reports, judged by the env's oracle and never learned from.
 
-imagine.md section 7 and the paper's supplementary sections 8-10:
+The paper, Section 4 and Supp. Sections 8-10:
 
 - success rates (SR) per goal: deterministic episodes per goal with the social partner organising
   the scene, success = the oracle on the final state; means over the train, test and T1-T5 sets;
@@ -224,7 +224,7 @@ def reward_function_scores(
     labels: np.ndarray,
     subsets: Mapping[str, Sequence[str]] | None = None,
 ) -> dict[str, ClassificationMetrics]:
-    """Macro F1, precision and recall of R against oracle labels (imagine.md section 7), per subset of goals.
+    """Macro F1, precision and recall of R against oracle labels (the paper, Section 4), per subset of goals.
 
     Scores follow :func:`sb3_imagine.reward.macro_f1`: per goal, then averaged over the goals that
     have a labelled positive among ``states`` (NaN when none has).
@@ -302,7 +302,7 @@ def evaluate_agent(
     imagined_goals: Sequence[str] | None = None,
     n_parallel: int = 256,
 ) -> Evaluation:
-    """Success rates on ``goal_sets`` and, on request, the other measures of imagine.md section 7.
+    """Success rates on ``goal_sets`` and, on request, the paper's other measures (Section 4, Supp. Section 8).
 
     R is scored on the final states of the success-rate episodes, labelled by their
     ``oracle_descriptions``.

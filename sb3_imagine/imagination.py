@@ -1,6 +1,6 @@
 """Goal imagination: the construction-grammar heuristic (CGH) and the paper's control variants.
 
-CGH (paper Algorithm 2, imagine.md section 6) composes new goal sentences from the known ones: words
+CGH (paper Algorithm 2, Supp. Section 9.1) composes new goal sentences from the known ones: words
 that fill the same slot of two otherwise identical sentences are equivalent, and swapping one word of a
 template sentence for an equivalent word imagines a goal. The variants of paper section 9.2 (Table 3)
 change the coverage or the precision of the imagined set while imagining at CGH's pace.

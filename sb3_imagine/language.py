@@ -1,4 +1,4 @@
-"""Sentences <-> word ids <-> one-hot word tensors: what the language encoder reads (imagine.md section 2).
+"""Sentences <-> word ids <-> one-hot word tensors: what the language encoder reads (Supp. Section 11.2).
 
 The library learns its words from the environment it is given, never from the environment's code: a
 :class:`Vocabulary` is built from a sequence of words whose index is the word id and whose entry 0 is
@@ -185,7 +185,7 @@ class Vocabulary:
 
 
 def one_hot(ids: th.Tensor, vocab_size: int) -> th.Tensor:
-    """One-hot word vectors in which padding is a zero vector, the language encoder's input (imagine.md section 2).
+    """One-hot word vectors in which padding is a zero vector, the language encoder's input (Supp. Section 11.2).
 
     :param ids: word ids of shape (batch, max_length), of any integer dtype or a float dtype holding
         integers (SB3 hands observations over as floats)

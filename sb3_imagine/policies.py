@@ -1,6 +1,6 @@
 """The IMAGINE policy for SB3's DDPG/TD3: modular-attention actor and critic, and the learned reward they share words with.
 
-IMAGINE (Karch, Lair, Colas et al., 2020), section 3.2 and appendix 11.1; imagine.md section 4.
+IMAGINE (Karch, Lair, Colas et al., 2020), section 3.2 and Supp. Sections 11.1-11.2; docs/architecture.md.
 """
 
 from __future__ import annotations
@@ -20,8 +20,8 @@ from sb3_imagine.torch_layers import GatedDeepSet, GatedFlat, LanguageEncoder, s
 
 ARCHITECTURES = ("modular", "flat")
 GOAL_ENCODERS = ("reward", "own")
-# Reference sizes (imagine.md section 4): per-object encoders [256, 3 * 84] and [256, 3 * 87], heads [256];
-# the flat baseline uses an MLP [256, 256].
+# Reference sizes (the paper, Supp. Section 11.2, and the reference release): per-object encoders [256, 3 * 84]
+# and [256, 3 * 87], heads [256]; the flat baseline uses an MLP [256, 256].
 MODULAR_ACTOR_ENCODER = (256, 252)
 MODULAR_CRITIC_ENCODER = (256, 261)
 MODULAR_HEAD = (256,)
@@ -209,9 +209,9 @@ class ImagineActor(BasePolicy):
 class ImagineCritic(BaseModel):
     """Action-value critics Q(s, a, g); ``n_critics`` independent copies (1 for DDPG, 2 for TD3).
 
-    In the modular architecture the action joins every object slot before the goal gates it
-    (imagine.md section 4), which is why SB3's ``ContinuousCritic`` (action appended after feature
-    extraction) cannot express it.
+    In the modular architecture the action joins every object slot before the goal gates it (the
+    paper, Supp. Section 11.1: Q = NN_a-v(sum_i NN_Q([s_obj(i), a] * gamma_g))), which is why SB3's
+    ``ContinuousCritic`` (action appended after feature extraction) cannot express it.
 
     :param observation_space: the goal-env ``Dict`` space
     :param action_space: the ``Box`` action space

@@ -1,6 +1,6 @@
 """The learned reward function R of IMAGINE ("MA-R") and its training on the reward memory.
 
-Colas, Karch, Lair et al. (2020), section 3.2 and appendix 11; imagine.md section 3. R(s, g) is a
+Colas, Karch, Lair et al. (2020), section 3.2 and Supp. Section 11. R(s, g) is a
 binary classifier of (final state, goal sentence) pairs trained on what the social partner said;
 the agent's reward is 0 where R > 0.5 and -1 elsewhere.
 """
@@ -163,7 +163,7 @@ class RewardNetwork(nn.Module):
 
 
 class RewardMetrics(NamedTuple):
-    """What one reward fit reports (imagine.md section 3: log these per update)."""
+    """What one reward fit reports (logged after every fit as ``imagine/reward_*``)."""
 
     f1: float  # macro over goals, held-out, for the weights kept
     precision: float
@@ -186,7 +186,8 @@ class _GoalSamples(NamedTuple):
 class RewardTrainer:
     """Trains the language encoder and the reward network on the reward memory.
 
-    imagine.md section 3 "Reward training" (the reference's schedule). Batches of ``batch_size`` goal
+    The paper, Supp. Section 11.2 ("Reward function training schedule"), with the reference release's
+    schedule (docs/departures.md). Batches of ``batch_size`` goal
     slots hold every trainable goal at least once (goals with both a positive and a negative), the
     rest drawn uniformly over goals; each slot is a positive with probability ``positive_ratio``,
     its state drawn uniformly among that goal's. After each epoch the macro F1 over goals on the

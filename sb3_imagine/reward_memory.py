@@ -1,6 +1,6 @@
 """The reward memory of IMAGINE: final states labelled by what the social partner said.
 
-imagine.md section 3 ("Reward training"): a FIFO of at most 50,000 final states and, per known goal,
+The paper, Supp. Section 11.1 ("Data") and 11.2: a FIFO of at most 50,000 final states and, per known goal,
 which states are positives and which are negatives.
 """
 
@@ -14,11 +14,11 @@ import numpy as np
 class RewardMemory:
     """FIFO memory of final states labelled with the goals that do (+1) or do not (-1) hold there.
 
-    imagine.md section 3: at most ``capacity`` states; when full, the oldest state is overwritten
-    and its labels go with it. Labels form an int8 matrix (state id, goal) of +1 / -1 / 0
-    (unknown); a state's id is its slot, stable until the state is evicted.
+    At most ``capacity`` states; when full, the oldest state is overwritten and its labels go with
+    it. Labels form an int8 matrix (state id, goal) of +1 / -1 / 0 (unknown); a state's id is its
+    slot, stable until the state is evicted.
 
-    Two ways to label (playground.md section 4):
+    Two ways to label (the social partner's modes, docs/environment.md):
 
     - exhaustive social partner (``negatives=None``): the partner names every true goal, so its
       silence is a negative. Every known goal not named is -1 for the state, and so is every goal

@@ -114,7 +114,8 @@ class LanguageEncoder(nn.Module):
 def split_objects(states: th.Tensor, n_objects: int = 3, body_features: int = 3) -> th.Tensor:
     """Cut states s = [o_t, o_t - o_0] into one slot per object: [body, Δbody, object_i, Δobject_i].
 
-    playground.md section 2: o_t is the body's features followed by ``n_objects`` blocks of equal size.
+    The paper, Supp. Section 11.2 (and docs/environment.md): o_t is the body's features followed by
+    ``n_objects`` blocks of equal size.
 
     :param states: (..., state_dim) states, state_dim = 2 * (body_features + n_objects * object_features)
     :param n_objects: number of object blocks in o_t
@@ -166,7 +167,7 @@ class GoalGate(nn.Module):
 class GatedDeepSet(nn.Module):
     """Modular attention: goal-gated object slots, a shared encoder, a sum over objects, and a head.
 
-    IMAGINE (Colas et al., 2020), section 3.2 and imagine.md section 4. Reference architectures:
+    IMAGINE (Colas et al., 2020), section 3.2 and Supp. Sections 11.1-11.2. Reference architectures:
 
     - actor: object_dim=84, encoder_arch=[256, 252], head_arch=[256], output_dim=3, squash_output=True
     - critic: object_dim=87 (the caller appends the action to every slot), encoder_arch=[256, 261],
@@ -224,7 +225,7 @@ class GatedDeepSet(nn.Module):
 class GatedFlat(nn.Module):
     """Flat attention ("FA" baseline): the goal gates the whole input, then an MLP.
 
-    IMAGINE (Colas et al., 2020), section 4.3 and imagine.md section 4. Reference: input_dim=240
+    IMAGINE (Colas et al., 2020), Section 4 (Figure 4) and Supp. Section 11.2. Reference: input_dim=240
     (actor) or 243 (critic, state and action), net_arch=[256, 256], output_dim 3 with tanh or 1.
 
     :param goal_dim: size of the goal embedding

@@ -43,7 +43,7 @@ def test_extras_repeat_nothing_and_tests_include_the_others():
         if name_of(requirement) == "sb3-imagine"
         for name in re.findall(r"\w+", requirement.split("[")[1])
     }
-    assert included == {"render", "examples", "zoo"}
+    assert included == {"render", "examples", "zoo", "docs"}
     names = [name_of(r) for extra in extras.values() for r in extra if name_of(r) != "sb3-imagine"]
     core = [name_of(r) for r in PROJECT["dependencies"]]
     assert len(names) == len(set(names)) and not set(names) & set(core)

@@ -21,7 +21,7 @@ from sb3_imagine.torch_layers import (
     train_neural_or,
 )
 
-# (object_dim, encoder_arch, output_dim, squash_output) of imagine.md section 4
+# (object_dim, encoder_arch, output_dim, squash_output) of the paper, Supp. Section 11.2
 ACTOR = (OBJECT_INPUT_FEATURES, (256, 252), 3, True)
 CRITIC = (OBJECT_INPUT_FEATURES + 3, (256, 261), 1, False)
 
