@@ -40,7 +40,7 @@ from stable_baselines3.common.utils import get_latest_run_id
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 
 import playground_env
-from playground_env.objects import COLOURS, PLANTS
+from playground_env import grow_plant_scenes
 from sb3_imagine import ImagineDDPG, LearnedRewardCallback
 from sb3_imagine.callbacks import FeedbackScheduleCallback
 from sb3_imagine.checkpoint import (
@@ -50,7 +50,7 @@ from sb3_imagine.checkpoint import (
     load_checkpoint,
     save_atomically,
 )
-from sb3_imagine.evaluation import GoalEvalCallback, InteractionCountCallback, evaluate_agent, goal_sets, grow_plant_scenes
+from sb3_imagine.evaluation import GoalEvalCallback, InteractionCountCallback, evaluate_agent, goal_sets
 
 
 @dataclass
@@ -194,12 +194,11 @@ def train(args: Args, env: VecEnv, checkpoint: Path | None) -> dict:
     callbacks: list[BaseCallback] = [reward_callback]
     if args.feedback_episodes is not None:
         callbacks.append(FeedbackScheduleCallback(args.feedback_episodes))
-    evaluated = goal_sets(train_goals, test_goals) if allowed is None else {"train": allowed}
+    evaluated = goal_sets(train_goals, test_goals, playground_env.TEST_FAMILIES) if allowed is None else {"train": allowed}
     # Evaluation only (the paper, Section 4 and Supp. Section 8): IC from the env's oracle, R scored against the oracle,
     # behavioural adaptation on the grow-plant test goals (T5) with both supplies in the scene.
     ic_callback = InteractionCountCallback(train_goals, test_goals, playground_env.EXTRA_DESCRIPTIONS, window=600)
     full = allowed is None
-    plants = [p for p in PLANTS if p != "flower"]
     reward_sets = ["train", "test", "test_no_flower"] if full else ["train"]
     eval_callback = GoalEvalCallback(
         lambda: gym.make("Playground-v1"),
@@ -208,7 +207,7 @@ def train(args: Args, env: VecEnv, checkpoint: Path | None) -> dict:
         n_episodes=args.eval_episodes,
         csv_path=args.output_dir / "eval.csv",
         interaction_counter=ic_callback.counter,
-        adaptation_scenes=grow_plant_scenes(evaluated["T5"], plants, COLOURS, args.eval_episodes) if full else None,
+        adaptation_scenes=grow_plant_scenes(evaluated["T5"], args.eval_episodes) if full else None,
         reward_sets=reward_sets,
         score_imagination=full,
         verbose=1,
@@ -277,9 +276,7 @@ def train(args: Args, env: VecEnv, checkpoint: Path | None) -> dict:
         evaluated,
         n_episodes=args.final_eval_episodes,
         seed=1,
-        adaptation_scenes=grow_plant_scenes(evaluated["T5"], plants, COLOURS, args.final_eval_episodes, seed=1)
-        if full
-        else None,
+        adaptation_scenes=grow_plant_scenes(evaluated["T5"], args.final_eval_episodes, seed=1) if full else None,
         reward_sets=reward_sets,
         vocabulary=playground_env.VOCABULARY,
         imagined_goals=reward_callback.imagined_goals if full else None,

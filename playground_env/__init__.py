@@ -13,7 +13,8 @@ from importlib.metadata import PackageNotFoundError, version
 from gymnasium.envs.registration import register, registry
 
 from playground_env.env import PlaygroundEnv
-from playground_env.grammar import EXTRA_DESCRIPTIONS, TEST_GOALS, TRAIN_GOALS, VOCABULARY
+from playground_env.grammar import EXTRA_DESCRIPTIONS, TEST_FAMILIES, TEST_GOALS, TRAIN_GOALS, VOCABULARY
+from playground_env.social_partner import grow_plant_scenes
 
 try:
     __version__ = version("sb3-imagine")  # one source: pyproject.toml
@@ -23,4 +24,12 @@ except PackageNotFoundError:  # a source tree on sys.path that was never install
 if "Playground-v1" not in registry:
     register(id="Playground-v1", entry_point="playground_env.env:PlaygroundEnv", max_episode_steps=50)
 
-__all__ = ["EXTRA_DESCRIPTIONS", "TEST_GOALS", "TRAIN_GOALS", "VOCABULARY", "PlaygroundEnv"]
+__all__ = [
+    "EXTRA_DESCRIPTIONS",
+    "TEST_FAMILIES",
+    "TEST_GOALS",
+    "TRAIN_GOALS",
+    "VOCABULARY",
+    "PlaygroundEnv",
+    "grow_plant_scenes",
+]

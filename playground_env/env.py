@@ -14,6 +14,7 @@ from playground_env.grammar import (
     EXTRA_DESCRIPTIONS,
     MAX_SENTENCE_LENGTH,
     NEVER_TRUE,
+    TEST_FAMILIES,
     TEST_GOALS,
     TRAIN_GOALS,
     VOCABULARY,
@@ -31,6 +32,7 @@ from playground_env.objects import (
     EPISODE_LENGTH,
     OBS_FEATURES,
     STATE_FEATURES,
+    STATE_LAYOUT,
     SceneObject,
     observe,
 )
@@ -55,7 +57,8 @@ class PlaygroundEnv(gym.Env):
     - ``grow <colour|any> <animal or plant type|living_thing|animal|plant>`` and ``grow any <colour> thing``.
     Colours are red, blue and green; there are 32 types in 4 categories (animal, plant, furniture,
     supply) plus ``living_thing`` = animal or plant. The 255 achievable sentences split into 191
-    train sentences (the only ones the SP utters) and 64 test sentences (``TEST_GOALS``). Extra
+    train sentences (the only ones the SP utters) and 64 test sentences (``TEST_GOALS``, split into the paper's
+    families T1-T5, ``env.test_families``). Extra
     sentences ``attempted grow ...`` (furniture touched by a supply) are never goals, only tracked.
 
     ## Action Space
@@ -67,8 +70,9 @@ class PlaygroundEnv(gym.Env):
     - ``observation``: Box(240,) float32, s_t = [o_t, o_t - o_0], where o_t (120) is the body (x, y,
       gripper +1 closed / -1 open) and 3 objects of 39 features each (type one-hot in
       ``OBJECT_TYPES`` order, x, y, size, r, g, b, held +1 / -1); see ``playground_env.objects`` for
-      the layout constants. ``env.episode_constant_features`` lists the 210 indices (object types and
-      colours, and their zero changes) that keep one value for a whole episode.
+      the layout constants (``env.state_layout`` gives them to an agent). ``env.episode_constant_features``
+      lists the 210 indices (object types and colours, and their zero changes) that keep one value for a
+      whole episode.
     - ``achieved_goal``: the same 240 values, what a reward function reads.
     - ``desired_goal``: MultiDiscrete([51] * 4), the goal's word ids in ``VOCABULARY``, padded with 0.
 
@@ -253,6 +257,17 @@ class PlaygroundEnv(gym.Env):
     @property
     def extra_descriptions(self) -> tuple[str, ...]:
         return EXTRA_DESCRIPTIONS
+
+    @property
+    def test_families(self) -> dict[str, tuple[str, ...]]:
+        """The paper's test families T1-T5 (Table 1), a partition of :attr:`test_goals`; for evaluation only."""
+        return dict(TEST_FAMILIES)
+
+    @property
+    def state_layout(self) -> dict[str, int]:
+        """Where the body and the objects sit in s_t (``body_features``, ``n_objects``, ``object_features``, and inside
+        an object block ``position_offset`` and ``size_offset``), for an agent that reads states without this package."""
+        return dict(STATE_LAYOUT)
 
     @property
     def objects(self) -> list[SceneObject]:

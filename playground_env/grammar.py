@@ -72,6 +72,34 @@ TEST_GOALS: tuple[str, ...] = tuple(sorted(s for s in _ACHIEVABLE if is_test_sen
 EXTRA_DESCRIPTIONS: tuple[str, ...] = tuple(sorted(_object_sentences("attempted grow", _ATTEMPTED_NOUNS)))
 ALL_SENTENCES: tuple[str, ...] = tuple(sorted((*TRAIN_GOALS, *TEST_GOALS, *EXTRA_DESCRIPTIONS)))
 
+# The paper's test families (Table 1), each asking for another kind of generalisation.
+TEST_FAMILY_NAMES = ("T1", "T2", "T3", "T4", "T5")
+_T1 = ("grasp red tree", "grasp blue door", "grasp green dog", "grow green dog")
+
+
+def family_of(test_goal: str) -> str:
+    """The paper's family (Table 1) of a test goal.
+
+    T1: a known colour and a known type never heard together; T2: ``flower``, a word never heard;
+    T3: ``grasp <q> animal``; T4: ``grasp <q> fly``; T5: growing plants (``flower`` goals are T2 only).
+    """
+    if test_goal not in _TEST_SET:
+        raise ValueError(f"{test_goal!r} is not a test goal of the Playground; the families split TEST_GOALS")
+    words = test_goal.split()
+    if "flower" in words:
+        return "T2"
+    if test_goal in _T1:
+        return "T1"
+    if words[0] == "grasp":
+        return "T3" if words[-1] == "animal" else "T4"
+    return "T5"
+
+
+_TEST_SET = frozenset(TEST_GOALS)
+TEST_FAMILIES: dict[str, tuple[str, ...]] = {
+    name: tuple(goal for goal in TEST_GOALS if family_of(goal) == name) for name in TEST_FAMILY_NAMES
+}
+
 # Every word of train and test (``flower`` included though never uttered), id 0 reserved for padding.
 VOCABULARY: tuple[str, ...] = (PAD_TOKEN, *sorted({w for s in TRAIN_GOALS + TEST_GOALS for w in s.split()}))
 WORD_TO_ID: dict[str, int] = {word: i for i, word in enumerate(VOCABULARY)}

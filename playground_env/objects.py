@@ -98,6 +98,16 @@ OBS_FEATURES = BODY_FEATURES + N_OBJECTS * OBJECT_FEATURES  # 120
 STATE_FEATURES = 2 * OBS_FEATURES  # 240
 # What one object slot of a modular network reads: [body, delta body, object_i, delta object_i].
 OBJECT_INPUT_FEATURES = 2 * (BODY_FEATURES + OBJECT_FEATURES)  # 84
+# The layout as plain numbers, what the env tells an agent (``PlaygroundEnv.state_layout``): o_t is ``body_features``
+# values then ``n_objects`` blocks of ``object_features``; inside a block the centre (x, y) starts at
+# ``position_offset`` and the diameter sits at ``size_offset``.
+STATE_LAYOUT: dict[str, int] = {
+    "body_features": BODY_FEATURES,
+    "n_objects": N_OBJECTS,
+    "object_features": OBJECT_FEATURES,
+    "position_offset": POSITION_SLICE.start,  # 32, after the type one-hot
+    "size_offset": SIZE_INDEX,  # 34
+}
 
 
 def object_slice(index: int) -> slice:

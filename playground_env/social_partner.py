@@ -7,6 +7,7 @@ learns by imagination and generalisation.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import NamedTuple
 
 import numpy as np
@@ -25,6 +26,8 @@ from playground_env.objects import (
 
 SP_MODES = ("exhaustive", "one_pos_one_neg")
 _TRAIN_SET = frozenset(TRAIN_GOALS)
+# The plants of the behavioural-adaptation scenes: ``flower`` is left out, a word the social partner never says.
+ADAPTATION_PLANTS = tuple(plant for plant in PLANTS if plant != "flower")
 
 
 class Feedback(NamedTuple):
@@ -111,6 +114,36 @@ def custom_scene(scene: object, rng: np.random.Generator) -> list[SceneObject]:
         objects.append(sample_object(rng, object_type=object_type, colour=colour))
     place_objects(objects, rng)
     return objects
+
+
+def grow_plant_scenes(
+    goals: Sequence[str], n_per_goal: int = 1, seed: int = 0, plant_types: Sequence[str] = ADAPTATION_PLANTS
+) -> list[tuple[str, list[tuple[str, str]]]]:
+    """(goal, scene) pairs for the paper's behavioural-adaptation test (Figure 3b): the target plant, water, then food.
+
+    With both supplies in the scene, does an agent asked to grow a plant bring it water (which makes
+    plants grow) rather than food (which does not)? Pass each scene as ``reset(options={"scene": scene})``.
+    The target is the goal's last word when it is one of ``plant_types``, otherwise (``plant``,
+    ``living_thing``, ``thing``) a random plant type; its colour is the goal's colour word, or
+    random for ``any``. The supplies get random colours.
+
+    :param goals: grow goals, e.g. ``TEST_FAMILIES["T5"]``
+    :param n_per_goal: scenes per goal
+    :param seed: seed of the random draws
+    :param plant_types: the plants a target is drawn from (default: every plant but ``flower``)
+    """
+    rng = np.random.default_rng(seed)
+    scenes = []
+    for goal in goals:
+        words = goal.split()
+        if not words or words[0] != "grow":
+            raise ValueError(f"behavioural adaptation needs grow goals, got {goal!r}")
+        for _ in range(n_per_goal):
+            plant = words[-1] if words[-1] in plant_types else str(rng.choice(plant_types))
+            colour = next((w for w in words if w in COLOURS), None) or str(rng.choice(COLOURS))
+            scene = [(plant, colour), ("water", str(rng.choice(COLOURS))), ("food", str(rng.choice(COLOURS)))]
+            scenes.append((goal, scene))
+    return scenes
 
 
 def check_presence(presence: float) -> float:

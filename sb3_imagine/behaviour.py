@@ -4,7 +4,7 @@ The paper's supplementary section 8 (exploration: interesting-interaction counts
 test and extra sets) and Fig. 3b (behavioural adaptation: does the agent bring water or food to a
 plant it was asked to grow). Both are evaluation signals, read from the env's oracle or from the
 final state; the agent never learns from them. States are read through a :class:`StateLayout`
-(the Playground's by default), never by importing the env.
+that the env gives (``env.state_layout``), never by importing the env.
 """
 
 from __future__ import annotations
@@ -178,17 +178,25 @@ class InteractionCountCallback(BaseCallback):
 # Behavioural adaptation (paper Fig. 3b)
 # ---------------------------------------------------------------------------------------------------
 class StateLayout(NamedTuple):
-    """Where objects live in a flat state s_t = [o_t, o_t - o_0]; the defaults are the Playground's (docs/environment.md).
+    """Where objects live in a flat state s_t = [o_t, o_t - o_0], as the env says (the Playground's ``state_layout``).
 
     o_t is ``body_features`` values, then ``n_objects`` blocks of ``object_features``; inside a block,
     the centre (x, y) sits at ``position_offset`` and the diameter at ``size_offset``.
     """
 
-    body_features: int = 3
-    n_objects: int = 3
-    object_features: int = 39
-    position_offset: int = 32  # after the 32-value type one-hot
-    size_offset: int = 34
+    body_features: int
+    n_objects: int
+    object_features: int
+    position_offset: int
+    size_offset: int
+
+    @classmethod
+    def of(cls, env: gym.Env) -> StateLayout:
+        """The layout an env exposes as its ``state_layout`` attribute (a mapping of the five fields)."""
+        layout = getattr(env.unwrapped, "state_layout", None)
+        if layout is None:
+            raise ValueError(f"{type(env.unwrapped).__name__} has no state_layout attribute; pass a StateLayout instead")
+        return cls(**layout)
 
     def object_start(self, index: int) -> int:
         if not 0 <= index < self.n_objects:
@@ -196,10 +204,7 @@ class StateLayout(NamedTuple):
         return self.body_features + index * self.object_features
 
 
-PLAYGROUND_LAYOUT = StateLayout()
-
-
-def in_contact(states: np.ndarray, first: int, second: int, layout: StateLayout = PLAYGROUND_LAYOUT) -> np.ndarray:
+def in_contact(states: np.ndarray, first: int, second: int, layout: StateLayout) -> np.ndarray:
     """Whether objects ``first`` and ``second`` touch: centre distance < (size_1 + size_2) / 2, from o_t.
 
     :param states: (n_states, state_dim) states, or one state
@@ -212,12 +217,11 @@ def in_contact(states: np.ndarray, first: int, second: int, layout: StateLayout 
     return distance < (states[..., a + s] + states[..., b + s]) / 2
 
 
-def supply_shares(
-    states: np.ndarray, target: int = 0, water: int = 1, food: int = 2, layout: StateLayout = PLAYGROUND_LAYOUT
-) -> dict[str, float]:
+def supply_shares(states: np.ndarray, layout: StateLayout, target: int = 0, water: int = 1, food: int = 2) -> dict[str, float]:
     """Shares of final states where water, and food, touch the target (both can); NaN without states.
 
     :param states: (n_episodes, state_dim) final states
+    :param layout: where the objects sit in the states (e.g. ``StateLayout.of(env)``)
     :param target: object index of the target (plant) in the state
     :param water: object index of the water
     :param food: object index of the food
@@ -231,54 +235,22 @@ def supply_shares(
     }
 
 
-def grow_plant_scenes(
-    goals: Sequence[str],
-    plant_types: Sequence[str],
-    colours: Sequence[str] = ("red", "blue", "green"),
-    n_per_goal: int = 1,
-    seed: int = 0,
-) -> list[tuple[str, list[tuple[str, str]]]]:
-    """(goal, scene) pairs for the behavioural-adaptation test: the target plant, water, then food.
-
-    The target is the goal's last word when it is one of ``plant_types``, otherwise (``plant``,
-    ``living_thing``, ``thing``) a random plant type; its colour is the goal's colour word, or
-    random for ``any``. The supplies get random colours.
-
-    :param goals: grow goals, e.g. the T5 family of :func:`test_families`
-    :param plant_types: the env's plant types
-    :param colours: the env's colour words
-    :param n_per_goal: scenes per goal
-    :param seed: seed of the random draws
-    """
-    rng = np.random.default_rng(seed)
-    scenes = []
-    for goal in goals:
-        words = goal.split()
-        if not words or words[0] != "grow":
-            raise ValueError(f"behavioural adaptation needs grow goals, got {goal!r}")
-        for _ in range(n_per_goal):
-            plant = words[-1] if words[-1] in plant_types else str(rng.choice(plant_types))
-            colour = next((w for w in words if w in colours), None) or str(rng.choice(colours))
-            scene = [(plant, colour), ("water", str(rng.choice(colours))), ("food", str(rng.choice(colours)))]
-            scenes.append((goal, scene))
-    return scenes
-
-
 def behavioural_adaptation(
     model: BaseAlgorithm,
     env_fn: Callable[[], gym.Env],
     scenes: Sequence[tuple[str, Scene]],
     seed: int = 0,
     n_parallel: int = 256,
-    layout: StateLayout = PLAYGROUND_LAYOUT,
+    layout: StateLayout | None = None,
 ) -> dict[str, float]:
     """Does the agent bring water or food to a plant it was asked to grow? (paper Fig. 3b)
 
     One deterministic episode per (goal, scene) pair (reset seed ``seed + i``), with the scene's
-    objects in its order: target, water, food (see :func:`grow_plant_scenes`). Judged on the final
+    objects in its order: target, water, food (the Playground's ``grow_plant_scenes``). Judged on the final
     state: a supply "was brought" if it ends in contact with the target. Objects are never placed
     in contact at reset (the paper, Supp. Section 7), so a contact at the end is the agent's doing.
 
+    :param layout: where the objects sit in the states (default: the ``state_layout`` of an env of ``env_fn``)
     :return: ``water_share``, ``food_share`` (shares of episodes; both supplies can touch) and
         ``adaptation_sr`` (the oracle's success rate on these episodes)
     """
@@ -288,6 +260,10 @@ def behavioural_adaptation(
     seeds = [seed + i for i in range(len(scenes))]
     ends = run_episode_ends(model, env_fn, goals, seeds, n_parallel, scenes=[scene for _, scene in scenes])
     states = np.stack([end.observation["observation"] for end in ends])
-    shares = supply_shares(states, layout=layout)
+    if layout is None:
+        env = env_fn()
+        layout = StateLayout.of(env)
+        env.close()
+    shares = supply_shares(states, layout)
     shares["adaptation_sr"] = float(np.mean([end.info["is_success"] for end in ends]))
     return shares

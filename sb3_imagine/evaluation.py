@@ -12,8 +12,9 @@ The paper, Section 4 and Supp. Sections 8-10:
 - coverage and precision of the imagined goals.
 
 IC and behavioural adaptation live in :mod:`sb3_imagine.behaviour` and are re-exported here. The
-library never imports the env: sentences and goal sets come from the caller (e.g.
-``playground_env.TRAIN_GOALS``), and states are read through a :class:`StateLayout`.
+library never imports the env: sentences and goal sets come from the caller (e.g. the env's
+``train_goals``, ``test_goals`` and ``test_families``), and states are read through the
+:class:`StateLayout` the env gives.
 """
 
 from __future__ import annotations
@@ -32,13 +33,11 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_imagine.behaviour import (
-    PLAYGROUND_LAYOUT,
     InteractionCountCallback,
     InteractionCounter,
     Scene,
     StateLayout,
     behavioural_adaptation,
-    grow_plant_scenes,
     in_contact,
     interaction_counts,
     interaction_sets,
@@ -51,7 +50,6 @@ from sb3_imagine.play import EpisodeEnd, run_episode_ends
 from sb3_imagine.reward import ClassificationMetrics, RewardNetwork, macro_f1
 
 __all__ = [
-    "PLAYGROUND_LAYOUT",
     "Evaluation",
     "GoalEvalCallback",
     "InteractionCountCallback",
@@ -63,7 +61,6 @@ __all__ = [
     "evaluate_agent",
     "goal_episodes",
     "goal_sets",
-    "grow_plant_scenes",
     "imagination_scores",
     "in_contact",
     "interaction_counts",
@@ -75,39 +72,26 @@ __all__ = [
     "success_rates",
     "success_rates_of",
     "supply_shares",
-    "test_families",
 ]
-
-# The paper's test families (supplementary Table 1), as patterns over test sentences.
-_T1 = ("grasp red tree", "grasp blue door", "grasp green dog", "grow green dog")
 
 
 # ---------------------------------------------------------------------------------------------------
 # Success rates
 # ---------------------------------------------------------------------------------------------------
-def test_families(test_goals: Sequence[str]) -> dict[str, list[str]]:
-    """The test set split into the paper's families T1-T5 (T5: grow plants; flower goals only in T2)."""
-    families: dict[str, list[str]] = {"T1": [], "T2": [], "T3": [], "T4": [], "T5": []}
-    for goal in test_goals:
-        words = goal.split()
-        if "flower" in words:
-            families["T2"].append(goal)
-        elif goal in _T1:
-            families["T1"].append(goal)
-        elif words[0] == "grasp" and words[-1] == "animal":
-            families["T3"].append(goal)
-        elif words[0] == "grasp" and words[-1] == "fly":
-            families["T4"].append(goal)
-        elif words[0] == "grow":
-            families["T5"].append(goal)
-    return families
+def goal_sets(
+    train_goals: Sequence[str], test_goals: Sequence[str], test_families: Mapping[str, Sequence[str]]
+) -> dict[str, list[str]]:
+    """The goal sets the paper reports: train, test, test without flower (T2), and the families T1-T5.
 
-
-def goal_sets(train_goals: Sequence[str], test_goals: Sequence[str]) -> dict[str, list[str]]:
-    """The goal sets the paper reports: train, test, test without flower, and T1-T5."""
+    :param train_goals: the goals evaluated as train goals (e.g. the env's ``train_goals``)
+    :param test_goals: the goals evaluated as test goals (e.g. the env's ``test_goals``)
+    :param test_families: the env's families of test goals (the Playground's ``test_families``); each set
+        keeps those of ``test_goals``, in their order. T2 holds the goals with a word never heard (``flower``).
+    """
+    families = {name: frozenset(goals) for name, goals in test_families.items()}
     sets = {"train": list(train_goals), "test": list(test_goals)}
-    sets["test_no_flower"] = [g for g in test_goals if "flower" not in g.split()]
-    sets.update(test_families(test_goals))
+    sets["test_no_flower"] = [g for g in test_goals if g not in families.get("T2", frozenset())]
+    sets.update({name: [g for g in test_goals if g in family] for name, family in families.items()})
     return sets
 
 
@@ -386,7 +370,8 @@ class GoalEvalCallback(BaseCallback):
     :param seed: base seed of the evaluation scenes (the same at every evaluation)
     :param csv_path: file to append rows to
     :param interaction_counter: counts of interesting interactions to report
-    :param adaptation_scenes: (goal, scene) pairs of :func:`grow_plant_scenes`, one episode each (the same at every evaluation)
+    :param adaptation_scenes: (goal, scene) pairs (the Playground's ``grow_plant_scenes``), one episode each (the same
+        at every evaluation)
     :param reward_sets: goal sets on which to score R against the oracle (the vocabulary is read
         from the training env's ``vocabulary`` attribute)
     :param score_imagination: report coverage and precision of the model's imagined goals

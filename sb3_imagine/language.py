@@ -16,6 +16,8 @@ import numpy as np
 import torch as th
 import torch.nn.functional as F
 
+# The id of the padding token, entry 0 of every vocabulary the agent reads (the Playground's ``vocabulary`` puts it
+# there, and pads ``desired_goal`` with it). The agent's one definition: the language encoder reads it from here.
 PAD_ID = 0
 
 

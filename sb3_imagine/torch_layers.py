@@ -23,7 +23,8 @@ import torch.nn.functional as F
 from stable_baselines3.common.torch_layers import create_mlp
 from torch import nn
 
-PAD_ID = 0
+from sb3_imagine.language import PAD_ID
+
 NEURAL_OR_PATH = Path(__file__).with_name("data") / "neural_or.pt"
 # The OR's output is squeezed into [0.01, 0.99] so that the reward's cross-entropy never saturates.
 OR_MARGIN = 0.01

@@ -55,6 +55,19 @@ def test_registered_id_works_in_a_fresh_interpreter():
     assert out.stdout.split() == ["50", "(240,)"]
 
 
+def test_the_env_tells_an_agent_its_facts_through_attributes():
+    env = make_vec_env("playground_env:Playground-v1", n_envs=1)  # as an agent reads them: get_attr through wrappers
+    layout = env.get_attr("state_layout")[0]
+    assert layout == {"body_features": 3, "n_objects": 3, "object_features": 39, "position_offset": 32, "size_offset": 34}
+    families = env.get_attr("test_families")[0]
+    assert families == playground_env.TEST_FAMILIES and sorted(sum(families.values(), ())) == sorted(
+        env.get_attr("test_goals")[0]
+    )
+    families["T1"] = ()  # a copy: the env's own facts stay as they are
+    assert env.get_attr("test_families")[0]["T1"] == playground_env.TEST_FAMILIES["T1"] != ()
+    env.close()
+
+
 def test_spaces_and_observation_layout():
     env = PlaygroundEnv()
     obs, info = env.reset(seed=0, options={"goal": "grasp red cat"})

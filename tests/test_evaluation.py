@@ -13,20 +13,19 @@ from stable_baselines3.common.logger import Logger, configure
 from torch import nn
 
 import playground_env  # noqa: F401 (registers Playground-v1)
-from playground_env import EXTRA_DESCRIPTIONS, PlaygroundEnv
+from playground_env import EXTRA_DESCRIPTIONS, TEST_FAMILIES, PlaygroundEnv, grow_plant_scenes
 from playground_env.expert import expert_action
 from playground_env.grammar import TEST_GOALS, TRAIN_GOALS, VOCABULARY, decode_goal, holds, true_sentences
 from playground_env.objects import (
     BODY_FEATURES,
     N_OBJECTS,
     OBJECT_FEATURES,
-    PLANTS,
     POSITION_SLICE,
     SIZE_INDEX,
 )
 from sb3_imagine import ImagineDDPG, LearnedRewardCallback, construction_grammar_heuristic
+from sb3_imagine.behaviour import StateLayout
 from sb3_imagine.evaluation import (
-    PLAYGROUND_LAYOUT,
     Evaluation,
     GoalEvalCallback,
     InteractionCountCallback,
@@ -35,7 +34,6 @@ from sb3_imagine.evaluation import (
     behavioural_adaptation,
     evaluate_agent,
     goal_sets,
-    grow_plant_scenes,
     imagination_scores,
     in_contact,
     interaction_counts,
@@ -52,7 +50,7 @@ from sb3_imagine.play import EpisodeEnd, play, run_episode_ends, run_episodes
 from sb3_imagine.reward import RewardNetwork
 
 SETS = {"train": ["a", "b"], "test": ["c"], "extra": ["x"]}
-PLANT_TYPES = [p for p in PLANTS if p != "flower"]
+LAYOUT = StateLayout.of(PlaygroundEnv())
 
 
 def make_env():
@@ -148,12 +146,29 @@ def test_interaction_count_callback_needs_oracle_descriptions():
 # ---------------------------------------------------------------------------------------------------
 # Behavioural adaptation
 # ---------------------------------------------------------------------------------------------------
-def test_the_layout_is_the_playground_one():
-    assert PLAYGROUND_LAYOUT.body_features == BODY_FEATURES and PLAYGROUND_LAYOUT.n_objects == N_OBJECTS
-    assert PLAYGROUND_LAYOUT.object_features == OBJECT_FEATURES
-    assert PLAYGROUND_LAYOUT.position_offset == POSITION_SLICE.start and PLAYGROUND_LAYOUT.size_offset == SIZE_INDEX
+def test_the_layout_is_the_one_the_env_gives():
+    assert StateLayout.of(gym.make("Playground-v1")) == LAYOUT  # through gymnasium's wrappers too
+    assert LAYOUT.body_features == BODY_FEATURES and LAYOUT.n_objects == N_OBJECTS
+    assert LAYOUT.object_features == OBJECT_FEATURES
+    assert LAYOUT.position_offset == POSITION_SLICE.start and LAYOUT.size_offset == SIZE_INDEX
     with pytest.raises(ValueError, match="outside"):
-        PLAYGROUND_LAYOUT.object_start(3)
+        LAYOUT.object_start(3)
+    with pytest.raises(ValueError, match="no state_layout"):
+        StateLayout.of(gym.make("CartPole-v1"))
+
+
+def test_goal_sets_keep_the_families_of_the_test_goals_given():
+    sets = goal_sets(TRAIN_GOALS, TEST_GOALS, TEST_FAMILIES)
+    assert list(sets) == ["train", "test", "test_no_flower", "T1", "T2", "T3", "T4", "T5"]
+    assert all(sets[name] == list(TEST_FAMILIES[name]) for name in TEST_FAMILIES)
+    assert sets["test_no_flower"] == [g for g in TEST_GOALS if "flower" not in g.split()]
+    subset = ["grasp blue flower", "grow red rose"]
+    assert goal_sets([], subset, TEST_FAMILIES) == {
+        "train": [],
+        "test": subset,
+        "test_no_flower": ["grow red rose"],
+        **{"T1": [], "T2": ["grasp blue flower"], "T3": [], "T4": [], "T5": ["grow red rose"]},
+    }
 
 
 def test_supply_shares_on_hand_built_states():
@@ -167,11 +182,11 @@ def test_supply_shares_on_hand_built_states():
     )
     just_apart = make_state(objects=[rose, make_object("water", "blue", position=(0.2, 0.0), size=0.2), far_food])
     states = np.stack([water_on, food_on, just_apart, water_on])
-    assert in_contact(states, 0, 1).tolist() == [True, False, False, True]
-    assert in_contact(states, 0, 2).tolist() == [False, True, False, False]
-    assert supply_shares(states) == {"water_share": 0.5, "food_share": 0.25}
-    assert supply_shares(water_on) == {"water_share": 1.0, "food_share": 0.0}  # one state
-    assert all(math.isnan(v) for v in supply_shares(np.zeros((0, 240))).values())
+    assert in_contact(states, 0, 1, LAYOUT).tolist() == [True, False, False, True]
+    assert in_contact(states, 0, 2, LAYOUT).tolist() == [False, True, False, False]
+    assert supply_shares(states, LAYOUT) == {"water_share": 0.5, "food_share": 0.25}
+    assert supply_shares(water_on, LAYOUT) == {"water_share": 1.0, "food_share": 0.0}  # one state
+    assert all(math.isnan(v) for v in supply_shares(np.zeros((0, 240)), LAYOUT).values())
 
 
 def test_contact_agrees_with_the_oracle_on_random_states():
@@ -184,25 +199,11 @@ def test_contact_agrees_with_the_oracle_on_random_states():
     states = np.stack(states)
     oracle = holds(states, ["attempted grow any door"] * len(states))  # furniture touched by a supply
     assert 0 < oracle.sum() < len(states)
-    np.testing.assert_array_equal(in_contact(states, 0, 1), oracle)
-
-
-def test_grow_plant_scenes():
-    goals = ["grow red rose", "grow any plant", "grow blue living_thing", "grow any green thing"]
-    scenes = grow_plant_scenes(goals, PLANT_TYPES, n_per_goal=2, seed=3)
-    assert [goal for goal, _ in scenes] == [g for g in goals for _ in range(2)]
-    assert scenes[0][1][0] == ("rose", "red")
-    for goal, scene in scenes:
-        (plant, colour), (water, _), (food, _) = scene
-        assert plant in PLANT_TYPES and water == "water" and food == "food"
-        assert colour == {"grow blue living_thing": "blue", "grow any green thing": "green"}.get(goal, colour)
-    assert scenes == grow_plant_scenes(goals, PLANT_TYPES, n_per_goal=2, seed=3)
-    with pytest.raises(ValueError, match="grow goals"):
-        grow_plant_scenes(["grasp red rose"], PLANT_TYPES)
+    np.testing.assert_array_equal(in_contact(states, 0, 1, LAYOUT), oracle)
 
 
 def test_behavioural_adaptation_of_the_expert_and_of_a_still_agent():
-    scenes = grow_plant_scenes(["grow red rose", "grow any tree", "grow green plant"], PLANT_TYPES, n_per_goal=3)
+    scenes = grow_plant_scenes(["grow red rose", "grow any tree", "grow green plant"], n_per_goal=3)
     # The expert carries water onto the plant (water makes plants grow, food does not).
     expert = behavioural_adaptation(Expert(), make_env, scenes)
     assert expert["water_share"] == 1.0 and expert["adaptation_sr"] == 1.0
@@ -324,7 +325,7 @@ def test_evaluation_rows_are_flat():
 
 def test_evaluate_agent_with_the_expert():
     sets = {"train": ["grasp red cat", "go left"], "test": ["grasp any animal", "grow red rose"]}
-    scenes = grow_plant_scenes(["grow red rose"], PLANT_TYPES, n_per_goal=2)
+    scenes = grow_plant_scenes(["grow red rose"], n_per_goal=2)
     evaluation = evaluate_agent(
         Expert(), make_env, sets, n_episodes=2, adaptation_scenes=scenes, imagined_goals=["grow red rose"]
     )
@@ -342,7 +343,7 @@ def test_callbacks_in_a_tiny_training_run(tmp_path):
     env = make_vec_env(PlaygroundEnv, n_envs=2, seed=0)
     model = ImagineDDPG("ImaginePolicy", env, buffer_size=2_000, batch_size=16, gradient_steps=1, seed=0)
     model.set_logger(configure(str(tmp_path), ["csv"]))
-    sets = goal_sets(TRAIN_GOALS[:3], [g for g in TEST_GOALS if g.startswith("grow red")][:2])
+    sets = goal_sets(TRAIN_GOALS[:3], [g for g in TEST_GOALS if g.startswith("grow red")][:2], TEST_FAMILIES)
     counter_callback = InteractionCountCallback(TRAIN_GOALS, TEST_GOALS, EXTRA_DESCRIPTIONS, window=4, log_freq=4)
     eval_callback = GoalEvalCallback(
         make_env,
@@ -351,7 +352,7 @@ def test_callbacks_in_a_tiny_training_run(tmp_path):
         n_episodes=1,
         csv_path=tmp_path / "eval.csv",
         interaction_counter=counter_callback.counter,
-        adaptation_scenes=grow_plant_scenes(["grow red rose"], PLANT_TYPES),
+        adaptation_scenes=grow_plant_scenes(["grow red rose"]),
         reward_sets=["train", "test"],
         score_imagination=True,
     )

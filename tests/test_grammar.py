@@ -8,11 +8,13 @@ from scenes import far_objects, make_object, make_state
 from playground_env.grammar import (
     ALL_SENTENCES,
     EXTRA_DESCRIPTIONS,
+    TEST_FAMILIES,
     TEST_GOALS,
     TRAIN_GOALS,
     VOCABULARY,
     decode_goal,
     encode_goal,
+    family_of,
     holds,
     holds_one,
     is_test_sentence,
@@ -59,6 +61,20 @@ def test_counts_and_reference_split():
 )
 def test_split_rule(sentence, is_test):
     assert is_test_sentence(sentence) is is_test
+
+
+def test_the_test_families_split_the_test_goals():
+    assert list(TEST_FAMILIES) == ["T1", "T2", "T3", "T4", "T5"]
+    assert sorted(g for family in TEST_FAMILIES.values() for g in family) == sorted(TEST_GOALS)
+    assert {name: len(goals) for name, goals in TEST_FAMILIES.items()} == {"T1": 4, "T2": 8, "T3": 4, "T4": 4, "T5": 44}
+    assert TEST_FAMILIES["T1"] == ("grasp blue door", "grasp green dog", "grasp red tree", "grow green dog")
+    assert all("flower" in g.split() for g in TEST_FAMILIES["T2"])
+    assert all(g.startswith("grasp") and g.endswith(" animal") for g in TEST_FAMILIES["T3"])
+    assert all(g.startswith("grasp") and g.endswith(" fly") for g in TEST_FAMILIES["T4"])
+    assert all(g.startswith("grow ") and "flower" not in g for g in TEST_FAMILIES["T5"])
+    assert family_of("grow any plant") == "T5" and family_of("grasp blue flower") == "T2"
+    with pytest.raises(ValueError, match="not a test goal"):
+        family_of("grasp red cat")
 
 
 def test_vocabulary():

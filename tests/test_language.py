@@ -1,5 +1,6 @@
 """Sentences <-> word ids <-> one-hot tensors, on the Playground's vocabulary and sentences."""
 
+import inspect
 import pickle
 
 import numpy as np
@@ -8,7 +9,9 @@ import torch as th
 from hypothesis import given
 from hypothesis import strategies as st
 
+from playground_env import grammar
 from playground_env.grammar import MAX_SENTENCE_LENGTH, TEST_GOALS, TRAIN_GOALS, VOCABULARY, encode_goal
+from sb3_imagine import torch_layers
 from sb3_imagine.language import PAD_ID, Vocabulary, one_hot, sentence_codes, split_words
 
 GOALS = TRAIN_GOALS + TEST_GOALS
@@ -39,6 +42,12 @@ def test_round_trip_on_every_goal(vocabulary):
 def test_ids_agree_with_the_environment(vocabulary):
     # The library never imports the env, but it must read the env's ids the same way.
     np.testing.assert_array_equal(vocabulary.encode_batch(GOALS), np.stack([encode_goal(g) for g in GOALS]))
+
+
+def test_padding_has_one_id_per_package_and_both_agree():
+    # Each package defines it once (the agent cannot import the env); the encoder reads the agent's.
+    assert PAD_ID == grammar.PAD_ID and VOCABULARY[PAD_ID] == grammar.PAD_TOKEN
+    assert "PAD_ID =" not in inspect.getsource(torch_layers) and torch_layers.PAD_ID == PAD_ID
 
 
 def test_padding_goes_at_the_end(vocabulary):

@@ -5,7 +5,7 @@ from scenes import far_objects, make_object, make_state
 from playground_env.grammar import TEST_GOALS, TRAIN_GOALS, parse_goal, true_sentences
 from playground_env.objects import CATEGORIES, N_OBJECTS
 from playground_env.physics import can_grow
-from playground_env.social_partner import SocialPartner
+from playground_env.social_partner import ADAPTATION_PLANTS, SocialPartner, grow_plant_scenes
 
 ALL_GOALS = TRAIN_GOALS + TEST_GOALS
 
@@ -111,3 +111,18 @@ def test_bad_arguments():
         SocialPartner(mode="chatty")
     with pytest.raises(ValueError, match="sp_presence"):
         SocialPartner(presence=1.5)
+
+
+def test_grow_plant_scenes():
+    goals = ["grow red rose", "grow any plant", "grow blue living_thing", "grow any green thing"]
+    scenes = grow_plant_scenes(goals, n_per_goal=2, seed=3)
+    assert [goal for goal, _ in scenes] == [g for g in goals for _ in range(2)]
+    assert scenes[0][1][0] == ("rose", "red")
+    for goal, scene in scenes:
+        (plant, colour), (water, _), (food, _) = scene
+        assert plant in ADAPTATION_PLANTS and water == "water" and food == "food"
+        assert colour == {"grow blue living_thing": "blue", "grow any green thing": "green"}.get(goal, colour)
+    assert scenes == grow_plant_scenes(goals, n_per_goal=2, seed=3)
+    assert "flower" not in ADAPTATION_PLANTS and len(ADAPTATION_PLANTS) == 9
+    with pytest.raises(ValueError, match="grow goals"):
+        grow_plant_scenes(["grasp red rose"])
