@@ -1,6 +1,7 @@
 """IMAGINE on Stable-Baselines3: language goals, goal imagination and a learned reward function.
 
-``import sb3_imagine`` registers ``"ImaginePolicy"`` for DDPG (and TD3) without touching TD3's aliases::
+``ImagineDDPG`` declares the ``"ImaginePolicy"`` alias in its ``policy_aliases``; ``import sb3_imagine`` also
+registers it for SB3's own DDPG, without touching TD3's aliases::
 
     from stable_baselines3 import DDPG
     import sb3_imagine
@@ -25,14 +26,10 @@ except PackageNotFoundError:  # a source tree on sys.path that was never install
     __version__ = "unknown"
 
 
-def _register(algorithm: type[DDPG]) -> None:
-    # Copy-on-write: DDPG shares TD3's alias dict, so assigning into it in place would change TD3 too.
-    if algorithm.policy_aliases.get("ImaginePolicy") is not ImaginePolicy:
-        algorithm.policy_aliases = {**algorithm.policy_aliases, "ImaginePolicy": ImaginePolicy}
-
-
-for _algorithm in (DDPG, ImagineDDPG):
-    _register(_algorithm)
+# SB3's DDPG has no hook for a plugin's policy: its class attribute is the only place a string alias is looked up. It
+# gets a copy with ours added (copy-on-write: DDPG shares TD3's dict, so assigning into it would change TD3 too).
+if DDPG.policy_aliases.get("ImaginePolicy") is not ImaginePolicy:
+    DDPG.policy_aliases = {**DDPG.policy_aliases, "ImaginePolicy": ImaginePolicy}
 
 __all__ = [
     "IMAGINATION_METHODS",

@@ -136,8 +136,12 @@ class ImagineReplayBuffer(HerReplayBuffer):
             raise ValueError(
                 f"n_candidate_goals and max_episode_steps must be positive, got {n_candidate_goals}, {max_episode_steps}"
             )
-        # Why subclass HerReplayBuffer but skip its __init__: SB3 injects the env into HerReplayBuffer
-        # subclasses (and rl-zoo3 tests for one), but its per-transition arrays are what this layout replaces.
+        # Why subclass HerReplayBuffer but skip its __init__: being one is what SB3 keys on. OffPolicyAlgorithm builds a
+        # HerReplayBuffer subclass with env=self.env (this buffer reads episode_constant_features from it and needs it
+        # for reward_source="oracle"), and load_replay_buffer calls set_env on one. Its __init__, though, allocates
+        # per-transition arrays (observations, next observations, goals and episode bookkeeping: 3.9 GB per million
+        # Playground transitions) that the layout below replaces, and its sampling is overridden whole: so only
+        # BaseBuffer's part of the set-up runs.
         BaseBuffer.__init__(self, buffer_size, observation_space, action_space, device, n_envs=n_envs)
         state_space, goal_space = observation_space["observation"], observation_space["desired_goal"]
         assert isinstance(state_space, spaces.Box) and isinstance(goal_space, spaces.MultiDiscrete)

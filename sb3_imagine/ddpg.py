@@ -9,7 +9,7 @@ actions, and noise-free rounds).
 
 from __future__ import annotations
 
-from typing import Any, TypeVar
+from typing import Any, ClassVar, TypeVar
 
 import numpy as np
 import torch as th
@@ -18,6 +18,7 @@ from stable_baselines3 import DDPG
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.noise import ActionNoise
+from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, RolloutReturn, Schedule, TrainFreq
 from stable_baselines3.common.utils import polyak_update
 from stable_baselines3.common.vec_env import VecEnv
@@ -89,6 +90,10 @@ class ImagineDDPG(DDPG):
     :param device: torch device
     :param _init_setup_model: build the networks now
     """
+
+    # SB3's way to name policies by string, as its own algorithms and sb3-contrib's declare theirs: DDPG's (TD3's)
+    # aliases and ours, in a dict of this class's own, so that neither DDPG's nor TD3's changes.
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {**DDPG.policy_aliases, "ImaginePolicy": ImaginePolicy}
 
     def __init__(
         self,

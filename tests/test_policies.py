@@ -46,7 +46,9 @@ def permute_objects(states: th.Tensor, order: list[int]) -> th.Tensor:
 
 def test_alias_is_registered_for_ddpg_without_touching_td3():
     assert DDPG.policy_aliases["ImaginePolicy"] is ImaginePolicy
-    assert sb3_imagine.ImagineDDPG.policy_aliases["ImaginePolicy"] is ImaginePolicy
+    # ImagineDDPG declares it as a class attribute of its own, SB3's way, with DDPG's other aliases.
+    assert vars(sb3_imagine.ImagineDDPG)["policy_aliases"]["ImaginePolicy"] is ImaginePolicy
+    assert set(TD3.policy_aliases) < set(sb3_imagine.ImagineDDPG.policy_aliases)
     assert "ImaginePolicy" not in TD3.policy_aliases
     assert TD3.policy_aliases is not DDPG.policy_aliases
     # Importing again keeps a single registration.
