@@ -457,10 +457,7 @@ class ImagineReplayBuffer(HerReplayBuffer):
             # every state with every goal: (n_states * n_goals, ...) pairs, goals varying fastest
             holds = self._oracle_holds(np.repeat(states.cpu().numpy(), n_goals, axis=0), np.tile(goal_ids, (n_states, 1)))
             return th.as_tensor(holds, device=self.device).reshape(n_states, n_goals)
-        network = self._attached_network()
-        with th.no_grad():
-            embeddings = network.embed(th.as_tensor(goal_ids, device=self.device))
-            return network.pairwise(states, embeddings) > 0.5
+        return self._attached_network().predict(states, th.as_tensor(goal_ids, device=self.device)) > 0.5
 
     # ------------------------------------------------------------------------------------------------
     # Sampling

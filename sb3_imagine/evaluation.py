@@ -189,15 +189,10 @@ def reward_predictions(
     """
     device = next(reward_network.parameters()).device
     states = np.asarray(states, dtype=np.float32)
-    out = np.zeros((len(states), len(goals)), dtype=bool)
     if len(states) == 0 or len(goals) == 0:
-        return out
-    with th.no_grad():
-        embeddings = reward_network.embed(th.as_tensor(np.asarray(encode(goals)), dtype=th.long, device=device))
-        for start in range(0, len(states), batch_size):
-            chunk = th.as_tensor(states[start : start + batch_size], device=device)
-            out[start : start + batch_size] = (reward_network.pairwise(chunk, embeddings) > 0.5).cpu().numpy()
-    return out
+        return np.zeros((len(states), len(goals)), dtype=bool)
+    goal_ids = th.as_tensor(np.asarray(encode(goals)), dtype=th.long, device=device)
+    return (reward_network.predict(th.as_tensor(states, device=device), goal_ids, batch_size) > 0.5).cpu().numpy()
 
 
 def reward_function_scores(

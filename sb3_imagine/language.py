@@ -1,10 +1,11 @@
-"""Sentences <-> word ids <-> one-hot word tensors: what the language encoder reads (Supp. Section 11.2).
+"""Sentences <-> word ids: what the language encoder reads (Supp. Section 11.2).
 
 The library learns its words from the environment it is given, never from the environment's code: a
 :class:`Vocabulary` is built from a sequence of words whose index is the word id and whose entry 0 is
 the padding token (the Playground exposes exactly this as ``env.vocabulary``). A sentence is words
 separated by single spaces; it is encoded as ``max_length`` ids padded with :data:`PAD_ID` at the end,
-and the empty string is the empty goal (all padding).
+and the empty string is the empty goal (all padding). The language encoder turns ids into one-hot words
+itself, padding as zero vectors (:class:`sb3_imagine.torch_layers.LanguageEncoder`).
 """
 
 from __future__ import annotations
@@ -14,7 +15,6 @@ from collections.abc import Sequence
 
 import numpy as np
 import torch as th
-import torch.nn.functional as F
 
 # The id of the padding token, entry 0 of every vocabulary the agent reads (the Playground's ``vocabulary`` puts it
 # there, and pads ``desired_goal`` with it). The agent's one definition: the language encoder reads it from here.
@@ -49,12 +49,6 @@ def _as_int_array(ids: object, what: str) -> np.ndarray:
     elif array.dtype.kind not in "iu":
         raise ValueError(f"{what} must be integers, got an array of dtype {array.dtype}")
     return array.astype(np.int64)
-
-
-def _check_vocab_size(vocab_size: object) -> int:
-    if isinstance(vocab_size, bool) or not isinstance(vocab_size, (int, np.integer)) or vocab_size < 2:
-        raise ValueError(f"vocab_size must be an integer >= 2 (padding plus at least one word), got {vocab_size!r}")
-    return int(vocab_size)
 
 
 def _check_range(ids: np.ndarray, vocab_size: int, what: str) -> None:
@@ -184,53 +178,3 @@ class Vocabulary:
 
     def __repr__(self) -> str:
         return f"Vocabulary({self.size} ids, max_length={self._max_length})"
-
-
-def one_hot(ids: th.Tensor, vocab_size: int) -> th.Tensor:
-    """One-hot word vectors in which padding is a zero vector, the language encoder's input (Supp. Section 11.2).
-
-    :param ids: word ids of shape (batch, max_length), of any integer dtype or a float dtype holding
-        integers (SB3 hands observations over as floats)
-    :param vocab_size: number of ids, padding included
-    :return: shape (batch, max_length, vocab_size), float32, on the device of ``ids``; rows at padding
-        positions (id :data:`PAD_ID`) are all zero, not a one-hot of id 0
-    """
-    vocab_size = _check_vocab_size(vocab_size)
-    if not isinstance(ids, th.Tensor):
-        raise ValueError(f"ids must be a torch tensor (use th.as_tensor), got {type(ids).__name__}")
-    if ids.dim() != 2:
-        raise ValueError(f"ids must have shape (batch, max_length), got {tuple(ids.shape)}")
-    if ids.dtype.is_floating_point:
-        whole = ids == th.round(ids)
-        if not bool(th.all(whole)):
-            raise ValueError(f"ids must be whole numbers, got {th.unique(ids[~whole])[:10].tolist()}")
-    elif ids.dtype.is_complex or ids.dtype == th.bool:
-        raise ValueError(f"ids must be integers, got a tensor of dtype {ids.dtype}")
-    ids = ids.long()
-    if ids.numel() and (int(ids.min()) < 0 or int(ids.max()) >= vocab_size):
-        raise ValueError(f"ids must lie in [0, {vocab_size}), got values from {int(ids.min())} to {int(ids.max())}")
-    # (batch, max_length) -> (batch, max_length, vocab_size)
-    vectors = F.one_hot(ids, vocab_size).float()
-    vectors[..., PAD_ID] = 0.0
-    return vectors
-
-
-def sentence_codes(ids: np.ndarray | th.Tensor, vocab_size: int) -> np.ndarray:
-    """One integer per row of word ids, the base-``vocab_size`` number they spell: a key for caches.
-
-    Distinct rows get distinct codes; the empty goal's code is 0.
-
-    :param ids: word ids of shape (n_sentences, max_length), integers or floats holding integers
-    :param vocab_size: number of ids, padding included
-    :return: shape (n_sentences,), int64
-    """
-    vocab_size = _check_vocab_size(vocab_size)
-    array = _as_int_array(ids, "word ids")
-    if array.ndim != 2:
-        raise ValueError(f"word ids must have shape (n_sentences, max_length), got {array.shape}")
-    max_length = array.shape[1]
-    if vocab_size**max_length > np.iinfo(np.int64).max:
-        raise ValueError(f"{vocab_size} ids over {max_length} positions do not fit an int64 code; use shorter rows")
-    _check_range(array, vocab_size, "word ids")
-    # (n_sentences, max_length) @ (max_length,) -> (n_sentences,)
-    return array @ (vocab_size ** np.arange(max_length, dtype=np.int64))

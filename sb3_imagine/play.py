@@ -120,22 +120,6 @@ def run_episode_ends(
     return results
 
 
-def run_episodes(
-    model: BaseAlgorithm,
-    env_fn: Callable[[], gym.Env],
-    goals: Sequence[str],
-    seeds: Sequence[int],
-    n_parallel: int = 256,
-    deterministic: bool = True,
-    scenes: Sequence[Any] | None = None,
-) -> list[dict[str, Any]]:
-    """The final ``info`` of one episode per (goal, seed) pair, episodes run in lockstep batches.
-
-    :func:`run_episode_ends` without the final observations; same parameters.
-    """
-    return [end.info for end in run_episode_ends(model, env_fn, goals, seeds, n_parallel, deterministic, scenes)]
-
-
 def warn_outside_grammar(env: gym.Env, goals: Sequence[str]) -> None:
     """Warn about the goals that are none of the env's goal sentences (its ``train_goals`` and ``test_goals``, as
     Playground-v1 lists them); an env that lists none is not checked.

@@ -153,6 +153,26 @@ class RewardNetwork(nn.Module):
         # (n_states * n_objects, n_goals) -> (n_states, n_goals, n_objects) -> (n_states, n_goals)
         return self.or_net(object_scores.view(-1, self.n_objects, n_goals).transpose(1, 2))
 
+    def predict(self, states: th.Tensor, goal_ids: th.Tensor, batch_size: int | None = None) -> th.Tensor:
+        """R over states x goals, without gradient: the one helper for scoring stored or evaluated states.
+
+        The goals are embedded once, then :meth:`pairwise` scores the states, ``batch_size`` states
+        at a time (None: all at once).
+
+        :param states: (n_states, state_dim), on the network's device
+        :param goal_ids: (n_goals, max_length) word ids, on the network's device
+        :param batch_size: states per pass
+        :return: (n_states, n_goals) probabilities; ``> 0.5`` is "the goal holds"
+        """
+        with th.no_grad():
+            embeddings = self.embed(goal_ids)
+            if batch_size is None:
+                return self.pairwise(states, embeddings)
+            chunks = [
+                self.pairwise(states[start : start + batch_size], embeddings) for start in range(0, len(states), batch_size)
+            ]
+            return th.cat(chunks) if chunks else states.new_zeros((0, len(goal_ids)))
+
     def forward(self, states: th.Tensor, goal_ids: th.Tensor) -> th.Tensor:
         """
         :param states: (batch, state_dim)
@@ -268,7 +288,6 @@ class RewardTrainer:
         trained = [p for p in network.parameters() if p.requires_grad]
         self.optimizer = th.optim.AdamW(trained, lr=learning_rate, weight_decay=weight_decay)
         self._rng = np.random.default_rng(seed)
-        self._embeddings: dict[str, th.Tensor] = {}
 
     @property
     def device(self) -> th.device:
@@ -282,32 +301,6 @@ class RewardTrainer:
                 f"{len(goals)} goals, got {ids.shape}"
             )
         return th.as_tensor(ids, dtype=th.long, device=self.device)
-
-    def goal_embeddings(self, goals: Sequence[str]) -> th.Tensor:
-        """(n_goals, embedding_dim) embeddings of ``goals``, cached until the next fit (no gradient)."""
-        missing = [goal for goal in dict.fromkeys(goals) if goal not in self._embeddings]
-        if missing:
-            with th.no_grad():
-                self._embeddings.update(zip(missing, self.network.embed(self._goal_ids(missing)), strict=True))
-        if not goals:
-            return th.zeros((0, self.network.encoder.embedding_dim), device=self.device)
-        return th.stack([self._embeddings[goal] for goal in goals])
-
-    def clear_embedding_cache(self) -> None:
-        """Forget cached goal embeddings: call it after changing the network's weights outside :meth:`fit`."""
-        self._embeddings.clear()
-
-    def predict(self, states: np.ndarray | th.Tensor, goals: Sequence[str]) -> np.ndarray:
-        """R for every (state, goal) pair.
-
-        :param states: (n_states, state_dim)
-        :param goals: goal sentences
-        :return: (n_states, n_goals) float32 probabilities
-        """
-        embeddings = self.goal_embeddings(goals)
-        with th.no_grad():
-            probabilities = self.network.pairwise(th.as_tensor(states, dtype=th.float32, device=self.device), embeddings)
-        return probabilities.cpu().numpy()
 
     def _goal_samples(self, labels: np.ndarray, train_ids: np.ndarray) -> _GoalSamples:
         n_goals = labels.shape[1]
@@ -334,9 +327,7 @@ class RewardTrainer:
         return slots, samples.state_ids[picks], is_positive
 
     def _evaluate(self, states: th.Tensor, labels: np.ndarray, goal_ids: th.Tensor) -> ClassificationMetrics:
-        with th.no_grad():
-            probabilities = self.network.pairwise(states, self.network.embed(goal_ids))
-        return macro_f1(probabilities.cpu().numpy() > 0.5, labels)
+        return macro_f1(self.network.predict(states, goal_ids).cpu().numpy() > 0.5, labels)
 
     def fit(self) -> RewardMetrics:
         """One reward update on the current memory; keeps the weights of the best held-out epoch.
@@ -347,7 +338,6 @@ class RewardTrainer:
         start_time = time.perf_counter()
         if len(self.memory) == 0:
             raise ValueError("the reward memory is empty: add labelled final states before fitting")
-        self._embeddings.clear()
         goals, labels = self.memory.known_goals, self.memory.labels
         held_out = self.memory.recent_ids(min(self.n_held_out, len(self.memory) // 5))
         train_ids = np.setdiff1d(np.arange(len(self.memory)), held_out)
@@ -423,7 +413,6 @@ class RewardTrainer:
             self.network.load_state_dict(state["network"])
         self.optimizer.load_state_dict(state["optimizer"])
         self._rng.bit_generator.state = state["rng"]
-        self._embeddings.clear()
 
 
 __all__ = [

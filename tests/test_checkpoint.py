@@ -85,7 +85,9 @@ def assert_same_run(model, callbacks, other, other_callbacks):
     np.testing.assert_array_equal(reward.memory.states, other_reward.memory.states)
     assert callbacks[2].counter.counts() == other_callbacks[2].counter.counts()
     rows = [{k: v for k, v in row.items() if k not in ("seconds", "cpu_seconds")} for row in callbacks[3].history]
-    assert rows == [{k: v for k, v in row.items() if k not in ("seconds", "cpu_seconds")} for row in other_callbacks[3].history]
+    assert rows == [
+        {k: v for k, v in row.items() if k not in ("seconds", "cpu_seconds")} for row in other_callbacks[3].history
+    ]
     # What comes next is the same too: the buffer's draws, and every env's state.
     batch, other_batch = next_batch(model), next_batch(other)
     assert th.equal(batch.observations["desired_goal"], other_batch.observations["desired_goal"])

@@ -13,7 +13,7 @@ from sb3_imagine import ImagineDDPG, ImagineReplayBuffer, LearnedRewardCallback
 from sb3_imagine.checkpoint import save_atomically
 from sb3_imagine.ddpg import bf16_is_fast
 from sb3_imagine.evaluation import success_rates
-from sb3_imagine.play import play, run_episodes
+from sb3_imagine.play import play, run_episode_ends
 
 SENTENCES = [*TRAIN_GOALS, *TEST_GOALS]
 SMALL = {"buffer_size": 20_000, "batch_size": 32, "gradient_steps": 5}
@@ -222,8 +222,8 @@ def test_success_rates_are_judged_by_the_env():
     model, _ = small_run(n_episodes=4, imagination=None)
     rates = success_rates(model, PlaygroundEnv, ["go center", "grow red plant"], n_episodes=3)
     assert set(rates) == {"go center", "grow red plant"} and all(0.0 <= r <= 1.0 for r in rates.values())
-    infos = run_episodes(model, PlaygroundEnv, ["go center"] * 3, [0, 1, 2], n_parallel=2)
-    assert len(infos) == 3 and all("oracle_descriptions" in info for info in infos)
+    ends = run_episode_ends(model, PlaygroundEnv, ["go center"] * 3, [0, 1, 2], n_parallel=2)
+    assert len(ends) == 3 and all("oracle_descriptions" in end.info for end in ends)
 
 
 def test_mixed_precision_resolves_per_device_and_bad_values_are_refused():

@@ -46,7 +46,7 @@ from sb3_imagine.evaluation import (
     supply_shares,
 )
 from sb3_imagine.language import Vocabulary
-from sb3_imagine.play import EpisodeEnd, play, run_episode_ends, run_episodes
+from sb3_imagine.play import EpisodeEnd, play, run_episode_ends
 from sb3_imagine.reward import RewardNetwork
 
 SETS = {"train": ["a", "b"], "test": ["c"], "extra": ["x"]}
@@ -216,7 +216,7 @@ def test_run_episode_ends_keeps_final_observations_and_scenes():
     assert all(isinstance(end, EpisodeEnd) for end in ends) and ends[0].info["is_success"]
     state = ends[0].observation["observation"]
     assert state.shape == (240,) and "grasp red cat" in true_sentences(state)
-    assert [info["is_success"] for info in run_episodes(Expert(), make_env, ["grasp red cat", "go left"], [0, 1])] == [
+    assert [end.info["is_success"] for end in run_episode_ends(Expert(), make_env, ["grasp red cat", "go left"], [0, 1])] == [
         True,
         True,
     ]
@@ -268,6 +268,8 @@ class LookupReward(nn.Module):
 
     def pairwise(self, states, embeddings):
         return (states[:, :1] == embeddings[:, 0][None]).float()
+
+    predict = RewardNetwork.predict  # the real batching, over these embed and pairwise
 
 
 def test_reward_function_scores_on_known_predictions():

@@ -6,13 +6,11 @@ import pickle
 import numpy as np
 import pytest
 import torch as th
-from hypothesis import given
-from hypothesis import strategies as st
 
 from playground_env import grammar
 from playground_env.grammar import MAX_SENTENCE_LENGTH, TEST_GOALS, TRAIN_GOALS, VOCABULARY, encode_goal
 from sb3_imagine import torch_layers
-from sb3_imagine.language import PAD_ID, Vocabulary, one_hot, sentence_codes, split_words
+from sb3_imagine.language import PAD_ID, Vocabulary, split_words
 
 GOALS = TRAIN_GOALS + TEST_GOALS
 
@@ -151,66 +149,3 @@ def test_vocabulary_errors(words, kwargs, message):
 def test_split_words():
     assert split_words("grasp any red thing") == ["grasp", "any", "red", "thing"]
     assert split_words("") == []
-
-
-@pytest.mark.parametrize("dtype", [th.int64, th.int32, th.uint8, th.float32, th.float64], ids=str)
-def test_one_hot_shape_and_zero_padding(vocabulary, dtype):
-    ids = th.as_tensor(vocabulary.encode_batch(GOALS)).to(dtype)
-    vectors = one_hot(ids, vocabulary.size)
-    assert vectors.shape == (255, 4, 51)
-    assert vectors.dtype == th.float32
-    is_word = ids.long() != PAD_ID
-    # A word is a one-hot of its id; padding is a zero vector, not a one-hot of id 0.
-    th.testing.assert_close(vectors.sum(dim=-1), is_word.float())
-    assert th.all(vectors[..., PAD_ID] == 0)
-    th.testing.assert_close(vectors.argmax(dim=-1)[is_word], ids.long()[is_word])
-
-
-def test_one_hot_of_the_empty_goal_is_all_zero(vocabulary):
-    assert th.count_nonzero(one_hot(th.zeros(3, 4, dtype=th.int64), vocabulary.size)) == 0
-
-
-@pytest.mark.parametrize(
-    ("ids", "vocab_size", "message"),
-    [
-        pytest.param(th.tensor([[1, 51, 0, 0]]), 51, r"\[0, 51\), got values from 0 to 51", id="too-large"),
-        pytest.param(th.tensor([[-1, 2, 0, 0]]), 51, "got values from -1", id="negative"),
-        pytest.param(th.tensor([[0.5, 2.0, 0.0, 0.0]]), 51, "whole numbers", id="fractional"),
-        pytest.param(th.tensor([[True, False]]), 51, "must be integers", id="bool"),
-        pytest.param(th.tensor([1, 2, 0, 0]), 51, r"shape \(batch, max_length\), got \(4,\)", id="one-dimensional"),
-        pytest.param(np.array([[1, 2, 0, 0]]), 51, "must be a torch tensor", id="numpy"),
-        pytest.param(th.tensor([[1, 2, 0, 0]]), 1, "vocab_size must be an integer >= 2", id="vocab-size"),
-    ],
-)
-def test_one_hot_errors(ids, vocab_size, message):
-    with pytest.raises(ValueError, match=message):
-        one_hot(ids, vocab_size)
-
-
-def test_codes_are_unique_over_the_goals(vocabulary):
-    ids = vocabulary.encode_batch(GOALS)
-    codes = sentence_codes(ids, vocabulary.size)
-    assert codes.shape == (255,) and codes.dtype == np.int64
-    assert len(set(codes.tolist())) == 255
-    np.testing.assert_array_equal(sentence_codes(th.as_tensor(ids, dtype=th.float32), vocabulary.size), codes)
-    assert sentence_codes(np.zeros((1, 4), dtype=np.int64), vocabulary.size).tolist() == [0]
-
-
-@given(st.lists(st.lists(st.integers(0, 50), min_size=4, max_size=4), min_size=2, max_size=2, unique_by=tuple))
-def test_distinct_rows_have_distinct_codes(rows):
-    codes = sentence_codes(np.array(rows), 51)
-    assert codes[0] != codes[1]
-
-
-@pytest.mark.parametrize(
-    ("ids", "vocab_size", "message"),
-    [
-        pytest.param(np.array([1, 2, 0, 0]), 51, r"shape \(n_sentences, max_length\)", id="one-dimensional"),
-        pytest.param(np.array([[1, 60, 0, 0]]), 51, r"\[60\] are outside", id="out-of-range"),
-        pytest.param(np.zeros((1, 20), dtype=np.int64), 51, "do not fit an int64", id="overflow"),
-        pytest.param(np.zeros((1, 4), dtype=np.int64), True, "vocab_size must be an integer", id="bool-size"),
-    ],
-)
-def test_code_errors(ids, vocab_size, message):
-    with pytest.raises(ValueError, match=message):
-        sentence_codes(ids, vocab_size)

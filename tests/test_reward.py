@@ -36,6 +36,11 @@ def encode(goals) -> np.ndarray:
     return np.stack([encode_goal(goal) for goal in goals])
 
 
+def predict(net: RewardNetwork, states: np.ndarray) -> np.ndarray:
+    """R's probabilities on every (state, goal of GOALS) pair."""
+    return net.predict(th.as_tensor(states, dtype=th.float32), th.as_tensor(encode(GOALS))).numpy()
+
+
 def network(seed: int = 0) -> RewardNetwork:
     th.manual_seed(seed)
     return RewardNetwork(VOCABULARY_SIZE)
@@ -319,7 +324,7 @@ def test_training_learns_playground_goals(train_states: np.ndarray) -> None:
     assert_same_weights(weights(trainer.network.or_net), or_weights)
     # Fresh states, scored against the oracle.
     test_states = playground_states(400, seed=1)
-    predictions = trainer.predict(test_states, GOALS) > 0.5
+    predictions = predict(trainer.network, test_states) > 0.5
     labels = np.where(oracle_labels(test_states), 1, -1).astype(np.int8)
     assert macro_f1(predictions, labels).f1 >= 0.85
 
@@ -355,7 +360,7 @@ def test_trainer_state_round_trip_continues_identically(train_states: np.ndarray
     restored = small_trainer(memory, seed=1)  # other weights and generator, all overwritten by the load
     restored.load_state_dict(th.load(buffer, weights_only=True))
     test_states = playground_states(50, seed=2)
-    np.testing.assert_array_equal(restored.predict(test_states, GOALS), original.predict(test_states, GOALS))
+    np.testing.assert_array_equal(predict(restored.network, test_states), predict(original.network, test_states))
     # The optimiser and the sampling generator came along: the next fits match too.
     assert restored.fit()[:6] == original.fit()[:6]
     assert_same_weights(weights(restored.network), weights(original.network))
@@ -435,30 +440,25 @@ def test_fit_without_trainable_goals_trains_nothing() -> None:
         small_trainer(RewardMemory()).fit()
 
 
-def test_predict_caches_goal_embeddings_until_the_next_fit(train_states: np.ndarray) -> None:
-    trainer = small_trainer(filled_memory(train_states[:300]))
-    test_states = playground_states(20, seed=3)
-    before = trainer.predict(test_states, GOALS)
-    trainer.fit()
+def test_predict_scores_states_by_goals_in_batches_without_gradient() -> None:
+    net = network()
+    states, goal_ids = th.as_tensor(playground_states(70, seed=3)), th.as_tensor(encode(GOALS))
     with th.no_grad():
-        fresh = trainer.network.pairwise(th.as_tensor(test_states), trainer.network.embed(th.as_tensor(encode(GOALS))))
-    after = trainer.predict(test_states, GOALS)
-    np.testing.assert_array_equal(after, fresh.numpy())
-    assert not np.allclose(after, before)
-    # Encoder weights changed outside fit: the cached embeddings stay until cleared.
-    with th.no_grad():
-        trainer.network.encoder.lstm.bias_ih_l0.add_(0.5)
-    np.testing.assert_array_equal(trainer.predict(test_states, GOALS), after)
-    trainer.clear_embedding_cache()
-    assert not np.allclose(trainer.predict(test_states, GOALS), after)
+        expected = net.pairwise(states, net.embed(goal_ids))
+    whole = net.predict(states, goal_ids)
+    assert whole.shape == (70, len(GOALS)) and not whole.requires_grad
+    th.testing.assert_close(whole, expected, rtol=0, atol=0)
+    th.testing.assert_close(net.predict(states, goal_ids, batch_size=32), expected)
+    assert net.predict(states[:0], goal_ids, batch_size=32).shape == (0, len(GOALS))
 
 
 def test_trainer_rejects_a_bad_encoder() -> None:
     memory = RewardMemory()
     memory.add(state(0), ["go left"])
+    memory.add(state(1), ["go right"])  # go left now has a negative too: trainable, so the fit encodes it
     trainer = RewardTrainer(network(), memory, lambda goals: np.zeros((len(goals), 3), dtype=np.int64))
-    with pytest.raises(ValueError, match=r"encode must return word ids of shape \(1, 4\)"):
-        trainer.predict(np.zeros((2, STATE_FEATURES)), ["go left"])
+    with pytest.raises(ValueError, match=r"encode must return word ids of shape \(2, 4\)"):
+        trainer.fit()
 
 
 def test_lr_drops_fall_where_torchs_reduce_lr_on_plateau_would_put_them(
