@@ -13,7 +13,8 @@ from collections.abc import Callable
 import numpy as np
 import torch as th
 
-from sb3_imagine.reward import RewardMemory, RewardNetwork, RewardTrainer
+from sb3_imagine.reward import RewardNetwork, RewardTrainer
+from sb3_imagine.reward_memory import RewardMemory
 
 STATE_DIM = 240
 VOCAB_SIZE = 51

@@ -42,6 +42,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 import playground_env
 from playground_env import grow_plant_scenes
 from sb3_imagine import ImagineDDPG, LearnedRewardCallback
+from sb3_imagine.behaviour import InteractionCountCallback
 from sb3_imagine.callbacks import FeedbackScheduleCallback
 from sb3_imagine.checkpoint import (
     EpisodeCheckpointCallback,
@@ -50,7 +51,7 @@ from sb3_imagine.checkpoint import (
     load_checkpoint,
     save_atomically,
 )
-from sb3_imagine.evaluation import GoalEvalCallback, InteractionCountCallback, evaluate_agent, goal_sets
+from sb3_imagine.evaluation import GoalEvalCallback, evaluate_agent, goal_sets
 
 
 @dataclass

@@ -11,7 +11,7 @@ The paper, Section 4 and Supp. Sections 8-10:
 - the learned reward function R against the oracle: macro F1, precision and recall per goal set;
 - coverage and precision of the imagined goals.
 
-IC and behavioural adaptation live in :mod:`sb3_imagine.behaviour` and are re-exported here. The
+IC and behavioural adaptation live in :mod:`sb3_imagine.behaviour`; this module runs them. The
 library never imports the env: sentences and goal sets come from the caller (e.g. the env's
 ``train_goals``, ``test_goals`` and ``test_families``), and states are read through the
 :class:`StateLayout` the env gives.
@@ -32,46 +32,28 @@ import torch as th
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 
-from sb3_imagine.behaviour import (
-    InteractionCountCallback,
-    InteractionCounter,
-    Scene,
-    StateLayout,
-    behavioural_adaptation,
-    in_contact,
-    interaction_counts,
-    interaction_sets,
-    supply_shares,
-)
+from sb3_imagine.behaviour import InteractionCounter, Scene, behavioural_adaptation
 from sb3_imagine.callbacks import STATE_ATTRIBUTE
 from sb3_imagine.imagination import coverage, precision
 from sb3_imagine.language import Vocabulary
+from sb3_imagine.metrics import ClassificationMetrics, macro_f1
 from sb3_imagine.play import EpisodeEnd, run_episode_ends
-from sb3_imagine.reward import ClassificationMetrics, RewardNetwork, macro_f1
+from sb3_imagine.reward import RewardNetwork
 
 __all__ = [
     "Evaluation",
     "GoalEvalCallback",
-    "InteractionCountCallback",
-    "InteractionCounter",
-    "Scene",
-    "StateLayout",
     "append_csv_row",
-    "behavioural_adaptation",
     "evaluate_agent",
     "goal_episodes",
     "goal_sets",
     "imagination_scores",
-    "in_contact",
-    "interaction_counts",
-    "interaction_sets",
     "mean_success",
     "oracle_labels",
     "reward_function_scores",
     "reward_predictions",
     "success_rates",
     "success_rates_of",
-    "supply_shares",
 ]
 
 
@@ -350,7 +332,7 @@ class GoalEvalCallback(BaseCallback):
     ``csv_path`` when given:
 
     - ``ic_<set>`` and ``ic_n_episodes``: the counts of ``interaction_counter`` (fed by an
-      :class:`InteractionCountCallback` placed before this one);
+      :class:`sb3_imagine.behaviour.InteractionCountCallback` placed before this one);
     - ``water_share``, ``food_share``, ``adaptation_sr``: behavioural adaptation on ``adaptation_scenes``;
     - ``reward_{f1,precision,recall}_<set>``: R against the oracle on the goal sets ``reward_sets``;
     - ``coverage``, ``precision``, ``n_imagined``: of the imagined goals, with ``score_imagination``

@@ -17,7 +17,7 @@ import torch.nn.functional as F
 from stable_baselines3.common.torch_layers import create_mlp
 from torch import nn
 
-from sb3_imagine.metrics import ClassificationMetrics, macro_f1, per_goal_metrics
+from sb3_imagine.metrics import ClassificationMetrics, macro_f1
 from sb3_imagine.reward_memory import RewardMemory
 from sb3_imagine.torch_layers import (
     GoalGate,
@@ -415,13 +415,4 @@ class RewardTrainer:
         self._rng.bit_generator.state = state["rng"]
 
 
-__all__ = [
-    "ClassificationMetrics",
-    "RewardMemory",
-    "RewardMetrics",
-    "RewardNetwork",
-    "RewardTrainer",
-    "binary_reward",
-    "macro_f1",
-    "per_goal_metrics",
-]
+__all__ = ["RewardMetrics", "RewardNetwork", "RewardTrainer", "binary_reward"]

@@ -14,6 +14,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 
 from playground_env import EXTRA_DESCRIPTIONS, TEST_GOALS, TRAIN_GOALS, PlaygroundEnv
 from sb3_imagine import ImagineDDPG, LearnedRewardCallback
+from sb3_imagine.behaviour import InteractionCountCallback
 from sb3_imagine.callbacks import FeedbackScheduleCallback
 from sb3_imagine.checkpoint import (
     CHECKPOINT_FILES,
@@ -24,7 +25,7 @@ from sb3_imagine.checkpoint import (
     save_atomically,
     save_checkpoint,
 )
-from sb3_imagine.evaluation import GoalEvalCallback, InteractionCountCallback
+from sb3_imagine.evaluation import GoalEvalCallback
 
 SMALL = {"buffer_size": 20_000, "batch_size": 32, "gradient_steps": 3}
 FAST_REWARD = {"n_batches_per_epoch": 5, "max_epochs": 2, "batch_size": 64}

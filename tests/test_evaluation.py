@@ -24,26 +24,28 @@ from playground_env.objects import (
     SIZE_INDEX,
 )
 from sb3_imagine import ImagineDDPG, LearnedRewardCallback, construction_grammar_heuristic
-from sb3_imagine.behaviour import StateLayout
-from sb3_imagine.evaluation import (
-    Evaluation,
-    GoalEvalCallback,
+from sb3_imagine.behaviour import (
     InteractionCountCallback,
     InteractionCounter,
-    append_csv_row,
+    StateLayout,
     behavioural_adaptation,
-    evaluate_agent,
-    goal_sets,
-    imagination_scores,
     in_contact,
     interaction_counts,
     interaction_sets,
+    supply_shares,
+)
+from sb3_imagine.evaluation import (
+    Evaluation,
+    GoalEvalCallback,
+    append_csv_row,
+    evaluate_agent,
+    goal_sets,
+    imagination_scores,
     oracle_labels,
     reward_function_scores,
     reward_predictions,
     success_rates,
     success_rates_of,
-    supply_shares,
 )
 from sb3_imagine.language import Vocabulary
 from sb3_imagine.play import EpisodeEnd, play, run_episode_ends

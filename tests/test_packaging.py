@@ -1,6 +1,7 @@
 """The distribution's metadata: one version, typed packages, extras without repeats, installable entry points,
 and the env-only install of the README."""
 
+import ast
 import importlib
 import re
 import subprocess
@@ -95,3 +96,32 @@ def test_env_only_install_in_a_fresh_venv(tmp_path):
     result = subprocess.run([python, "-c", code], capture_output=True, text=True, timeout=300, cwd=tmp_path)
     assert result.returncode == 0, result.stderr[-3000:]
     assert result.stdout.strip() == PROJECT["version"]
+
+
+def sibling_imports() -> list[tuple[str, str, str]]:
+    """(file, module, name) of every ``from <package>.<module> import name`` in the repository's Python files."""
+    found = []
+    for folder in ("playground_env", "sb3_imagine", "tests", "examples", "benchmarks"):
+        for path in sorted((ROOT / folder).rglob("*.py")):
+            for node in ast.walk(ast.parse(path.read_text())):
+                if isinstance(node, ast.ImportFrom) and node.module and node.module.count(".") == 1:
+                    package = node.module.split(".")[0]
+                    if package in ("playground_env", "sb3_imagine"):
+                        found += [(str(path.relative_to(ROOT)), node.module, alias.name) for alias in node.names]
+    return found
+
+
+def test_names_are_imported_from_the_module_that_defines_them():
+    """One owner per name: only a package's __init__ re-exports (``from sb3_imagine.reward import RewardMemory`` fails)."""
+    elsewhere = []
+    for file, module_name, name in sibling_imports():
+        tree = ast.parse((ROOT / (module_name.replace(".", "/") + ".py")).read_text())
+        defined = {n.name for n in tree.body if isinstance(n, ast.FunctionDef | ast.ClassDef)}
+        for node in tree.body:
+            targets = (
+                node.targets if isinstance(node, ast.Assign) else [node.target] if isinstance(node, ast.AnnAssign) else []
+            )
+            defined |= {t.id for t in targets if isinstance(t, ast.Name)}
+        if name not in defined:
+            elsewhere.append(f"{file}: {name} from {module_name}")
+    assert elsewhere == []
