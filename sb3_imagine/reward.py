@@ -18,15 +18,9 @@ from stable_baselines3.common.torch_layers import create_mlp
 from torch import nn
 
 from sb3_imagine.metrics import ClassificationMetrics, macro_f1
+from sb3_imagine.neural_or import pretrained_neural_or, train_neural_or
 from sb3_imagine.reward_memory import RewardMemory
-from sb3_imagine.torch_layers import (
-    GoalGate,
-    LanguageEncoder,
-    he_uniform_init,
-    pretrained_neural_or,
-    split_objects,
-    train_neural_or,
-)
+from sb3_imagine.torch_layers import GoalGate, LanguageEncoder, he_uniform_init, split_objects
 
 PRETRAINED_OR_INPUTS = 3
 

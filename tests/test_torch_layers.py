@@ -9,17 +9,7 @@ from torch import nn
 
 from playground_env.grammar import VOCABULARY_SIZE, encode_goal
 from playground_env.objects import BODY_FEATURES, N_OBJECTS, OBJECT_FEATURES, OBJECT_INPUT_FEATURES, OBS_FEATURES, object_slice
-from sb3_imagine.torch_layers import (
-    GatedDeepSet,
-    GatedFlat,
-    GoalGate,
-    LanguageEncoder,
-    NeuralOR,
-    neural_or_accuracy,
-    pretrained_neural_or,
-    split_objects,
-    train_neural_or,
-)
+from sb3_imagine.torch_layers import GatedDeepSet, GatedFlat, GoalGate, LanguageEncoder, split_objects
 
 # (object_dim, encoder_arch, output_dim, squash_output) of the paper, Supp. Section 11.2
 ACTOR = (OBJECT_INPUT_FEATURES, (256, 252), 3, True)
@@ -205,66 +195,3 @@ def test_gated_nets_reject_mismatched_inputs() -> None:
         net(th.zeros(4, N_OBJECTS, 84), th.zeros(5, 100))
     with pytest.raises(ValueError, match="at least one layer"):
         GatedDeepSet(100, 84, [], [256], 3)
-
-
-# ---------------------------------------------------------------------------------------------------
-# Neural OR
-# ---------------------------------------------------------------------------------------------------
-def test_pretrained_or_is_accurate_and_frozen() -> None:
-    or_net = pretrained_neural_or()
-    assert neural_or_accuracy(or_net, n_samples=100_000, seed=1) >= 0.97
-    assert all(not param.requires_grad for param in or_net.parameters())
-    values = th.rand(64, 3, requires_grad=True)
-    out = or_net(values)
-    assert th.all((out >= 0.01) & (out <= 0.99))
-    out.sum().backward()
-    assert values.grad is not None and values.grad.abs().sum() > 0, "gradients flow to the object scores"
-    assert all(param.grad is None for param in or_net.parameters())
-
-
-@settings(max_examples=20, deadline=None)
-@given(order=st.permutations(range(3)), seed=st.integers(0, 2**16))
-def test_pretrained_or_is_symmetric(order: list[int], seed: int) -> None:
-    or_net = pretrained_neural_or()
-    values = th.rand(256, 3, generator=th.Generator().manual_seed(seed))
-    th.testing.assert_close(or_net(values[:, list(order)]), or_net(values), rtol=0, atol=0)
-
-
-@pytest.mark.parametrize(
-    ("values", "expected"),
-    [([0.0, 0.0, 0.0], False), ([0.1, 0.3, 0.2], False), ([0.9, 0.0, 0.0], True), ([0.0, 0.2, 1.0], True), ([1.0] * 3, True)],
-    ids=["all-zero", "all-low", "first-high", "last-high", "all-high"],
-)
-def test_pretrained_or_computes_or(values: list[float], expected: bool) -> None:
-    assert (pretrained_neural_or()(th.tensor(values)) > 0.5).item() == expected
-
-
-def test_pretrained_or_loads_from_any_directory(tmp_path, monkeypatch) -> None:
-    monkeypatch.chdir(tmp_path)
-    th.testing.assert_close(pretrained_neural_or()(th.eye(3)), pretrained_neural_or()(th.eye(3)))
-
-
-def test_loading_the_or_leaves_the_global_generator_alone() -> None:
-    th.manual_seed(3)
-    expected = th.rand(4)
-    th.manual_seed(3)
-    pretrained_neural_or()
-    th.testing.assert_close(th.rand(4), expected)
-
-
-def test_train_neural_or_is_deterministic_and_frozen() -> None:
-    first = train_neural_or(seed=5, n_samples=4_000, n_epochs=2)
-    second = train_neural_or(seed=5, n_samples=4_000, n_epochs=2)
-    assert isinstance(first, NeuralOR) and not any(p.requires_grad for p in first.parameters())
-    for a, b in zip(first.state_dict().values(), second.state_dict().values(), strict=True):
-        th.testing.assert_close(a, b, rtol=0, atol=0)
-
-
-@pytest.mark.slow
-def test_train_neural_or_reproduces_the_shipped_network() -> None:
-    or_net = train_neural_or(seed=0)
-    assert neural_or_accuracy(or_net, n_samples=100_000, seed=1) >= 0.97
-    points = th.rand(100_000, 3, generator=th.Generator().manual_seed(2))
-    with th.no_grad():
-        agreement = ((or_net(points) > 0.5) == (pretrained_neural_or()(points) > 0.5)).float().mean().item()
-    assert agreement >= 0.995
