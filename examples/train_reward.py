@@ -42,8 +42,9 @@ from sb3_imagine.evaluation import oracle_labels, reward_predictions
 from sb3_imagine.imagination import GoalImagination
 from sb3_imagine.language import Vocabulary
 from sb3_imagine.metrics import macro_f1, per_goal_metrics
-from sb3_imagine.reward import RewardNetwork, RewardTrainer
+from sb3_imagine.reward import RewardNetwork
 from sb3_imagine.reward_memory import RewardMemory
+from sb3_imagine.reward_trainer import RewardTrainer
 
 
 @dataclass

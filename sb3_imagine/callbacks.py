@@ -14,8 +14,8 @@ from sb3_imagine.buffers import ImagineReplayBuffer
 from sb3_imagine.imagination import IMAGINATION_METHODS, GoalImagination
 from sb3_imagine.language import Vocabulary
 from sb3_imagine.policies import ImaginePolicy
-from sb3_imagine.reward import RewardMetrics, RewardTrainer
 from sb3_imagine.reward_memory import RewardMemory
+from sb3_imagine.reward_trainer import RewardMetrics, RewardTrainer
 
 # Where the goal repertoire is kept on the model, so that model.save() / load() keep it.
 STATE_ATTRIBUTE = "imagine_state"

@@ -188,6 +188,16 @@ def save_checkpoint(model: OffPolicyAlgorithm, path: str | os.PathLike, callback
     return path
 
 
+# Classes that moved since checkpoints were first written: (old module, name) -> new module. A checkpoint's state.pkl
+# names classes by module path, so a run checkpointed before a move still resumes after it.
+_MOVED_CLASSES = {("sb3_imagine.reward", "RewardMetrics"): "sb3_imagine.reward_trainer"}
+
+
+class _StateUnpickler(pickle.Unpickler):
+    def find_class(self, module: str, name: str) -> Any:
+        return super().find_class(_MOVED_CLASSES.get((module, name), module), name)
+
+
 def load_checkpoint(
     path: str | os.PathLike, env: GymEnv, callbacks: Sequence[BaseCallback] = (), device: th.device | str = "auto"
 ) -> OffPolicyAlgorithm:
@@ -207,7 +217,7 @@ def load_checkpoint(
     if missing:
         raise FileNotFoundError(f"{path} is not a complete checkpoint: it lacks {', '.join(missing)}")
     with (path / "state.pkl").open("rb") as file:
-        state = pickle.load(file)
+        state = _StateUnpickler(file).load()
     if state.get("format") != _FORMAT:
         raise ValueError(f"{path} was written in checkpoint format {state.get('format')}; this version reads {_FORMAT}")
     saved_names = [name for name, _ in state["callbacks"]]

@@ -187,7 +187,7 @@ def reward_function_scores(
 ) -> dict[str, ClassificationMetrics]:
     """Macro F1, precision and recall of R against oracle labels (the paper, Section 4), per subset of goals.
 
-    Scores follow :func:`sb3_imagine.reward.macro_f1`: per goal, then averaged over the goals that
+    Scores follow :func:`sb3_imagine.metrics.macro_f1`: per goal, then averaged over the goals that
     have a labelled positive among ``states`` (NaN when none has).
 
     :param reward_network: R, e.g. ``model.policy.reward_network``

@@ -1,4 +1,5 @@
 import copy
+import io
 import os
 import pickle
 import random
@@ -19,6 +20,7 @@ from sb3_imagine.callbacks import FeedbackScheduleCallback
 from sb3_imagine.checkpoint import (
     CHECKPOINT_FILES,
     EpisodeCheckpointCallback,
+    _StateUnpickler,
     continued_csv_logger,
     latest_checkpoint,
     load_checkpoint,
@@ -26,6 +28,7 @@ from sb3_imagine.checkpoint import (
     save_checkpoint,
 )
 from sb3_imagine.evaluation import GoalEvalCallback
+from sb3_imagine.reward_trainer import RewardMetrics
 
 SMALL = {"buffer_size": 20_000, "batch_size": 32, "gradient_steps": 3}
 FAST_REWARD = {"n_batches_per_epoch": 5, "max_epochs": 2, "batch_size": 64}
@@ -256,3 +259,10 @@ def test_the_csv_log_continues_from_the_checkpoint(tmp_path):
     lines = log.read_text().splitlines()
     assert lines[0].split(",")[:2] == ["time/total_timesteps", "train/loss"] and "imagine/n_known" in lines[0]
     assert [line.split(",")[:2] for line in lines[1:]] == [["100", "0.5"], ["200", "0.4"], ["300", "0.25"]]
+
+
+def test_a_state_file_naming_a_class_by_its_old_module_still_loads():
+    metrics = RewardMetrics(0.9, 0.8, 0.7, 3, 4, 5, 1.5)
+    old = pickle.dumps(metrics, protocol=0).replace(b"sb3_imagine.reward_trainer\n", b"sb3_imagine.reward\n")
+    assert b"sb3_imagine.reward\n" in old and b"reward_trainer" not in old
+    assert _StateUnpickler(io.BytesIO(old)).load() == metrics

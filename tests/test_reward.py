@@ -19,8 +19,9 @@ from playground_env.objects import (
     sample_object,
 )
 from sb3_imagine.metrics import ClassificationMetrics, macro_f1, per_goal_metrics
-from sb3_imagine.reward import RewardNetwork, RewardTrainer, binary_reward
+from sb3_imagine.reward import RewardNetwork, binary_reward
 from sb3_imagine.reward_memory import RewardMemory
+from sb3_imagine.reward_trainer import RewardTrainer
 
 GOALS = ("grasp red cat", "grasp any dog", "grasp any blue thing", "grow any cactus", "go left", "grasp any animal")
 TYPES = ("cat", "dog", "cactus", "door")
