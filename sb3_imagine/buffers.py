@@ -18,6 +18,7 @@ from stable_baselines3.common.type_aliases import DictReplayBufferSamples
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
 
+from sb3_imagine.imagination import read_feedback
 from sb3_imagine.reward import RewardNetwork
 
 REWARD_SOURCES = ("learned", "oracle")
@@ -330,7 +331,9 @@ class ImagineReplayBuffer(HerReplayBuffer):
         )
         self._env_step += 1
         for env_index in np.flatnonzero(done):
-            self._finish_episode(int(env_index), infos[env_index].get("descriptions", []))
+            # The goals an episode reached are what the partner said of its final state, read as the callback reads
+            # them; every one counts for goal-balanced sampling, whether or not it may become a known goal.
+            self._finish_episode(int(env_index), read_feedback(infos[env_index]).positives)
         self.pos = self.n_allocated % self.n_slots
         self.full = self.n_allocated > self.n_slots
 

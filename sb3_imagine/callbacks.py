@@ -11,14 +11,12 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_imagine.buffers import ImagineReplayBuffer
-from sb3_imagine.imagination import IMAGINATION_METHODS, GoalImagination
+from sb3_imagine.imagination import IMAGINATION_METHODS, GoalImagination, GoalRepertoire, read_feedback
 from sb3_imagine.language import Vocabulary
 from sb3_imagine.policies import ImaginePolicy
 from sb3_imagine.reward_memory import RewardMemory
 from sb3_imagine.reward_trainer import RewardMetrics, RewardTrainer
 
-# Where the goal repertoire is kept on the model, so that model.save() / load() keep it.
-STATE_ATTRIBUTE = "imagine_state"
 # The agent's reward fit (README, "Learning the reward function"): AdamW with decoupled weight decay 0.5 and
 # one tenfold learning-rate drop, from 3e-3. RewardTrainer's own defaults are the reference's (Adam 1e-3).
 REWARD_TRAINER_DEFAULTS: dict[str, Any] = {"learning_rate": 3e-3, "weight_decay": 0.5, "lr_drops": 1}
@@ -45,8 +43,9 @@ class LearnedRewardCallback(BaseCallback):
     - an :class:`ImagineReplayBuffer` gets the candidate goals and the reward network.
 
     Metrics go to the SB3 logger under ``imagine/``. The repertoire (known and imagined goals,
-    episode count) is kept on the model as ``model.imagine_state`` and survives ``save``/``load``;
-    the reward memory (up to 50,000 states) does not.
+    episode count: :class:`GoalRepertoire`) is kept on the model as ``model.imagine_state`` and survives
+    ``save``/``load``; the reward memory (up to 50,000 states) does not. The partner's words are read by
+    :func:`sb3_imagine.imagination.read_feedback`, as the replay buffer reads them.
 
     :param imagination: ``"cgh"``, ``"low_coverage"``, ``"low_precision"``, ``"oracle"``, ``"random"``,
         or None / ``"none"`` for no imagination
@@ -94,8 +93,7 @@ class LearnedRewardCallback(BaseCallback):
         ):
             if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < smallest:
                 raise ValueError(f"{name} must be an integer >= {smallest} (a number of episodes or states), got {value!r}")
-        if isinstance(allowed_goals, str):
-            raise ValueError(f"allowed_goals must be a list of sentences, got the string {allowed_goals!r}; wrap it in a list")
+        self.repertoire = GoalRepertoire(allowed_goals)
         self.imagination = imagination
         self.imagination_onset = imagination_onset
         self.reward_update_freq = reward_update_freq
@@ -105,14 +103,28 @@ class LearnedRewardCallback(BaseCallback):
         self.test_goals = test_goals
         self.train_goals = train_goals
         self.seed = seed
-        self.allowed_goals = None if allowed_goals is None else frozenset(allowed_goals)
-        self.known_goals: list[str] = []
-        self._known_set: set[str] = set()
-        self.imagined_goals: list[str] = []
-        self.n_episodes = 0
         self.last_reward_metrics: RewardMetrics | None = None
         self.memory = RewardMemory(memory_capacity)
         self._resumed_state: dict[str, Any] | None = None  # a checkpoint's state, applied when training starts
+
+    @property
+    def known_goals(self) -> list[str]:
+        """G_known, in the order first heard (the repertoire's)."""
+        return self.repertoire.known_goals
+
+    @property
+    def imagined_goals(self) -> list[str]:
+        """G_imagined (the repertoire's)."""
+        return self.repertoire.imagined_goals
+
+    @property
+    def n_episodes(self) -> int:
+        """Episodes ended so far, all envs together (the repertoire's)."""
+        return self.repertoire.n_episodes
+
+    @property
+    def allowed_goals(self) -> frozenset[str] | None:
+        return self.repertoire.allowed_goals
 
     # ------------------------------------------------------------------------------------------------
     # Set-up
@@ -148,19 +160,16 @@ class LearnedRewardCallback(BaseCallback):
             test_goals = self.test_goals or (env.get_attr("test_goals", indices=[0])[0] if needs_split else None)
             train_goals = self.train_goals or (env.get_attr("train_goals", indices=[0])[0] if needs_split else None)
             self.imaginer = GoalImagination(self.imagination, test_goals=test_goals, seed=seed, train_goals=train_goals)
-        saved = getattr(self.model, STATE_ATTRIBUTE, None)
+        saved = getattr(self.model, GoalRepertoire.ATTRIBUTE, None)
         if saved:
-            self.known_goals = list(saved["known_goals"])
-            self._known_set = set(self.known_goals)
-            self.imagined_goals = list(saved["imagined_goals"])
-            self.n_episodes = int(saved["n_episodes"])
+            self.repertoire.load_dict(saved)
         self._next_reward_update = self._first_update_after(self.n_episodes)
         buffer.attach_reward_network(policy.reward_network)
         if self._resumed_state is not None:
             self._resume(self._resumed_state)
             self._resumed_state = None
         elif self.imaginer is not None and self.n_episodes >= self.imagination_onset:
-            self.imagined_goals = self.imaginer.update(self.known_goals)
+            self.repertoire.imagined_goals = self.imaginer.update(self.known_goals)
         self._publish_goals()
 
     # ------------------------------------------------------------------------------------------------
@@ -176,9 +185,7 @@ class LearnedRewardCallback(BaseCallback):
         trainer_state = self.trainer.state_dict()
         del trainer_state["network"]
         return {
-            "known_goals": list(self.known_goals),
-            "imagined_goals": list(self.imagined_goals),
-            "n_episodes": self.n_episodes,
+            **self.repertoire.to_dict(),
             "next_reward_update": self._next_reward_update,
             "last_reward_metrics": self.last_reward_metrics,
             "memory": self.memory,
@@ -204,10 +211,7 @@ class LearnedRewardCallback(BaseCallback):
         self._resumed_state = state
 
     def _resume(self, state: dict[str, Any]) -> None:
-        self.known_goals = list(state["known_goals"])
-        self._known_set = set(self.known_goals)
-        self.imagined_goals = list(state["imagined_goals"])
-        self.n_episodes = int(state["n_episodes"])
+        self.repertoire.load_dict(state)
         self._next_reward_update = int(state["next_reward_update"])
         self.last_reward_metrics = state["last_reward_metrics"]
         self.trainer.load_state_dict(state["trainer"])
@@ -229,13 +233,13 @@ class LearnedRewardCallback(BaseCallback):
         for index in np.flatnonzero(dones):
             goals_changed |= self._end_of_episode(infos[index])
         if self.imaginer is not None and self.n_episodes >= self.imagination_onset and (goals_changed or not imagining):
-            self.imagined_goals = self.imaginer.update(self.known_goals)
+            self.repertoire.imagined_goals = self.imaginer.update(self.known_goals)
             goals_changed = True
         if goals_changed:
             self._publish_goals()
         else:
             # Exact at every step, so that a model saved mid-rollout (SB3's CheckpointCallback) records its episodes.
-            getattr(self.model, STATE_ATTRIBUTE)["n_episodes"] = self.n_episodes
+            getattr(self.model, GoalRepertoire.ATTRIBUTE)["n_episodes"] = self.n_episodes
         if self.n_episodes >= self._next_reward_update:
             self._update_reward()
             self._next_reward_update = self._first_update_after(self.n_episodes)
@@ -243,21 +247,14 @@ class LearnedRewardCallback(BaseCallback):
 
     def _end_of_episode(self, info: dict[str, Any]) -> bool:
         """Take in one episode's feedback; True if G_known grew."""
-        self.n_episodes += 1
-        if not info.get("sp_present", True):
+        self.repertoire.n_episodes += 1
+        feedback = read_feedback(info)
+        if not feedback.present:
             return False
-        positives = list(info.get("descriptions", []))
-        negatives = info.get("negative_descriptions")  # present only when the partner names negatives
-        heard = positives + list(negatives or [])
-        new_goals = [goal for goal in dict.fromkeys(heard) if goal not in self._known_set and self._allowed(goal)]
-        self.known_goals += new_goals
-        self._known_set.update(new_goals)
-        final_state = info["terminal_observation"]["observation"]
-        self.memory.add(final_state, positives, None if negatives is None else list(negatives))
+        # Every sentence heard becomes a known goal, the negatives too; the memory hears all of them.
+        new_goals = self.repertoire.hear(feedback.positives + (feedback.negatives or []))
+        self.memory.add(info["terminal_observation"]["observation"], feedback.positives, feedback.negatives)
         return bool(new_goals)
-
-    def _allowed(self, goal: str) -> bool:
-        return self.allowed_goals is None or goal in self.allowed_goals
 
     def _update_reward(self) -> None:
         metrics = self.trainer.fit()
@@ -273,27 +270,12 @@ class LearnedRewardCallback(BaseCallback):
 
     def _publish_goals(self) -> None:
         """Push G_known and G_imagined to every env's goal pool and to the replay buffer; keep them on the model."""
-        goals = self.known_goals + self.imagined_goals
-        weights = None
-        if self.known_goals and self.imagined_goals:
-            # Half known, half imagined (the paper, Section 3.2: the goal generator).
-            weights = [0.5 / len(self.known_goals)] * len(self.known_goals)
-            weights += [0.5 / len(self.imagined_goals)] * len(self.imagined_goals)
-        if not self.known_goals:
-            goals = []
+        goals, weights = self.repertoire.goal_pool()
         self.training_env.env_method("set_goal_pool", goals, weights)
         buffer = getattr(self.model, "replay_buffer", None)
         if isinstance(buffer, ImagineReplayBuffer):
             buffer.set_goals(self._encode(self.known_goals), self._encode(self.imagined_goals))
-        setattr(
-            self.model,
-            STATE_ATTRIBUTE,
-            {
-                "known_goals": list(self.known_goals),
-                "imagined_goals": list(self.imagined_goals),
-                "n_episodes": self.n_episodes,
-            },
-        )
+        setattr(self.model, GoalRepertoire.ATTRIBUTE, self.repertoire.to_dict())
 
     def _encode(self, goals: list[str]) -> np.ndarray:
         return self.vocabulary.encode_batch(goals) if goals else np.zeros((0, self.vocabulary.max_length), dtype=np.int64)

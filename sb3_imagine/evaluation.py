@@ -33,8 +33,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_imagine.behaviour import InteractionCounter, Scene, behavioural_adaptation
-from sb3_imagine.callbacks import STATE_ATTRIBUTE
-from sb3_imagine.imagination import coverage, precision
+from sb3_imagine.imagination import GoalRepertoire, coverage, precision
 from sb3_imagine.language import Vocabulary
 from sb3_imagine.metrics import ClassificationMetrics, macro_f1
 from sb3_imagine.play import EpisodeEnd, run_episode_ends
@@ -433,7 +432,7 @@ class GoalEvalCallback(BaseCallback):
         """Run one evaluation now, log it and return its row."""
         imagined = None
         if self.score_imagination:
-            imagined = (getattr(self.model, STATE_ATTRIBUTE, None) or {}).get("imagined_goals", [])
+            imagined = GoalRepertoire.of(self.model).imagined_goals
         evaluation = evaluate_agent(
             self.model,
             self.env_fn,

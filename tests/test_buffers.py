@@ -32,7 +32,7 @@ def make_buffer(n_envs=1, buffer_size=1_000, env=None, **kwargs):
     return buffer
 
 
-def add_episode(buffer, states, goal, descriptions, actions=None):
+def add_episode(buffer, states, goal, descriptions, actions=None, sp_present=True):
     """One env, T steps through the given states (T + 1 of them)."""
     goal_ids = encode_goal(goal)[None]
     for t in range(T):
@@ -40,7 +40,7 @@ def add_episode(buffer, states, goal, descriptions, actions=None):
         nxt = {"observation": states[t + 1][None], "achieved_goal": states[t + 1][None], "desired_goal": goal_ids}
         action = np.full((1, 3), t / 10, dtype=np.float32) if actions is None else actions[t][None]
         done = np.array([t == T - 1])
-        info = [{"descriptions": descriptions}] if t == T - 1 else [{}]
+        info = [{"descriptions": descriptions, "sp_present": sp_present}] if t == T - 1 else [{}]
         buffer.add(obs, nxt, action, np.array([-1.0]), done, info)
 
 
@@ -194,6 +194,14 @@ def test_episodes_are_balanced_across_reached_goals():
     buffer.goal_balanced = False
     slots, _ = buffer._sample_transitions(20_000)
     assert np.mean(episode_tags(buffer, slots) == 9) == pytest.approx(0.1, abs=0.01)
+
+
+def test_reached_goals_are_what_a_present_partner_said():
+    buffer = make_buffer()
+    states = np.zeros((T + 1, 240), dtype=np.float32)
+    add_episode(buffer, states, "go left", ["go left"])
+    add_episode(buffer, states, "go left", ["go top"], sp_present=False)  # read as the callback reads it: nothing said
+    assert buffer._reached == {"go left": [0]}
 
 
 def test_overwritten_episodes_are_never_sampled():
