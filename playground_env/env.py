@@ -44,7 +44,7 @@ class PlaygroundEnv(gym.Env):
     """
     ## Description
     The Playground of IMAGINE (Karch, Lair, Colas et al., 2020, "Language-Goal Imagination to
-    Foster Creative Exploration in Deep RL", supplementary section 7): a continuous 2D world
+    Foster Creative Exploration in Deep RL", Supp. Section 7): a continuous 2D world
     where an agent moves, grasps objects and makes animals and plants grow by bringing them food or
     water. Each episode the agent chooses a goal sentence; a hard-coded social partner (SP) sets up a
     scene where the goal is achievable (the goal's object, and a supply for ``grow`` goals, among
@@ -104,7 +104,8 @@ class PlaygroundEnv(gym.Env):
     obs, info = env.reset(seed=0, options={"goal": "grasp red cat"})
     ```
     - ``render_mode``: None, ``"rgb_array"`` or ``"human"`` (needs ``pip install "sb3-imagine[render]"``).
-    - ``sp_presence``: probability that the SP speaks in an episode (paper section 10); ``set_sp_presence`` changes it.
+    - ``sp_presence``: probability that the SP speaks in an episode (the paper, Supp. Section 10); ``set_sp_presence``
+      changes it.
     - ``sp_mode``: ``"exhaustive"`` (default) or ``"one_pos_one_neg"``.
     - ``shuffle_objects``: shuffle the scene order (default False: goal object, its supply, then random objects).
 
@@ -243,7 +244,7 @@ class PlaygroundEnv(gym.Env):
         return self._goal_pool
 
     def set_sp_presence(self, presence: float) -> None:
-        """Change the probability that the SP speaks (e.g. feedback only in the first episodes, paper section 10)."""
+        """Change the probability that the SP speaks (e.g. feedback in the first episodes only, Supp. Section 10)."""
         self.social_partner.presence = check_presence(presence)
 
     @property

@@ -1,6 +1,6 @@
 """The social partner (SP): it organises the scene for the agent's goal and describes what happened.
 
-Paper section 2 and Supp. Sections 7 and 10; docs/environment.md. The SP knows only the train
+The paper, Section 2 and Supp. Sections 7 and 10; docs/environment.md. The SP knows only the train
 sentences: test and extra sentences are never uttered, so whatever the agent learns about them it
 learns by imagination and generalisation.
 """
@@ -41,7 +41,7 @@ class Feedback(NamedTuple):
 class SocialPartner:
     """The hard-coded social partner of the Playground.
 
-    :param presence: probability that the SP speaks at the end of an episode (paper section 10)
+    :param presence: probability that the SP speaks at the end of an episode (the paper, Supp. Section 10)
     :param mode: ``"exhaustive"`` (every true train sentence: the agent can infer negatives from
         silence) or ``"one_pos_one_neg"`` (one true train sentence and one false one named as a negative)
     :param shuffle_objects: shuffle the scene order instead of the reference's

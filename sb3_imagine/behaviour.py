@@ -1,6 +1,6 @@
 """What the agent does, beyond success: interesting interactions and behavioural adaptation.
 
-The paper's supplementary section 8 (exploration: interesting-interaction counts IC over the train,
+The paper's Supp. Section 8 (exploration: interesting-interaction counts IC over the train,
 test and extra sets) and Fig. 3b (behavioural adaptation: does the agent bring water or food to a
 plant it was asked to grow). Both are evaluation signals, read from the env's oracle or from the
 final state; the agent never learns from them. States are read through a :class:`StateLayout`
@@ -26,7 +26,7 @@ Scene = Sequence[tuple[str, str]]
 
 
 # ---------------------------------------------------------------------------------------------------
-# Interesting-interaction counts (paper supplementary section 8)
+# Interesting-interaction counts (the paper, Supp. Section 8)
 # ---------------------------------------------------------------------------------------------------
 def interaction_sets(
     train_goals: Iterable[str], test_goals: Iterable[str], extra_descriptions: Iterable[str]
@@ -38,7 +38,7 @@ def interaction_sets(
 def interaction_counts(episodes: Iterable[Iterable[str]], sets: Mapping[str, Iterable[str]]) -> dict[str, int]:
     """IC: per set, the number of (episode, sentence) pairs where a sentence of the set is true at the end of the episode.
 
-    IC_set = sum over episodes e, sentences i in the set, of delta(i, e) (paper supplementary section 8).
+    IC_set = sum over episodes e, sentences i in the set, of delta(i, e) (the paper, Supp. Section 8).
     A sentence counts once per episode; one interaction may make several sentences true (holding a
     red cat makes ``grasp red cat``, ``grasp any animal``, ... true), as in the paper.
 
@@ -115,7 +115,7 @@ def _final_oracle_descriptions(locals_: dict[str, Any]) -> list[list[str]]:
 
 
 class InteractionCountCallback(BaseCallback):
-    """Logs the interesting-interaction counts of training episodes (paper supplementary section 8).
+    """Logs the interesting-interaction counts of training episodes (the paper, Supp. Section 8).
 
     Reads ``info["oracle_descriptions"]`` of every finished training episode: an evaluation
     signal only, the agent never learns from it. Every ``log_freq`` episodes it records, over the

@@ -1,6 +1,6 @@
 """IMAGINE's replay buffer: whole episodes, goal-balanced sampling, and hindsight goals scored by the learned reward.
 
-Paper section 3.2 (Hindsight Replay, modular batch generator) and supplementary section 11.2; the
+The paper, Section 3.2 (Hindsight Replay, modular batch generator) and Supp. Section 11.2; the
 layout and the decision cache are described in the README ("The learner's speed").
 """
 
@@ -41,7 +41,7 @@ class ImagineReplayBuffer(HerReplayBuffer):
     """Replay memory of IMAGINE's policy: whole episodes, relabelled with goals scored by a reward function.
 
     Karch, Lair, Colas et al. (2020), section 3.2 (Hindsight Replay, modular batch generator) and
-    supplementary section 11.2. Sampling a batch:
+    Supp. Section 11.2. Sampling a batch:
 
     1. episodes are balanced across goals: a goal is drawn uniformly among the goals that some
        stored episode reached (by the social partner's descriptions of its final state), then an

@@ -294,7 +294,7 @@ class LearnedRewardCallback(BaseCallback):
 
 
 class FeedbackScheduleCallback(BaseCallback):
-    """The social partner speaks only during the first ``n_episodes`` episodes (paper section 10).
+    """The social partner speaks only during the first ``n_episodes`` episodes (the paper, Supp. Section 10).
 
     Calls ``set_sp_presence(0.0)`` on every env once ``n_episodes`` episodes (all envs together) have ended.
 

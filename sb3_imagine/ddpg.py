@@ -47,7 +47,7 @@ def bf16_is_fast(device: th.device) -> bool:
 class ImagineDDPG(DDPG):
     """DDPG with hindsight goal substitution and the reference schedule of IMAGINE.
 
-    Karch, Lair, Colas et al. (2020), supplementary section 11.2 (the reference ran 6 MPI workers;
+    Karch, Lair, Colas et al. (2020), Supp. Section 11.2 (the reference ran 6 MPI workers;
     here ``n_envs`` envs in one process share one learner). Defaults are the reference's: 2
     episodes per env between rounds of 50 gradient steps (``train_freq=100`` env steps of a
     50-step env), batches of 1,536 (the reference's 6 workers x 256, averaged), Adam 1e-3,

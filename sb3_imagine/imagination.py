@@ -2,7 +2,7 @@
 
 CGH (paper Algorithm 2, Supp. Section 9.1) composes new goal sentences from the known ones: words
 that fill the same slot of two otherwise identical sentences are equivalent, and swapping one word of a
-template sentence for an equivalent word imagines a goal. The variants of paper section 9.2 (Table 3)
+template sentence for an equivalent word imagines a goal. The variants of the paper's Supp. Section 9.2 (Table 3)
 change the coverage or the precision of the imagined set while imagining at CGH's pace.
 
 The :class:`GoalRepertoire` is what imagination works on: the goals heard from the social partner,
@@ -130,7 +130,7 @@ def construction_grammar_heuristic(known_goals: Iterable[str]) -> list[str]:
 
 
 class GoalImagination:
-    """Goal imagination as a training run uses it: CGH or a control variant of paper section 9.2 (Table 3).
+    """Goal imagination as a training run uses it: CGH or a control variant of the paper's Supp. Section 9.2 (Table 3).
 
     Call :meth:`update` whenever the known goals grow; the variants imagine at CGH's pace and keep their
     random decisions across calls:

@@ -25,7 +25,7 @@ OR_MARGIN = 0.01
 class NeuralOR(nn.Module):
     """A differentiable OR: close to 1 when some input exceeds 0.5, close to 0 when none does.
 
-    IMAGINE (Colas et al., 2020), appendix 11.1: Linear(n -> 16) tanh Linear(16 -> 16) tanh
+    IMAGINE (Colas et al., 2020), Supp. Section 11.1: Linear(n -> 16) tanh Linear(16 -> 16) tanh
     Linear(16 -> 1) sigmoid, the output rescaled to 0.98 y + 0.01. It is trained once
     (:func:`train_neural_or`) and then frozen: use :func:`pretrained_neural_or`.
 

@@ -64,7 +64,7 @@ class GoalEmbedder:
     """Goal embeddings for the actor and the critic: the reward network's language encoder, without gradient.
 
     Deliberately not an ``nn.Module``: the encoder belongs to the reward network (it is trained by
-    the reward loss only, paper section 3.2), so it must stay out of the actor and critic
+    the reward loss only, the paper, Section 3.2), so it must stay out of the actor and critic
     parameters, their optimisers and their polyak averaging. The last result is cached: within a
     gradient step the actor, critic and their targets embed the same goal tensor up to five times.
     The cache is keyed on the reward network's ``version``, which every fit and every load bump, so

@@ -25,7 +25,7 @@ def binary_reward(probabilities: th.Tensor) -> th.Tensor:
 class RewardNetwork(nn.Module):
     """The modular-attention reward function R(s, g) = OR_i(r_i), r_i = MLP(s_obj(i) ⊙ alpha_g).
 
-    IMAGINE (Colas et al., 2020), appendix 11.1 and figure 10a. alpha_g = sigmoid(Linear(Le(g))) gates
+    IMAGINE (Colas et al., 2020), Supp. Section 11.1 and figure 10a. alpha_g = sigmoid(Linear(Le(g))) gates
     every object slot [body, Δbody, object_i, Δobject_i]; a per-object MLP shared over objects
     scores each slot; a pre-trained, frozen neural OR combines the scores. The language encoder
     ``encoder`` is trained by this network's loss only; the policy reads its embeddings without

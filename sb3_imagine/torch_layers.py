@@ -36,7 +36,7 @@ def he_uniform_init(module: nn.Module) -> None:
 class LanguageEncoder(nn.Module):
     """The language encoder Le: an LSTM over one-hot words whose last output embeds the sentence.
 
-    IMAGINE (Colas et al., 2020), appendix 11.1. Sentences are padded at the end to ``max_length``
+    IMAGINE (Colas et al., 2020), Supp. Section 11.1. Sentences are padded at the end to ``max_length``
     words; padding is an all-zero input vector and the LSTM runs over every step (no packing), from
     a zero initial state. Weights are drawn from U(-0.1, 0.1) and biases are zero, as in the reference.
 
