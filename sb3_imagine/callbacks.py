@@ -124,6 +124,7 @@ class LearnedRewardCallback(BaseCallback):
 
     @property
     def allowed_goals(self) -> frozenset[str] | None:
+        """The sentences that may become known goals, None for all (the repertoire's)."""
         return self.repertoire.allowed_goals
 
     # ------------------------------------------------------------------------------------------------
