@@ -36,7 +36,7 @@ from sb3_imagine import ImagineDDPG
 from sb3_imagine.callbacks import REWARD_TRAINER_DEFAULTS
 from sb3_imagine.evaluation import reward_function_scores
 from sb3_imagine.language import Vocabulary
-from sb3_imagine.reward import RewardTrainer
+from sb3_imagine.reward_trainer import RewardTrainer
 
 SCHEDULES: dict[str, dict[str, Any]] = {
     "reference": {"n_batches_per_epoch": 200, "patience": 15},

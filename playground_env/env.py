@@ -14,6 +14,7 @@ from playground_env.grammar import (
     EXTRA_DESCRIPTIONS,
     MAX_SENTENCE_LENGTH,
     NEVER_TRUE,
+    TEST_FAMILIES,
     TEST_GOALS,
     TRAIN_GOALS,
     VOCABULARY,
@@ -31,6 +32,7 @@ from playground_env.objects import (
     EPISODE_LENGTH,
     OBS_FEATURES,
     STATE_FEATURES,
+    STATE_LAYOUT,
     SceneObject,
     observe,
 )
@@ -42,7 +44,7 @@ class PlaygroundEnv(gym.Env):
     """
     ## Description
     The Playground of IMAGINE (Karch, Lair, Colas et al., 2020, "Language-Goal Imagination to
-    Foster Creative Exploration in Deep RL", supplementary section 7): a continuous 2D world
+    Foster Creative Exploration in Deep RL", Supp. Section 7): a continuous 2D world
     where an agent moves, grasps objects and makes animals and plants grow by bringing them food or
     water. Each episode the agent chooses a goal sentence; a hard-coded social partner (SP) sets up a
     scene where the goal is achievable (the goal's object, and a supply for ``grow`` goals, among
@@ -55,7 +57,8 @@ class PlaygroundEnv(gym.Env):
     - ``grow <colour|any> <animal or plant type|living_thing|animal|plant>`` and ``grow any <colour> thing``.
     Colours are red, blue and green; there are 32 types in 4 categories (animal, plant, furniture,
     supply) plus ``living_thing`` = animal or plant. The 255 achievable sentences split into 191
-    train sentences (the only ones the SP utters) and 64 test sentences (``TEST_GOALS``). Extra
+    train sentences (the only ones the SP utters) and 64 test sentences (``TEST_GOALS``, split into the paper's
+    families T1-T5, ``env.test_families``). Extra
     sentences ``attempted grow ...`` (furniture touched by a supply) are never goals, only tracked.
 
     ## Action Space
@@ -67,8 +70,9 @@ class PlaygroundEnv(gym.Env):
     - ``observation``: Box(240,) float32, s_t = [o_t, o_t - o_0], where o_t (120) is the body (x, y,
       gripper +1 closed / -1 open) and 3 objects of 39 features each (type one-hot in
       ``OBJECT_TYPES`` order, x, y, size, r, g, b, held +1 / -1); see ``playground_env.objects`` for
-      the layout constants. ``env.episode_constant_features`` lists the 210 indices (object types and
-      colours, and their zero changes) that keep one value for a whole episode.
+      the layout constants (``env.state_layout`` gives them to an agent). ``env.episode_constant_features``
+      lists the 210 indices (object types and colours, and their zero changes) that keep one value for a
+      whole episode.
     - ``achieved_goal``: the same 240 values, what a reward function reads.
     - ``desired_goal``: MultiDiscrete([51] * 4), the goal's word ids in ``VOCABULARY``, padded with 0.
 
@@ -100,7 +104,8 @@ class PlaygroundEnv(gym.Env):
     obs, info = env.reset(seed=0, options={"goal": "grasp red cat"})
     ```
     - ``render_mode``: None, ``"rgb_array"`` or ``"human"`` (needs ``pip install "sb3-imagine[render]"``).
-    - ``sp_presence``: probability that the SP speaks in an episode (paper section 10); ``set_sp_presence`` changes it.
+    - ``sp_presence``: probability that the SP speaks in an episode (the paper, Supp. Section 10); ``set_sp_presence``
+      changes it.
     - ``sp_mode``: ``"exhaustive"`` (default) or ``"one_pos_one_neg"``.
     - ``shuffle_objects``: shuffle the scene order (default False: goal object, its supply, then random objects).
 
@@ -239,7 +244,7 @@ class PlaygroundEnv(gym.Env):
         return self._goal_pool
 
     def set_sp_presence(self, presence: float) -> None:
-        """Change the probability that the SP speaks (e.g. feedback only in the first episodes, paper section 10)."""
+        """Change the probability that the SP speaks (e.g. feedback in the first episodes only, Supp. Section 10)."""
         self.social_partner.presence = check_presence(presence)
 
     @property
@@ -253,6 +258,17 @@ class PlaygroundEnv(gym.Env):
     @property
     def extra_descriptions(self) -> tuple[str, ...]:
         return EXTRA_DESCRIPTIONS
+
+    @property
+    def test_families(self) -> dict[str, tuple[str, ...]]:
+        """The paper's test families T1-T5 (Table 1), a partition of :attr:`test_goals`; for evaluation only."""
+        return dict(TEST_FAMILIES)
+
+    @property
+    def state_layout(self) -> dict[str, int]:
+        """Where the body and the objects sit in s_t (``body_features``, ``n_objects``, ``object_features``, and inside
+        an object block ``position_offset`` and ``size_offset``), for an agent that reads states without this package."""
+        return dict(STATE_LAYOUT)
 
     @property
     def objects(self) -> list[SceneObject]:

@@ -1,6 +1,6 @@
 """The Playground's language: sentences, the train/test split, the vocabulary, and when a sentence holds.
 
-Everything here follows playground.md section 3. Sentences are lower case, single-spaced, one token
+The paper, Supp. Section 7 and Table 1; docs/environment.md, "Language". Sentences are lower case, single-spaced, one token
 per word (``living_thing`` is one word). The truth of a sentence is read from a 240-value state
 ``s_T = [o_T, o_T - o_0]`` alone, so the same code serves the social partner's descriptions, the
 env's reward and ``compute_reward`` on batches of relabelled goals.
@@ -55,7 +55,7 @@ def _object_sentences(predicate: str, nouns: tuple[str, ...]) -> list[str]:
 
 
 def is_test_sentence(sentence: str) -> bool:
-    """The split rule: a test sentence contains one of the held-out compounds (playground.md section 3)."""
+    """The split rule: a test sentence contains one of the held-out compounds (the paper, Table 1)."""
     held_out = ["red tree", "green dog", "blue door", "flower"]
     for q in QUANTIFIERS:
         held_out += [f"grasp {q} animal", f"grasp {q} fly"]
@@ -71,6 +71,34 @@ TRAIN_GOALS: tuple[str, ...] = tuple(sorted(s for s in _ACHIEVABLE if not is_tes
 TEST_GOALS: tuple[str, ...] = tuple(sorted(s for s in _ACHIEVABLE if is_test_sentence(s)))
 EXTRA_DESCRIPTIONS: tuple[str, ...] = tuple(sorted(_object_sentences("attempted grow", _ATTEMPTED_NOUNS)))
 ALL_SENTENCES: tuple[str, ...] = tuple(sorted((*TRAIN_GOALS, *TEST_GOALS, *EXTRA_DESCRIPTIONS)))
+
+# The paper's test families (Table 1), each asking for another kind of generalisation.
+TEST_FAMILY_NAMES = ("T1", "T2", "T3", "T4", "T5")
+_T1 = ("grasp red tree", "grasp blue door", "grasp green dog", "grow green dog")
+
+
+def family_of(test_goal: str) -> str:
+    """The paper's family (Table 1) of a test goal.
+
+    T1: a known colour and a known type never heard together; T2: ``flower``, a word never heard;
+    T3: ``grasp <q> animal``; T4: ``grasp <q> fly``; T5: growing plants (``flower`` goals are T2 only).
+    """
+    if test_goal not in _TEST_SET:
+        raise ValueError(f"{test_goal!r} is not a test goal of the Playground; the families split TEST_GOALS")
+    words = test_goal.split()
+    if "flower" in words:
+        return "T2"
+    if test_goal in _T1:
+        return "T1"
+    if words[0] == "grasp":
+        return "T3" if words[-1] == "animal" else "T4"
+    return "T5"
+
+
+_TEST_SET = frozenset(TEST_GOALS)
+TEST_FAMILIES: dict[str, tuple[str, ...]] = {
+    name: tuple(goal for goal in TEST_GOALS if family_of(goal) == name) for name in TEST_FAMILY_NAMES
+}
 
 # Every word of train and test (``flower`` included though never uttered), id 0 reserved for padding.
 VOCABULARY: tuple[str, ...] = (PAD_TOKEN, *sorted({w for s in TRAIN_GOALS + TEST_GOALS for w in s.split()}))

@@ -30,7 +30,7 @@ CATEGORIES: dict[str, tuple[str, ...]] = {
 }
 COLOURS = ("red", "blue", "green")
 
-# Two shade boxes (light, dark) per colour: (low, high) RGB corners, playground.md section 1.
+# Two shade boxes (light, dark) per colour: (low, high) RGB corners (the paper, Supp. Section 7).
 SHADE_BOXES: dict[str, tuple[tuple[tuple[float, float, float], tuple[float, float, float]], ...]] = {
     "red": (((0.9, 0.4, 0.35), (1.0, 0.6, 0.65)), ((0.5, 0.0, 0.0), (0.7, 0.1, 0.1))),
     "blue": (((0.3, 0.7, 0.9), (0.5, 0.8, 1.0)), ((0.0, 0.0, 0.8), (0.2, 0.2, 0.9))),
@@ -69,7 +69,7 @@ _CHANNEL_TO_COLOUR = np.array([COLOURS.index("red"), COLOURS.index("green"), COL
 
 
 # ---------------------------------------------------------------------------------------------------
-# World constants (playground.md section 1)
+# World constants (the paper, Supp. Section 7; docs/environment.md)
 # ---------------------------------------------------------------------------------------------------
 N_OBJECTS = 3
 AGENT_SIZE = 0.05
@@ -85,7 +85,7 @@ MOVE_SCALE = 0.15
 EPISODE_LENGTH = 50
 
 # ---------------------------------------------------------------------------------------------------
-# Feature layout (playground.md section 2). o_t = body (3) + N_OBJECTS x 39; s_t = [o_t, o_t - o_0].
+# Feature layout (docs/environment.md, "Observations"). o_t = body (3) + N_OBJECTS x 39; s_t = [o_t, o_t - o_0].
 # ---------------------------------------------------------------------------------------------------
 BODY_FEATURES = 3  # agent x, agent y, gripper (+1 closed, -1 open)
 TYPE_SLICE = slice(0, N_TYPES)  # type one-hot
@@ -98,6 +98,16 @@ OBS_FEATURES = BODY_FEATURES + N_OBJECTS * OBJECT_FEATURES  # 120
 STATE_FEATURES = 2 * OBS_FEATURES  # 240
 # What one object slot of a modular network reads: [body, delta body, object_i, delta object_i].
 OBJECT_INPUT_FEATURES = 2 * (BODY_FEATURES + OBJECT_FEATURES)  # 84
+# The layout as plain numbers, what the env tells an agent (``PlaygroundEnv.state_layout``): o_t is ``body_features``
+# values then ``n_objects`` blocks of ``object_features``; inside a block the centre (x, y) starts at
+# ``position_offset`` and the diameter sits at ``size_offset``.
+STATE_LAYOUT: dict[str, int] = {
+    "body_features": BODY_FEATURES,
+    "n_objects": N_OBJECTS,
+    "object_features": OBJECT_FEATURES,
+    "position_offset": POSITION_SLICE.start,  # 32, after the type one-hot
+    "size_offset": SIZE_INDEX,  # 34
+}
 
 
 def object_slice(index: int) -> slice:

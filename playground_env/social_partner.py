@@ -1,12 +1,13 @@
 """The social partner (SP): it organises the scene for the agent's goal and describes what happened.
 
-Paper section 2 and supplementary section 7; playground.md section 4. The SP knows only the train
+The paper, Section 2 and Supp. Sections 7 and 10; docs/environment.md. The SP knows only the train
 sentences: test and extra sentences are never uttered, so whatever the agent learns about them it
 learns by imagination and generalisation.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import NamedTuple
 
 import numpy as np
@@ -25,6 +26,8 @@ from playground_env.objects import (
 
 SP_MODES = ("exhaustive", "one_pos_one_neg")
 _TRAIN_SET = frozenset(TRAIN_GOALS)
+# The plants of the behavioural-adaptation scenes: ``flower`` is left out, a word the social partner never says.
+ADAPTATION_PLANTS = tuple(plant for plant in PLANTS if plant != "flower")
 
 
 class Feedback(NamedTuple):
@@ -38,7 +41,7 @@ class Feedback(NamedTuple):
 class SocialPartner:
     """The hard-coded social partner of the Playground.
 
-    :param presence: probability that the SP speaks at the end of an episode (paper section 10)
+    :param presence: probability that the SP speaks at the end of an episode (the paper, Supp. Section 10)
     :param mode: ``"exhaustive"`` (every true train sentence: the agent can infer negatives from
         silence) or ``"one_pos_one_neg"`` (one true train sentence and one false one named as a negative)
     :param shuffle_objects: shuffle the scene order instead of the reference's
@@ -53,7 +56,7 @@ class SocialPartner:
         self.shuffle_objects = shuffle_objects
 
     def organise_scene(self, goal: str, rng: np.random.Generator) -> list[SceneObject]:
-        """The objects of a scene that makes ``goal`` achievable, positions drawn (playground.md section 4).
+        """The objects of a scene that makes ``goal`` achievable, positions drawn (the paper, Supp. Section 7).
 
         ``grow`` goals get an object matching the goal's words and a supply that makes it grow;
         other goals naming an object get that object; ``go`` goals and the empty goal get nothing.
@@ -111,6 +114,36 @@ def custom_scene(scene: object, rng: np.random.Generator) -> list[SceneObject]:
         objects.append(sample_object(rng, object_type=object_type, colour=colour))
     place_objects(objects, rng)
     return objects
+
+
+def grow_plant_scenes(
+    goals: Sequence[str], n_per_goal: int = 1, seed: int = 0, plant_types: Sequence[str] = ADAPTATION_PLANTS
+) -> list[tuple[str, list[tuple[str, str]]]]:
+    """(goal, scene) pairs for the paper's behavioural-adaptation test (Figure 3b): the target plant, water, then food.
+
+    With both supplies in the scene, does an agent asked to grow a plant bring it water (which makes
+    plants grow) rather than food (which does not)? Pass each scene as ``reset(options={"scene": scene})``.
+    The target is the goal's last word when it is one of ``plant_types``, otherwise (``plant``,
+    ``living_thing``, ``thing``) a random plant type; its colour is the goal's colour word, or
+    random for ``any``. The supplies get random colours.
+
+    :param goals: grow goals, e.g. ``TEST_FAMILIES["T5"]``
+    :param n_per_goal: scenes per goal
+    :param seed: seed of the random draws
+    :param plant_types: the plants a target is drawn from (default: every plant but ``flower``)
+    """
+    rng = np.random.default_rng(seed)
+    scenes = []
+    for goal in goals:
+        words = goal.split()
+        if not words or words[0] != "grow":
+            raise ValueError(f"behavioural adaptation needs grow goals, got {goal!r}")
+        for _ in range(n_per_goal):
+            plant = words[-1] if words[-1] in plant_types else str(rng.choice(plant_types))
+            colour = next((w for w in words if w in COLOURS), None) or str(rng.choice(COLOURS))
+            scene = [(plant, colour), ("water", str(rng.choice(COLOURS))), ("food", str(rng.choice(COLOURS)))]
+            scenes.append((goal, scene))
+    return scenes
 
 
 def check_presence(presence: float) -> float:

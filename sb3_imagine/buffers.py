@@ -1,6 +1,6 @@
 """IMAGINE's replay buffer: whole episodes, goal-balanced sampling, and hindsight goals scored by the learned reward.
 
-Paper section 3.2 (Hindsight Replay, modular batch generator) and supplementary section 11.2; the
+The paper, Section 3.2 (Hindsight Replay, modular batch generator) and Supp. Section 11.2; the
 layout and the decision cache are described in the README ("The learner's speed").
 """
 
@@ -18,6 +18,7 @@ from stable_baselines3.common.type_aliases import DictReplayBufferSamples
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
 
+from sb3_imagine.imagination import read_feedback
 from sb3_imagine.reward import RewardNetwork
 
 REWARD_SOURCES = ("learned", "oracle")
@@ -40,7 +41,7 @@ class ImagineReplayBuffer(HerReplayBuffer):
     """Replay memory of IMAGINE's policy: whole episodes, relabelled with goals scored by a reward function.
 
     Karch, Lair, Colas et al. (2020), section 3.2 (Hindsight Replay, modular batch generator) and
-    supplementary section 11.2. Sampling a batch:
+    Supp. Section 11.2. Sampling a batch:
 
     1. episodes are balanced across goals: a goal is drawn uniformly among the goals that some
        stored episode reached (by the social partner's descriptions of its final state), then an
@@ -136,8 +137,12 @@ class ImagineReplayBuffer(HerReplayBuffer):
             raise ValueError(
                 f"n_candidate_goals and max_episode_steps must be positive, got {n_candidate_goals}, {max_episode_steps}"
             )
-        # Why subclass HerReplayBuffer but skip its __init__: SB3 injects the env into HerReplayBuffer
-        # subclasses (and rl-zoo3 tests for one), but its per-transition arrays are what this layout replaces.
+        # Why subclass HerReplayBuffer but skip its __init__: being one is what SB3 keys on. OffPolicyAlgorithm builds a
+        # HerReplayBuffer subclass with env=self.env (this buffer reads episode_constant_features from it and needs it
+        # for reward_source="oracle"), and load_replay_buffer calls set_env on one. Its __init__, though, allocates
+        # per-transition arrays (observations, next observations, goals and episode bookkeeping: 3.9 GB per million
+        # Playground transitions) that the layout below replaces, and its sampling is overridden whole: so only
+        # BaseBuffer's part of the set-up runs.
         BaseBuffer.__init__(self, buffer_size, observation_space, action_space, device, n_envs=n_envs)
         state_space, goal_space = observation_space["observation"], observation_space["desired_goal"]
         assert isinstance(state_space, spaces.Box) and isinstance(goal_space, spaces.MultiDiscrete)
@@ -326,7 +331,9 @@ class ImagineReplayBuffer(HerReplayBuffer):
         )
         self._env_step += 1
         for env_index in np.flatnonzero(done):
-            self._finish_episode(int(env_index), infos[env_index].get("descriptions", []))
+            # The goals an episode reached are what the partner said of its final state, read as the callback reads
+            # them; every one counts for goal-balanced sampling, whether or not it may become a known goal.
+            self._finish_episode(int(env_index), read_feedback(infos[env_index]).positives)
         self.pos = self.n_allocated % self.n_slots
         self.full = self.n_allocated > self.n_slots
 
@@ -453,10 +460,7 @@ class ImagineReplayBuffer(HerReplayBuffer):
             # every state with every goal: (n_states * n_goals, ...) pairs, goals varying fastest
             holds = self._oracle_holds(np.repeat(states.cpu().numpy(), n_goals, axis=0), np.tile(goal_ids, (n_states, 1)))
             return th.as_tensor(holds, device=self.device).reshape(n_states, n_goals)
-        network = self._attached_network()
-        with th.no_grad():
-            embeddings = network.embed(th.as_tensor(goal_ids, device=self.device))
-            return network.pairwise(states, embeddings) > 0.5
+        return self._attached_network().predict(states, th.as_tensor(goal_ids, device=self.device)) > 0.5
 
     # ------------------------------------------------------------------------------------------------
     # Sampling

@@ -1,14 +1,15 @@
 """DDPG with IMAGINE's update schedule (the reference's HER-DDPG settings), as a small DDPG subclass.
 
-imagine.md section 5. What plain ``DDPG("ImaginePolicy", env, ...)`` cannot express, and this class does:
-one polyak update per round of gradient steps (not per step), the action L2 penalty in the actor
-loss, targets clipped to [-1 / (1 - gamma), 0], and the reference's exploration (Gaussian noise, a
-share of uniform random actions, and noise-free rounds).
+The paper, Supp. Section 11.2, and the reference release (docs/departures.md). What plain
+``DDPG("ImaginePolicy", env, ...)`` cannot express, and this class does: one polyak update per round
+of gradient steps (not per step), the action L2 penalty in the actor loss, targets clipped to
+[-1 / (1 - gamma), 0], and the reference's exploration (Gaussian noise, a share of uniform random
+actions, and noise-free rounds).
 """
 
 from __future__ import annotations
 
-from typing import Any, TypeVar
+from typing import Any, ClassVar, TypeVar
 
 import numpy as np
 import torch as th
@@ -17,6 +18,7 @@ from stable_baselines3 import DDPG
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.noise import ActionNoise
+from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, RolloutReturn, Schedule, TrainFreq
 from stable_baselines3.common.utils import polyak_update
 from stable_baselines3.common.vec_env import VecEnv
@@ -45,7 +47,7 @@ def bf16_is_fast(device: th.device) -> bool:
 class ImagineDDPG(DDPG):
     """DDPG with hindsight goal substitution and the reference schedule of IMAGINE.
 
-    Karch, Lair, Colas et al. (2020), supplementary section 11.2 (the reference ran 6 MPI workers;
+    Karch, Lair, Colas et al. (2020), Supp. Section 11.2 (the reference ran 6 MPI workers;
     here ``n_envs`` envs in one process share one learner). Defaults are the reference's: 2
     episodes per env between rounds of 50 gradient steps (``train_freq=100`` env steps of a
     50-step env), batches of 1,536 (the reference's 6 workers x 256, averaged), Adam 1e-3,
@@ -88,6 +90,10 @@ class ImagineDDPG(DDPG):
     :param device: torch device
     :param _init_setup_model: build the networks now
     """
+
+    # SB3's way to name policies by string, as its own algorithms and sb3-contrib's declare theirs: DDPG's (TD3's)
+    # aliases and ours, in a dict of this class's own, so that neither DDPG's nor TD3's changes.
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {**DDPG.policy_aliases, "ImaginePolicy": ImaginePolicy}
 
     def __init__(
         self,

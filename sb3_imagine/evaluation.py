@@ -1,6 +1,6 @@
 """Evaluating an IMAGINE agent: what the paper reports, judged by the env's oracle and never learned from.
 
-imagine.md section 7 and the paper's supplementary sections 8-10:
+The paper, Section 4 and Supp. Sections 8-10:
 
 - success rates (SR) per goal: deterministic episodes per goal with the social partner organising
   the scene, success = the oracle on the final state; means over the train, test and T1-T5 sets;
@@ -11,9 +11,10 @@ imagine.md section 7 and the paper's supplementary sections 8-10:
 - the learned reward function R against the oracle: macro F1, precision and recall per goal set;
 - coverage and precision of the imagined goals.
 
-IC and behavioural adaptation live in :mod:`sb3_imagine.behaviour` and are re-exported here. The
-library never imports the env: sentences and goal sets come from the caller (e.g.
-``playground_env.TRAIN_GOALS``), and states are read through a :class:`StateLayout`.
+IC and behavioural adaptation live in :mod:`sb3_imagine.behaviour`; this module runs them. The
+library never imports the env: sentences and goal sets come from the caller (e.g. the env's
+``train_goals``, ``test_goals`` and ``test_families``), and states are read through the
+:class:`StateLayout` the env gives.
 """
 
 from __future__ import annotations
@@ -31,83 +32,47 @@ import torch as th
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 
-from sb3_imagine.behaviour import (
-    PLAYGROUND_LAYOUT,
-    InteractionCountCallback,
-    InteractionCounter,
-    Scene,
-    StateLayout,
-    behavioural_adaptation,
-    grow_plant_scenes,
-    in_contact,
-    interaction_counts,
-    interaction_sets,
-    supply_shares,
-)
-from sb3_imagine.callbacks import STATE_ATTRIBUTE
-from sb3_imagine.imagination import coverage, precision
+from sb3_imagine.behaviour import InteractionCounter, Scene, behavioural_adaptation
+from sb3_imagine.imagination import GoalRepertoire, coverage, precision
 from sb3_imagine.language import Vocabulary
+from sb3_imagine.metrics import ClassificationMetrics, macro_f1
 from sb3_imagine.play import EpisodeEnd, run_episode_ends
-from sb3_imagine.reward import ClassificationMetrics, RewardNetwork, macro_f1
+from sb3_imagine.reward import RewardNetwork
 
 __all__ = [
-    "PLAYGROUND_LAYOUT",
     "Evaluation",
     "GoalEvalCallback",
-    "InteractionCountCallback",
-    "InteractionCounter",
-    "Scene",
-    "StateLayout",
     "append_csv_row",
-    "behavioural_adaptation",
     "evaluate_agent",
     "goal_episodes",
     "goal_sets",
-    "grow_plant_scenes",
     "imagination_scores",
-    "in_contact",
-    "interaction_counts",
-    "interaction_sets",
     "mean_success",
     "oracle_labels",
     "reward_function_scores",
     "reward_predictions",
     "success_rates",
     "success_rates_of",
-    "supply_shares",
-    "test_families",
 ]
-
-# The paper's test families (supplementary Table 1), as patterns over test sentences.
-_T1 = ("grasp red tree", "grasp blue door", "grasp green dog", "grow green dog")
 
 
 # ---------------------------------------------------------------------------------------------------
 # Success rates
 # ---------------------------------------------------------------------------------------------------
-def test_families(test_goals: Sequence[str]) -> dict[str, list[str]]:
-    """The test set split into the paper's families T1-T5 (T5: grow plants; flower goals only in T2)."""
-    families: dict[str, list[str]] = {"T1": [], "T2": [], "T3": [], "T4": [], "T5": []}
-    for goal in test_goals:
-        words = goal.split()
-        if "flower" in words:
-            families["T2"].append(goal)
-        elif goal in _T1:
-            families["T1"].append(goal)
-        elif words[0] == "grasp" and words[-1] == "animal":
-            families["T3"].append(goal)
-        elif words[0] == "grasp" and words[-1] == "fly":
-            families["T4"].append(goal)
-        elif words[0] == "grow":
-            families["T5"].append(goal)
-    return families
+def goal_sets(
+    train_goals: Sequence[str], test_goals: Sequence[str], test_families: Mapping[str, Sequence[str]]
+) -> dict[str, list[str]]:
+    """The goal sets the paper reports: train, test, test without flower (T2), and the families T1-T5.
 
-
-def goal_sets(train_goals: Sequence[str], test_goals: Sequence[str]) -> dict[str, list[str]]:
-    """The goal sets the paper reports: train, test, test without flower, and T1-T5."""
+    :param train_goals: the goals evaluated as train goals (e.g. the env's ``train_goals``)
+    :param test_goals: the goals evaluated as test goals (e.g. the env's ``test_goals``)
+    :param test_families: the env's families of test goals (the Playground's ``test_families``); each set
+        keeps those of ``test_goals``, in their order. T2 holds the goals with a word never heard (``flower``).
+    """
+    families = {name: frozenset(goals) for name, goals in test_families.items()}
     sets = {"train": list(train_goals), "test": list(test_goals)}
-    sets["test_no_flower"] = [g for g in test_goals if "flower" not in g.split()]
-    sets.update(test_families(test_goals))
+    sets["test_no_flower"] = [g for g in test_goals if g not in families.get("T2", frozenset())]
+    sets.update({name: [g for g in test_goals if g in family] for name, family in families.items()})
     return sets
 
 
@@ -205,15 +170,10 @@ def reward_predictions(
     """
     device = next(reward_network.parameters()).device
     states = np.asarray(states, dtype=np.float32)
-    out = np.zeros((len(states), len(goals)), dtype=bool)
     if len(states) == 0 or len(goals) == 0:
-        return out
-    with th.no_grad():
-        embeddings = reward_network.embed(th.as_tensor(np.asarray(encode(goals)), dtype=th.long, device=device))
-        for start in range(0, len(states), batch_size):
-            chunk = th.as_tensor(states[start : start + batch_size], device=device)
-            out[start : start + batch_size] = (reward_network.pairwise(chunk, embeddings) > 0.5).cpu().numpy()
-    return out
+        return np.zeros((len(states), len(goals)), dtype=bool)
+    goal_ids = th.as_tensor(np.asarray(encode(goals)), dtype=th.long, device=device)
+    return (reward_network.predict(th.as_tensor(states, device=device), goal_ids, batch_size) > 0.5).cpu().numpy()
 
 
 def reward_function_scores(
@@ -224,9 +184,9 @@ def reward_function_scores(
     labels: np.ndarray,
     subsets: Mapping[str, Sequence[str]] | None = None,
 ) -> dict[str, ClassificationMetrics]:
-    """Macro F1, precision and recall of R against oracle labels (imagine.md section 7), per subset of goals.
+    """Macro F1, precision and recall of R against oracle labels (the paper, Section 4), per subset of goals.
 
-    Scores follow :func:`sb3_imagine.reward.macro_f1`: per goal, then averaged over the goals that
+    Scores follow :func:`sb3_imagine.metrics.macro_f1`: per goal, then averaged over the goals that
     have a labelled positive among ``states`` (NaN when none has).
 
     :param reward_network: R, e.g. ``model.policy.reward_network``
@@ -302,7 +262,7 @@ def evaluate_agent(
     imagined_goals: Sequence[str] | None = None,
     n_parallel: int = 256,
 ) -> Evaluation:
-    """Success rates on ``goal_sets`` and, on request, the other measures of imagine.md section 7.
+    """Success rates on ``goal_sets`` and, on request, the paper's other measures (Section 4, Supp. Section 8).
 
     R is scored on the final states of the success-rate episodes, labelled by their
     ``oracle_descriptions``.
@@ -371,7 +331,7 @@ class GoalEvalCallback(BaseCallback):
     ``csv_path`` when given:
 
     - ``ic_<set>`` and ``ic_n_episodes``: the counts of ``interaction_counter`` (fed by an
-      :class:`InteractionCountCallback` placed before this one);
+      :class:`sb3_imagine.behaviour.InteractionCountCallback` placed before this one);
     - ``water_share``, ``food_share``, ``adaptation_sr``: behavioural adaptation on ``adaptation_scenes``;
     - ``reward_{f1,precision,recall}_<set>``: R against the oracle on the goal sets ``reward_sets``;
     - ``coverage``, ``precision``, ``n_imagined``: of the imagined goals, with ``score_imagination``
@@ -386,7 +346,8 @@ class GoalEvalCallback(BaseCallback):
     :param seed: base seed of the evaluation scenes (the same at every evaluation)
     :param csv_path: file to append rows to
     :param interaction_counter: counts of interesting interactions to report
-    :param adaptation_scenes: (goal, scene) pairs of :func:`grow_plant_scenes`, one episode each (the same at every evaluation)
+    :param adaptation_scenes: (goal, scene) pairs (the Playground's ``grow_plant_scenes``), one episode each (the same
+        at every evaluation)
     :param reward_sets: goal sets on which to score R against the oracle (the vocabulary is read
         from the training env's ``vocabulary`` attribute)
     :param score_imagination: report coverage and precision of the model's imagined goals
@@ -471,7 +432,7 @@ class GoalEvalCallback(BaseCallback):
         """Run one evaluation now, log it and return its row."""
         imagined = None
         if self.score_imagination:
-            imagined = (getattr(self.model, STATE_ATTRIBUTE, None) or {}).get("imagined_goals", [])
+            imagined = GoalRepertoire.of(self.model).imagined_goals
         evaluation = evaluate_agent(
             self.model,
             self.env_fn,
