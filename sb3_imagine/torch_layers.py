@@ -98,7 +98,11 @@ class LanguageEncoder(nn.Module):
             raise ValueError(
                 f"one-hot words must have shape (batch, {self.max_length}, {self.vocab_size}), got {tuple(words.shape)}"
             )
-        outputs, _ = self.lstm(words * self.not_padding)
+        # Always fp32, inside the updates' bf16 autocast too: the LSTM is tiny, and oneDNN has no bf16 LSTM on CPUs
+        # without bf16 support (mixed_precision="bf16" forced on an AVX2-only CPU failed with "could not create a
+        # primitive descriptor for the LSTM forward propagation primitive").
+        with th.autocast(words.device.type, enabled=False):
+            outputs, _ = self.lstm((words * self.not_padding).float())
         # (batch, max_length, embedding_dim) -> (batch, embedding_dim): the output after the last word slot
         return outputs[:, -1]
 
