@@ -6,7 +6,7 @@ BIN := $(VENV)/bin
 # the CUDA build, so put a CPU torch in $(VENV) first for a CPU-only machine (README, Install). Any torch >= 2.8 works.
 TORCH_SPEC ?= torch==2.13.0
 PYTEST_WORKERS ?= 2
-SOURCES := $(wildcard playground_env sb3_imagine tests examples benchmarks)
+SOURCES := $(wildcard playground_env sb3_imagine tests examples scripts benchmarks)
 
 .PHONY: setup format lint type test docs check demo clean
 

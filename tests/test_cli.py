@@ -1,4 +1,4 @@
-"""One command-line vocabulary across examples/ and benchmarks/: help on every flag, the same names everywhere,
+"""One command-line vocabulary across examples/, scripts/ and benchmarks/: help on every flag, the same names everywhere,
 and no README or Makefile command with a flag its script does not have."""
 
 import ast
@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-SCRIPTS = sorted([*ROOT.glob("examples/*.py"), *ROOT.glob("benchmarks/*.py")])
+SCRIPTS = sorted([*ROOT.glob("examples/*.py"), *ROOT.glob("scripts/*.py"), *ROOT.glob("benchmarks/*.py")])
 # One name per idea (issue 14): the left-hand names are gone.
 RENAMED = {"--threads": "--torch-threads", "--output": "--output-dir", "--n-episodes": "--total-episodes"}
 RENAMED["--n-eval-episodes"] = "--eval-episodes"
@@ -54,7 +54,7 @@ def accepted(path: Path) -> set[str]:
     flags = {"--help", "-h"}
     for flag, _, is_bool in script_flags(path):
         flags.add(flag)
-        if is_bool and path.parent.name == "examples":
+        if is_bool and path.parent.name in ("examples", "scripts"):
             flags.add("--no-" + flag[2:])
     return flags
 
@@ -68,10 +68,10 @@ def test_every_flag_has_help_and_the_shared_names(path):
 
 
 def commands(text: str) -> list[list[str]]:
-    """Command lines that run a script of examples/ or benchmarks/, continuation lines joined."""
+    """Command lines that run a script of examples/, scripts/ or benchmarks/, continuation lines joined."""
     text = text.replace("\\\n", " ")
     found = []
-    for match in re.finditer(r"python3? ((?:examples|benchmarks)/\w+\.py)([^\n`|;&]*)", text):
+    for match in re.finditer(r"python3? ((?:examples|scripts|benchmarks)/\w+\.py)([^\n`|;&]*)", text):
         found.append([match.group(1), *shlex.split(match.group(2).split("#")[0])])
     return found
 

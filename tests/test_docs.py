@@ -8,7 +8,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 CODE = sorted(
     path
-    for folder in ("playground_env", "sb3_imagine", "examples", "benchmarks", "tests")
+    for folder in ("playground_env", "sb3_imagine", "examples", "scripts", "benchmarks", "tests")
     for path in (ROOT / folder).rglob("*")
     if path.suffix in (".py", ".sh", ".json", ".yml") and "__pycache__" not in path.parts
 )

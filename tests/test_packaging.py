@@ -101,7 +101,7 @@ def test_env_only_install_in_a_fresh_venv(tmp_path):
 def sibling_imports() -> list[tuple[str, str, str]]:
     """(file, module, name) of every ``from <package>.<module> import name`` in the repository's Python files."""
     found = []
-    for folder in ("playground_env", "sb3_imagine", "tests", "examples", "benchmarks"):
+    for folder in ("playground_env", "sb3_imagine", "tests", "examples", "scripts", "benchmarks"):
         for path in sorted((ROOT / folder).rglob("*.py")):
             for node in ast.walk(ast.parse(path.read_text())):
                 if isinstance(node, ast.ImportFrom) and node.module and node.module.count(".") == 1:

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-EXAMPLES = Path(__file__).parent.parent / "examples"
+SCRIPTS = Path(__file__).parent.parent / "scripts"
 PNG_HEADER = b"\x89PNG\r\n\x1a\n"
 SETS = ("train", "test", "test_no_flower", "T1", "T2", "T3", "T4", "T5")
 SR_TEST = {"early": [0.70, 0.80, 0.75], "never": [0.50, 0.55, 0.45]}
@@ -18,11 +18,11 @@ SR_TEST = {"early": [0.70, 0.80, 0.75], "never": [0.50, 0.55, 0.45]}
 
 @pytest.fixture(scope="module")
 def report():
-    sys.path.insert(0, str(EXAMPLES))
+    sys.path.insert(0, str(SCRIPTS))
     try:
         yield importlib.import_module("report")
     finally:
-        sys.path.remove(str(EXAMPLES))
+        sys.path.remove(str(SCRIPTS))
 
 
 def write_run(run_dir: Path, sr_test: float, ic_test: int, with_ic=True, with_behaviour=True, finished=True):
@@ -172,7 +172,7 @@ def test_an_unknown_experiment_and_an_explicit_baseline(report, runs, tmp_path):
 
 
 def test_the_command_line(runs, tmp_path):
-    command = [sys.executable, str(EXAMPLES / "report.py"), "--runs-dir", str(runs), "--output-dir", str(tmp_path / "out")]
+    command = [sys.executable, str(SCRIPTS / "report.py"), "--runs-dir", str(runs), "--output-dir", str(tmp_path / "out")]
     result = subprocess.run([*command, "--experiments", "onset"], capture_output=True, text=True, timeout=60, check=False)
     assert result.returncode == 0, result.stderr
     assert "## onset" in result.stdout and (tmp_path / "out" / "report.md").exists()

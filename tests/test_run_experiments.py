@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 import tyro
 
-EXAMPLES = Path(__file__).parent.parent / "examples"
+SCRIPTS = Path(__file__).parent.parent / "scripts"
 
 FAKE_TRAINER = """
 import os, sys, pathlib
@@ -31,11 +31,11 @@ if os.environ.get("FAKE_SLEEP"):
 
 @pytest.fixture(scope="module")
 def runner():
-    sys.path.insert(0, str(EXAMPLES))
+    sys.path.insert(0, str(SCRIPTS))
     try:
         yield importlib.import_module("run_experiments")
     finally:
-        sys.path.remove(str(EXAMPLES))
+        sys.path.remove(str(SCRIPTS))
 
 
 @pytest.fixture
@@ -83,7 +83,11 @@ def test_conditions_give_the_papers_flags(runner):
 
 
 def test_every_command_is_accepted_by_train_imagine(runner, tmp_path):
-    train = importlib.import_module("train_imagine")
+    sys.path.insert(0, str(runner.TRAIN_SCRIPT.parent))
+    try:
+        train = importlib.import_module("train_imagine")
+    finally:
+        sys.path.remove(str(runner.TRAIN_SCRIPT.parent))
     args = runner.Args(runs_dir=tmp_path, total_episodes=1002, max_parallel=1, torch_threads=2, n_envs=2, eval_freq=100)
     plan = runner.plan_runs(args)
     assert len(plan.runs) == 19 * 3  # every condition of the four experiments, three seeds
@@ -253,7 +257,7 @@ def test_a_real_tiny_run_and_its_resume(runner, tmp_path):
 
 
 def test_the_command_line(tmp_path):
-    command = [sys.executable, str(EXAMPLES / "run_experiments.py"), "--dry-run", "--experiments", "onset", "relaxations"]
+    command = [sys.executable, str(SCRIPTS / "run_experiments.py"), "--dry-run", "--experiments", "onset", "relaxations"]
     command += ["--seeds", "0", "1", "--total-episodes", "1002", "--runs-dir", str(tmp_path), "--max-parallel", "2"]
     result = subprocess.run(command, capture_output=True, text=True, timeout=60, check=False)
     assert result.returncode == 0, result.stderr
@@ -293,7 +297,7 @@ def test_the_runner_prints_status_lines_while_runs_train(runner, fake, tmp_path,
 
 
 def test_command_line_errors_are_messages_not_tracebacks(tmp_path):
-    base = [sys.executable, str(EXAMPLES / "run_experiments.py"), "--dry-run", "--runs-dir", str(tmp_path)]
+    base = [sys.executable, str(SCRIPTS / "run_experiments.py"), "--dry-run", "--runs-dir", str(tmp_path)]
     unknown = subprocess.run([*base, "--conditions", "cgi"], capture_output=True, text=True, timeout=60, check=False)
     assert unknown.returncode == 2 and "Traceback" not in unknown.stderr and "no_imagination" in unknown.stderr
     elsewhere = [*base, "--experiments", "onset", "--conditions", "cgh"]

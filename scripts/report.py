@@ -1,7 +1,7 @@
 """Aggregate experiment runs into the paper's tables and figures.
 
-    python examples/report.py                                  # results/runs/ -> results/runs/report/report.md, figures
-    python examples/report.py --runs-dir results/runs --output-dir results --experiments onset mechanisms
+    python scripts/report.py                                  # results/runs/ -> results/runs/report/report.md, figures
+    python scripts/report.py --runs-dir results/runs --output-dir results --experiments onset mechanisms
 
 Reads ``<runs-dir>/<experiment>/<condition>/seed_<k>/`` (what ``run_experiments.py`` writes; only
 runs with a ``final.json`` count, unfinished ones are listed) and writes ``report.md`` (also
@@ -474,7 +474,7 @@ def experiment_section(data: ExperimentData, baseline: str | None, alpha: float)
 
 def main(args: Args) -> str:
     if not args.runs_dir.is_dir():
-        raise SystemExit(f"no runs folder {args.runs_dir}: run examples/run_experiments.py first, or pass --runs-dir")
+        raise SystemExit(f"no runs folder {args.runs_dir}: run scripts/run_experiments.py first, or pass --runs-dir")
     output_dir = args.output_dir or args.runs_dir / "report"
     output_dir.mkdir(parents=True, exist_ok=True)
     found = find_runs(args.runs_dir, args.experiments)

@@ -1,9 +1,9 @@
 """Run the paper's experiments: conditions x seeds, one ``train_imagine.py`` process per run.
 
-    python examples/run_experiments.py --dry-run                         # list the commands of every run
-    python examples/run_experiments.py --experiments onset --seeds 0 1 2 # Fig. 3: imagination onset
-    python examples/run_experiments.py --conditions cgh random --total-episodes 12000 --max-parallel 2
-    python examples/run_experiments.py --backend ray                     # the same runs as Ray tasks
+    python scripts/run_experiments.py --dry-run                         # list the commands of every run
+    python scripts/run_experiments.py --experiments onset --seeds 0 1 2 # Fig. 3: imagination onset
+    python scripts/run_experiments.py --conditions cgh random --total-episodes 12000 --max-parallel 2
+    python scripts/run_experiments.py --backend ray                     # the same runs as Ray tasks
 
 Each run writes ``<runs-dir>/<experiment>/<condition>/seed_<k>/`` (what ``train_imagine.py`` writes,
 plus ``train.log``, its stdout and stderr). Every ``--status-freq`` seconds (5 minutes) the runner prints a
@@ -56,7 +56,7 @@ import tyro
 
 PAPER_EPISODES = 100_200
 PAPER_ONSETS = {"early": 6_000, "half_way": 48_000}
-TRAIN_SCRIPT = Path(__file__).resolve().parent / "train_imagine.py"
+TRAIN_SCRIPT = Path(__file__).resolve().parents[1] / "examples" / "train_imagine.py"
 EXPERIMENT_NAMES = ("onset", "architecture", "mechanisms", "relaxations")
 
 
