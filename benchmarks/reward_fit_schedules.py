@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import copy
-import pickle
 import platform
 import time
 from pathlib import Path
@@ -34,6 +33,7 @@ import playground_env
 from playground_env.grammar import holds
 from sb3_imagine import ImagineDDPG
 from sb3_imagine.callbacks import REWARD_TRAINER_DEFAULTS
+from sb3_imagine.checkpoint import read_checkpoint_state
 from sb3_imagine.evaluation import reward_function_scores
 from sb3_imagine.language import Vocabulary
 from sb3_imagine.reward_trainer import RewardTrainer
@@ -48,16 +48,14 @@ SCHEDULES: dict[str, dict[str, Any]] = {
 
 def reward_state(checkpoint: Path) -> dict[str, Any]:
     """The saved state of the run's ``LearnedRewardCallback`` (memory, trainer, goals)."""
-    with (checkpoint / "state.pkl").open("rb") as file:
-        state = pickle.load(file)
+    state = read_checkpoint_state(checkpoint)
     return next(callback_state for name, callback_state in state["callbacks"] if name == "LearnedRewardCallback")
 
 
 def labelled_states(states: np.ndarray, goals: list[str]) -> np.ndarray:
-    """(n_states, n_goals) oracle labels, +1 true and -1 false, from the grammar's truth of each sentence."""
+    """(n_states, n_goals) bool oracle labels: the grammar's truth of every goal in every state."""
     n_states, n_goals = len(states), len(goals)
-    truth = holds(np.repeat(states, n_goals, axis=0), [g for _ in range(n_states) for g in goals])
-    return np.where(truth.reshape(n_states, n_goals), 1, -1)
+    return holds(np.repeat(states, n_goals, axis=0), goals * n_states).reshape(n_states, n_goals)
 
 
 def main() -> None:

@@ -198,6 +198,23 @@ class _StateUnpickler(pickle.Unpickler):
         return super().find_class(_MOVED_CLASSES.get((module, name), module), name)
 
 
+def read_checkpoint_state(path: str | os.PathLike) -> dict[str, Any]:
+    """The ``state.pkl`` of a complete :func:`save_checkpoint` folder (classes that moved since are found where they are now).
+
+    :param path: the checkpoint folder
+    :return: the state, with ``"callbacks"`` as (class name, :meth:`state_dict`) pairs in the saved order
+    """
+    path = Path(path)
+    missing = [name for name in CHECKPOINT_FILES if not (path / name).exists()]
+    if missing:
+        raise FileNotFoundError(f"{path} is not a complete checkpoint: it lacks {', '.join(missing)}")
+    with (path / "state.pkl").open("rb") as file:
+        state = _StateUnpickler(file).load()
+    if state.get("format") != _FORMAT:
+        raise ValueError(f"{path} was written in checkpoint format {state.get('format')}; this version reads {_FORMAT}")
+    return state
+
+
 def load_checkpoint(
     path: str | os.PathLike, env: GymEnv, callbacks: Sequence[BaseCallback] = (), device: th.device | str = "auto"
 ) -> OffPolicyAlgorithm:
@@ -213,13 +230,7 @@ def load_checkpoint(
     :param device: torch device of the model
     """
     path = Path(path)
-    missing = [name for name in CHECKPOINT_FILES if not (path / name).exists()]
-    if missing:
-        raise FileNotFoundError(f"{path} is not a complete checkpoint: it lacks {', '.join(missing)}")
-    with (path / "state.pkl").open("rb") as file:
-        state = _StateUnpickler(file).load()
-    if state.get("format") != _FORMAT:
-        raise ValueError(f"{path} was written in checkpoint format {state.get('format')}; this version reads {_FORMAT}")
+    state = read_checkpoint_state(path)
     saved_names = [name for name, _ in state["callbacks"]]
     names = [type(callback).__name__ for callback in callbacks]
     if names != saved_names:
