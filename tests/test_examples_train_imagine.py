@@ -170,21 +170,23 @@ def test_a_finished_run_resumed_to_a_larger_budget_ends_bit_identical(straight_r
 
 def test_sigterm_checkpoints_and_the_resumed_run_ends_bit_identical(straight_run, tmp_path):
     out = tmp_path / "run"
-    # SubprocVecEnv workers, and the signal sent to the whole process group, as a scheduler does.
+    # SubprocVecEnv workers, and the signal sent to the whole process group, as a scheduler does. No periodic
+    # checkpoints (they do not change training), so the only checkpoint before the end can be the SIGTERM's.
     command = [sys.executable, str(SCRIPT), *RESUME_SETTINGS, "--total-episodes", "48", "--vec-env", "subproc"]
+    command += ["--checkpoint-freq", "0"]
     process = subprocess.Popen(
         [*command, "--output-dir", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True
     )
     deadline = time.monotonic() + 240
-    while not (out / "checkpoints" / "latest").exists() and process.poll() is None and time.monotonic() < deadline:
-        time.sleep(0.02)
+    while not (out / "eval.csv").exists() and process.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.02)  # the first evaluation, at 16 episodes
     os.killpg(process.pid, signal.SIGTERM)
     stdout, stderr = process.communicate(timeout=240)
     assert process.returncode == 0, stderr[-3000:]
     assert "stopped by SIGTERM after" in stdout and "--resume" in stdout
     assert not (out / "final.json").exists() and not (out / "model.zip").exists()
     stopped_at = (out / "checkpoints" / "latest").read_text().strip()
-    assert stopped_at != "model_8_episodes" and int(stopped_at.split("_")[1]) < 48  # a checkpoint at the SIGTERM
+    assert 16 <= int(stopped_at.split("_")[1]) < 48  # the checkpoint written at the SIGTERM
     resumed = train(out, "--resume")
     assert resumed.returncode == 0, resumed.stderr[-3000:]
     assert_same_model(straight_run / "model.zip", out / "model.zip")  # subprocess envs vs the straight run's dummy ones
