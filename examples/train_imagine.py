@@ -73,9 +73,10 @@ class Args:
     """modular attention (MA, the paper's) or the flat baseline (FA) for the actor and critic"""
     goal_encoder: Literal["reward", "own"] = "reward"
     """the actor and critic read the reward's language encoder (the paper), or train their own"""
-    normalize_goals: bool = True
+    normalize_goals: bool = False
     """standardise R's goal embeddings before the actor and critic read them (README, "Goal embeddings that stay
-    put"); --no-normalize-goals for the paper's raw embeddings; with --goal-encoder own there is nothing to standardise"""
+    put": it wins the go-goal check and lost full IMAGINE); off, the paper's raw embeddings; with --goal-encoder own
+    there is nothing to standardise"""
     reward_source: Literal["learned", "oracle"] = "learned"
     """hindsight rewards from the learned R, or from the env's oracle (a baseline)"""
     goal_family: Literal["all", "go", "grasp", "grow"] = "all"

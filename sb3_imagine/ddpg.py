@@ -81,8 +81,7 @@ class ImagineDDPG(DDPG):
         runs bf16 fast: a GPU with bf16, or a CPU with AMX or AVX512-BF16; fp32 elsewhere), ``"bf16"``
         or ``"fp32"``. Weights, optimiser states, losses and targets stay fp32 in every case.
     :param action_noise: not used (SB3's argument, refused with a clear error): exploration is the reference's
-    :param policy_kwargs: forwarded to the policy (e.g. ``architecture="flat"``); with ``ImaginePolicy`` reading
-        R's encoder, ``normalize_goals`` defaults to True here (``DDPG("ImaginePolicy", env)`` keeps the paper's False)
+    :param policy_kwargs: forwarded to the policy (e.g. ``architecture="flat"``, or ``normalize_goals=True``)
     :param stats_window_size: episodes averaged in the rollout logs (SB3's)
     :param tensorboard_log: tensorboard log folder
     :param verbose: verbosity level
@@ -141,12 +140,6 @@ class ImagineDDPG(DDPG):
             or target_update_interval < 1
         ):
             raise ValueError(f"target_update_interval must be a positive integer or None, got {target_update_interval!r}")
-        if policy == "ImaginePolicy" or (isinstance(policy, type) and issubclass(policy, ImaginePolicy)):
-            policy_kwargs = dict(policy_kwargs or {})
-            if policy_kwargs.get("goal_encoder", "reward") == "reward":
-                # Departure (README, "Goal embeddings that stay put"): R's embeddings reach the policy standardised. A
-                # model saved without the key (before this default) loads as it was saved, with the paper's raw ones.
-                policy_kwargs.setdefault("normalize_goals", True)
         if noise_std < 0 or action_l2 < 0:
             raise ValueError(f"noise_std and action_l2 must be non-negative, got {noise_std} and {action_l2}")
         super().__init__(

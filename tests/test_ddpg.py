@@ -282,17 +282,14 @@ def test_a_flattened_playground_is_named(make_env):
         ImagineDDPG("ImaginePolicy", make_env(), **SMALL)
 
 
-def test_imagine_ddpg_standardises_goal_embeddings_by_default_and_old_models_load_as_saved(tmp_path):
+def test_raw_goal_embeddings_by_default_and_standardised_ones_load_as_saved(tmp_path):
     env = make_vec_env("playground_env:Playground-v1", n_envs=2, seed=0)
-    assert ImagineDDPG("ImaginePolicy", env, **SMALL).policy.normalize_goals is True
-    assert DDPG("ImaginePolicy", env, batch_size=32).policy.normalize_goals is False  # SB3's DDPG: the paper's
-    assert ImagineDDPG("ImaginePolicy", env, policy_kwargs={"goal_encoder": "own"}, **SMALL).policy.normalize_goals is False
-    assert ImagineDDPG("ImaginePolicy", env, policy_kwargs={"normalize_goals": False}, **SMALL).policy.normalize_goals is False
-    # A model saved before the default (its policy_kwargs without the key) loads with the raw embeddings it learnt on.
+    assert ImagineDDPG("ImaginePolicy", env, **SMALL).policy.normalize_goals is False  # the paper's
+    assert DDPG("ImaginePolicy", env, batch_size=32).policy.normalize_goals is False
+    model = ImagineDDPG("ImaginePolicy", env, policy_kwargs={"normalize_goals": True}, **SMALL)
+    assert model.policy.normalize_goals is True
+    model.save(tmp_path / "standardised")
+    assert ImagineDDPG.load(tmp_path / "standardised", env=env).policy.normalize_goals is True
     model = ImagineDDPG("ImaginePolicy", env, **SMALL)
-    model.policy_kwargs.pop("normalize_goals")
-    model.save(tmp_path / "old")
-    assert ImagineDDPG.load(tmp_path / "old", env=env).policy.normalize_goals is False
-    model = ImagineDDPG("ImaginePolicy", env, **SMALL)
-    model.save(tmp_path / "new")
-    assert ImagineDDPG.load(tmp_path / "new", env=env).policy.normalize_goals is True
+    model.save(tmp_path / "raw")
+    assert ImagineDDPG.load(tmp_path / "raw", env=env).policy.normalize_goals is False
