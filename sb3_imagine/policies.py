@@ -303,7 +303,8 @@ class ImaginePolicy(TD3Policy):
         put": better on the go goals, not yet on full IMAGINE)
     :param normalize_goals: with ``goal_encoder="reward"``, standardise the reward encoder's embeddings
         before the actor and critic read them (a layer norm without weights): reward fits grow their
-        norm a hundredfold, which saturates gates learnt on the initial scale
+        norm a hundredfold, which saturates gates learnt on the initial scale (README, "Goal embeddings that
+        stay put": it wins the go-goal check and lost full IMAGINE, so it is off by default)
     """
 
     actor: ImagineActor  # type: ignore[assignment]
