@@ -301,6 +301,16 @@ def _settings_of(command: Sequence[str]) -> dict[str, str]:
     return settings
 
 
+def _same_setting(recorded: object, asked: str) -> bool:
+    """Whether an args.json value is what a command-line word asks for: numbers by value (``1e-3`` is ``0.001``)."""
+    if isinstance(recorded, (int, float)) and not isinstance(recorded, bool):
+        try:
+            return float(asked) == recorded
+        except ValueError:
+            return False
+    return str(recorded) == asked
+
+
 def finished_with_other_settings(run: Run) -> list[str]:
     """Where a finished run's args.json disagrees with the command asked for it: 'name: theirs != asked'."""
     try:
@@ -310,7 +320,7 @@ def finished_with_other_settings(run: Run) -> list[str]:
     return [
         f"{key}: {recorded[key]} != {value}"
         for key, value in _settings_of(run.command).items()
-        if key in recorded and key not in _NOT_COMPARED and str(recorded[key]) != value
+        if key in recorded and key not in _NOT_COMPARED and not _same_setting(recorded[key], value)
     ]
 
 
