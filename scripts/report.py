@@ -66,7 +66,8 @@ OTHER_METRICS = {
     "precision": "imagined precision",
 }
 TESTED_METRICS = {"sr_test": "SR test", "sr_train": "SR train", "ic_test": "IC test", "ic_extra": "IC extra"}
-RUN_FACTS = ("episodes", "gradient_steps", "train_seconds", "train_cpu_seconds")
+RUN_FACTS = ("episodes", "env_steps", "gradient_steps", "train_seconds", "train_cpu_seconds")
+CPU_BUDGETS = (15, 30, 45, 60)  # CPU-minutes at which the budget table reads SR on G_train
 SEED_DIR = re.compile(r"^seed_(\d+)$")
 
 
@@ -265,6 +266,72 @@ def runs_table(data: ExperimentData) -> str:
     return "\n".join(rows)
 
 
+def updates_per_transition(run: RunData) -> float | None:
+    """Sample-gradients per environment transition: gradient steps x batch size / env steps (issue 11's ratio)."""
+    batch, steps, transitions = run.args.get("batch_size"), run.facts.get("gradient_steps"), run.facts.get("env_steps")
+    if not (isinstance(batch, int) and steps and transitions):
+        return None
+    return steps * batch / transitions
+
+
+def cpu_curve(run: RunData, key: str = "sr_train") -> tuple[np.ndarray, np.ndarray]:
+    """(CPU-minutes, values) of a metric over training, from eval.csv's ``cpu_seconds`` (empty for older runs)."""
+    rows = [r for r in run.eval_rows if key in r and "cpu_seconds" in r]
+    return np.array([r["cpu_seconds"] / 60 for r in rows]), np.array([r[key] for r in rows])
+
+
+def value_at_cpu(run: RunData, minutes: float, key: str = "sr_train") -> float | None:
+    """A metric at a CPU budget, linear between two evaluations; None outside the run's evaluations."""
+    cpu, values = cpu_curve(run, key)
+    if len(cpu) == 0 or not cpu[0] <= minutes <= cpu[-1]:
+        return None
+    return float(np.interp(minutes, cpu, values))
+
+
+def budget_table(data: ExperimentData, budgets: Sequence[float] = CPU_BUDGETS) -> str | None:
+    """SR on G_train at equal CPU-minutes, one row per run, with its batch and updates per transition (issue 11)."""
+    runs = [(condition, run) for condition, runs in data.conditions.items() for run in runs if len(cpu_curve(run)[0])]
+    if not runs:
+        return None
+
+    def cell(value: float | None, digits: int = 2) -> str:
+        return "—" if value is None else f"{value:.{digits}f}"
+
+    header = " | ".join(f"{b:g} min" for b in budgets)
+    rows = [
+        f"| condition | seed | batch | updates per transition | {header} | final SR train | CPU (min) |",
+        "|---|---|---|---|" + "---|" * len(budgets) + "---|---|",
+    ]
+    for condition, run in runs:
+        at = [cell(value_at_cpu(run, b)) for b in budgets]
+        cpu = run.facts.get("train_cpu_seconds")
+        final = [cell(run.metrics.get("sr_train")), cell(cpu / 60 if cpu else None, 1)]
+        batch = str(run.args.get("batch_size", "—"))
+        rows.append(
+            f"| {data.label(condition)} | {run.seed} | {batch} | {cell(updates_per_transition(run), 0)} | "
+            + " | ".join([*at, *final])
+            + " |"
+        )
+    return "\n".join(rows)
+
+
+def plot_cpu_curves(ax: plt.Axes, data: ExperimentData, key: str, title: str) -> bool:
+    """One line per run (seeds do not share a CPU axis), coloured by condition, against CPU-minutes."""
+    drawn = False
+    for index, (condition, runs) in enumerate(data.conditions.items()):
+        for k, run in enumerate(runs):
+            cpu, values = cpu_curve(run, key)
+            if len(cpu):
+                label = data.label(condition) if k == 0 else None
+                ax.plot(cpu, values, color=f"C{index}", marker="o", markersize=3, label=label)
+                drawn = True
+    ax.set_title(title)
+    ax.set_xlabel("CPU-minutes (training and evaluation)")
+    if drawn:
+        ax.legend(fontsize="small")
+    return drawn
+
+
 def iqm_with_interval(values: Sequence[float], n_resamples: int = 2_000, seed: int = 0) -> tuple[float, float, float]:
     """Interquartile mean and its 95% percentile-bootstrap interval (rliable's aggregate for few seeds).
 
@@ -424,12 +491,14 @@ def experiment_figures(data: ExperimentData, output_dir: Path) -> tuple[list[Pat
     elif name == "architecture":
         planned.append(("fig4", "Fig. 4", (6, 4), [("bars", {"sr_test": "SR test"}, "SR on G_test, MA vs FA")]))
     elif name == "mechanisms":
-        panels = [("curve", "sr_test", "SR on G_test"), *(("curve", k, t) for k, t in IC_PANELS.items())]
-        planned.append(("fig9", "Fig. 9", (20, 4), panels))
+        fig9 = [("curve", "sr_test", "SR on G_test"), *(("curve", k, t) for k, t in IC_PANELS.items())]
+        planned.append(("fig9", "Fig. 9", (20, 4), fig9))
     elif name == "relaxations":
         planned.append(("fig8", "Fig. 8", (7, 4), [("curve", "sr_test", "SR on G_test, social feedback")]))
     else:
         planned.append(("sr_test", "SR test", (6, 4), [("curve", "sr_test", "SR on G_test")]))
+    if any(len(cpu_curve(run)[0]) for runs in data.conditions.values() for run in runs):
+        planned.append(("sr_train_cpu", "SR train per CPU-minute", (6, 4), [("cpu", "sr_train", "SR on G_train")]))
     for stem, figure, size, panels in planned:
         if not data.conditions:
             notes.append(f"{figure} ({name}): skipped, no finished runs")
@@ -437,10 +506,12 @@ def experiment_figures(data: ExperimentData, output_dir: Path) -> tuple[list[Pat
         fig, axes = plt.subplots(1, len(panels), figsize=size, squeeze=False)
         drawn = False
         for ax, (kind, what, title) in zip(axes[0], panels, strict=True):
-            if kind == "curve":
-                drawn |= plot_curves(ax, data, what, title, onsets=name in ("onset", "mechanisms"))
-            else:
+            if kind == "bars":
                 drawn |= plot_bars(ax, data, what, title)
+            elif kind == "cpu":
+                drawn |= plot_cpu_curves(ax, data, what, title)
+            else:
+                drawn |= plot_curves(ax, data, what, title, onsets=name in ("onset", "mechanisms"))
         path = _save(fig, output_dir / f"{name}_{stem}.png", drawn)
         if path is None:
             notes.append(f"{figure} ({name}): skipped, the runs have no data for it (e.g. --eval-freq 0)")
@@ -462,6 +533,9 @@ def experiment_section(data: ExperimentData, baseline: str | None, alpha: float)
         parts += ["### Success rates: IQM [95% bootstrap CI] over seeds", iqm_table(data, IQM_METRICS)]
         parts += ["### Exploration, reward function, behaviour, imagination", metric_table(data, OTHER_METRICS)]
         parts += ["### Every run: budget, result, cost", runs_table(data)]
+        budget = budget_table(data)
+        if budget:
+            parts += ["### SR on G_train at equal CPU-minutes (eval.csv's cpu_seconds)", budget]
         pairs = comparisons(data, baseline)
         if pairs:
             parts += [f"### Welch's t-tests (p-values; * p < {alpha})", ttest_table(data, pairs, alpha)]

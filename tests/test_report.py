@@ -191,3 +191,28 @@ def test_iqm_and_its_bootstrap_interval(report, runs, tmp_path):
     early = SR_TEST["early"]
     expected, low, high = report.iqm_with_interval(early)
     assert row_of(table, "early onset")[3] == f"{expected:.2f} [{low:.2f}, {high:.2f}]"
+
+
+def test_sr_at_equal_cpu_minutes_and_updates_per_transition(report, runs, tmp_path):
+    # Two runs that log eval.csv's cpu_seconds: batch 512 reaches SR 0.4 at 30 CPU-minutes, batch 256 at 15.
+    for batch, minutes in ((512, (10, 30, 60)), (256, (5, 15, 35))):
+        run_dir = runs / "updates" / f"batch{batch}" / "seed_0"
+        run_dir.mkdir(parents=True)
+        (run_dir / "args.json").write_text(json.dumps({"batch_size": batch, "imagination": "cgh"}))
+        rows = ["episodes,cpu_seconds,sr_train"] + [f"{100 * k},{60 * m},{0.2 * k}" for k, m in enumerate(minutes, 1)]
+        (run_dir / "eval.csv").write_text("\n".join(rows) + "\n")
+        facts = {"episodes": 300, "env_steps": 15_000, "gradient_steps": 1_500, "train_cpu_seconds": 60 * minutes[-1]}
+        (run_dir / "final.json").write_text(json.dumps({**facts, "sr": {"train": 0.65}}))
+    data = report.find_runs(runs)["updates"]
+    fast, slow = data.conditions["batch256"][0], data.conditions["batch512"][0]
+    assert report.updates_per_transition(slow) == pytest.approx(1_500 * 512 / 15_000)
+    assert report.value_at_cpu(slow, 30) == pytest.approx(0.4) and report.value_at_cpu(slow, 45) == pytest.approx(0.5)
+    assert report.value_at_cpu(fast, 45) is None  # past its last evaluation: not extrapolated
+    markdown = report.main(report.Args(runs_dir=runs, output_dir=tmp_path / "out", experiments=("updates",)))
+    table = markdown.split("### SR on G_train at equal CPU-minutes")[1].split("###")[0]
+    assert row_of(table, "batch512")[1:] == ["0", "512", "51", "0.25", "0.40", "0.50", "0.60", "0.65", "60.0"]
+    assert row_of(table, "batch256")[4:8] == ["0.40", "0.55", "—", "—"]
+    assert (tmp_path / "out" / "updates_sr_train_cpu.png").read_bytes().startswith(PNG_HEADER)
+    # Runs without cpu_seconds (the onset fixture's) get neither the table nor the figure.
+    onset = report.main(report.Args(runs_dir=runs, output_dir=tmp_path / "onset", experiments=("onset",)))
+    assert "equal CPU-minutes" not in onset and not (tmp_path / "onset" / "onset_sr_train_cpu.png").exists()
