@@ -77,6 +77,9 @@ class Args:
     """standardise R's goal embeddings before the actor and critic read them (README, "Goal embeddings that stay
     put": it wins the go-goal check and lost full IMAGINE); off, the paper's raw embeddings; with --goal-encoder own
     there is nothing to standardise"""
+    critic_layer_norm: bool = False
+    """a layer norm after every hidden layer of the critic, before its ReLU (not in the paper; README, "Other
+    sample-efficiency levers")"""
     reward_source: Literal["learned", "oracle"] = "learned"
     """hindsight rewards from the learned R, or from the env's oracle (a baseline)"""
     goal_family: Literal["all", "go", "grasp", "grow"] = "all"
@@ -239,6 +242,7 @@ def train(args: Args, env: VecEnv, checkpoint: Path | None) -> dict:
                 "architecture": args.architecture,
                 "goal_encoder": args.goal_encoder,
                 "normalize_goals": args.normalize_goals and args.goal_encoder == "reward",
+                "critic_layer_norm": args.critic_layer_norm,
             },
             seed=args.seed,
             device=args.device,

@@ -222,6 +222,7 @@ class ImagineCritic(BaseModel):
     :param n_critics: number of critic networks
     :param goal_encoder: ``"reward"`` (read the reward network's encoder, the paper) or ``"own"``
         (one encoder trained by the critics' loss)
+    :param layer_norm: a layer norm after every hidden linear layer of each critic (not in the paper)
     """
 
     def __init__(
@@ -235,6 +236,7 @@ class ImagineCritic(BaseModel):
         n_critics: int = 1,
         goal_encoder: str = "reward",
         object_slots: ObjectSlots | None = None,
+        layer_norm: bool = False,
     ) -> None:
         super().__init__(observation_space, action_space)
         self.goal_embedder = goal_embedder
@@ -250,9 +252,11 @@ class ImagineCritic(BaseModel):
         for _ in range(n_critics):
             if architecture == "modular":
                 object_dim = object_slot_size(state_dim, n_objects, body_features) + action_dim
-                networks.append(GatedDeepSet(goal_dim, object_dim, MODULAR_CRITIC_ENCODER, MODULAR_HEAD, 1))
+                networks.append(
+                    GatedDeepSet(goal_dim, object_dim, MODULAR_CRITIC_ENCODER, MODULAR_HEAD, 1, layer_norm=layer_norm)
+                )
             else:
-                networks.append(GatedFlat(goal_dim, state_dim + action_dim, FLAT_NET_ARCH, 1))
+                networks.append(GatedFlat(goal_dim, state_dim + action_dim, FLAT_NET_ARCH, 1, layer_norm=layer_norm))
         self.q_networks = nn.ModuleList(networks)
 
     def _inputs(self, obs: PyTorchObs, actions: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
@@ -305,6 +309,8 @@ class ImaginePolicy(TD3Policy):
         before the actor and critic read them (a layer norm without weights): reward fits grow their
         norm a hundredfold, which saturates gates learnt on the initial scale (README, "Goal embeddings that
         stay put": it wins the go-goal check and lost full IMAGINE, so it is off by default)
+    :param critic_layer_norm: a layer norm after every hidden linear layer of the critics, before its ReLU (not in
+        the paper; a sample-efficiency lever at high update-to-data ratios, README "Other sample-efficiency levers")
     """
 
     actor: ImagineActor  # type: ignore[assignment]
@@ -329,6 +335,7 @@ class ImaginePolicy(TD3Policy):
         n_critics: int = 2,
         goal_encoder: str = "reward",
         normalize_goals: bool = False,
+        critic_layer_norm: bool = False,
         **kwargs: Any,
     ) -> None:
         if architecture not in ARCHITECTURES:
@@ -339,6 +346,7 @@ class ImaginePolicy(TD3Policy):
             raise ValueError("normalize_goals applies to the reward network's encoder: use it with goal_encoder='reward'")
         self.goal_encoder = goal_encoder
         self.normalize_goals = normalize_goals
+        self.critic_layer_norm = critic_layer_norm
         _check_goal_space(observation_space)
         self.architecture = architecture
         self.n_objects = n_objects
@@ -401,6 +409,7 @@ class ImaginePolicy(TD3Policy):
             n_critics=int(self.critic_kwargs["n_critics"]),  # type: ignore[call-overload]
             goal_encoder=self.goal_encoder,
             object_slots=self.object_slots,
+            layer_norm=self.critic_layer_norm,
         ).to(self.device)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
@@ -413,6 +422,7 @@ class ImaginePolicy(TD3Policy):
             reward_hidden_dim=self.reward_hidden_dim,
             goal_encoder=self.goal_encoder,
             normalize_goals=self.normalize_goals,
+            critic_layer_norm=self.critic_layer_norm,
         )
         return data
 

@@ -177,6 +177,8 @@ class GatedDeepSet(nn.Module):
     :param head_arch: hidden layer sizes of the head (ReLU)
     :param output_dim: size of the output layer
     :param squash_output: apply tanh to the output
+    :param layer_norm: a layer norm after every hidden linear layer, before its ReLU (SB3's
+        ``create_mlp(post_linear_modules=[nn.LayerNorm])``; not in the paper: an option for the critic)
     """
 
     def __init__(
@@ -187,6 +189,7 @@ class GatedDeepSet(nn.Module):
         head_arch: Sequence[int],
         output_dim: int,
         squash_output: bool = False,
+        layer_norm: bool = False,
     ) -> None:
         super().__init__()
         if len(encoder_arch) == 0:
@@ -195,8 +198,11 @@ class GatedDeepSet(nn.Module):
             raise ValueError(f"output_dim must be a positive integer, got {output_dim}")
         self.object_dim = object_dim
         self.gate = GoalGate(goal_dim, object_dim)
-        self.encoder = nn.Sequential(*create_mlp(object_dim, -1, list(encoder_arch)))
-        self.head = nn.Sequential(*create_mlp(encoder_arch[-1], output_dim, list(head_arch), squash_output=squash_output))
+        norm: list[type[nn.Module]] | None = [nn.LayerNorm] if layer_norm else None
+        self.encoder = nn.Sequential(*create_mlp(object_dim, -1, list(encoder_arch), post_linear_modules=norm))
+        self.head = nn.Sequential(
+            *create_mlp(encoder_arch[-1], output_dim, list(head_arch), squash_output=squash_output, post_linear_modules=norm)
+        )
         he_uniform_init(self.encoder)
         he_uniform_init(self.head)
 
@@ -229,17 +235,27 @@ class GatedFlat(nn.Module):
     :param net_arch: hidden layer sizes (ReLU)
     :param output_dim: size of the output layer
     :param squash_output: apply tanh to the output
+    :param layer_norm: a layer norm after every hidden linear layer, before its ReLU (as in :class:`GatedDeepSet`)
     """
 
     def __init__(
-        self, goal_dim: int, input_dim: int, net_arch: Sequence[int], output_dim: int, squash_output: bool = False
+        self,
+        goal_dim: int,
+        input_dim: int,
+        net_arch: Sequence[int],
+        output_dim: int,
+        squash_output: bool = False,
+        layer_norm: bool = False,
     ) -> None:
         super().__init__()
         if output_dim < 1:
             raise ValueError(f"output_dim must be a positive integer, got {output_dim}")
         self.input_dim = input_dim
         self.gate = GoalGate(goal_dim, input_dim)
-        self.mlp = nn.Sequential(*create_mlp(input_dim, output_dim, list(net_arch), squash_output=squash_output))
+        norm: list[type[nn.Module]] | None = [nn.LayerNorm] if layer_norm else None
+        self.mlp = nn.Sequential(
+            *create_mlp(input_dim, output_dim, list(net_arch), squash_output=squash_output, post_linear_modules=norm)
+        )
         he_uniform_init(self.mlp)
 
     def forward(self, inputs: th.Tensor, goal_embedding: th.Tensor) -> th.Tensor:

@@ -188,6 +188,29 @@ def test_normalized_goals_are_standardised_and_blind_to_the_embedding_scale():
         make_policy(goal_encoder="own", normalize_goals=True)
 
 
+@pytest.mark.parametrize("architecture", ["modular", "flat"])
+def test_critic_layer_norm_normalises_every_hidden_layer_of_the_critic_only(architecture):
+    policy = make_policy(architecture, critic_layer_norm=True)
+    plain = make_policy(architecture)
+    critic = policy.critic.q_networks[0]
+    norms = [m for m in critic.modules() if isinstance(m, th.nn.LayerNorm)]
+    hidden = [m for m in plain.critic.q_networks[0].modules() if isinstance(m, th.nn.Linear)][1:-1]  # not gate, output
+    assert len(norms) == len(hidden) and [n.normalized_shape[0] for n in norms] == [h.out_features for h in hidden]
+    assert not any(isinstance(m, th.nn.LayerNorm) for m in (*policy.actor.modules(), *plain.critic.modules()))
+    # Each hidden layer's pre-activations reach its ReLU standardised, whatever the input's scale.
+    seen = []
+    handles = [n.register_forward_hook(lambda module, args, out: seen.append(out)) for n in norms]
+    obs = random_obs()
+    obs["observation"] = 50.0 * obs["observation"]
+    (q,) = policy.critic(obs, th.zeros(16, 3))
+    for handle in handles:
+        handle.remove()
+    assert q.shape == (16, 1) and len(seen) == len(norms)
+    assert all(x.std(dim=-1, unbiased=False).mean().item() == pytest.approx(1.0, abs=1e-3) for x in seen)
+    assert policy._get_constructor_parameters()["critic_layer_norm"] is True
+    assert plain._get_constructor_parameters()["critic_layer_norm"] is False
+
+
 def test_bad_observation_space_is_rejected():
     box = spaces.Box(-1, 1, (240,))
     with pytest.raises(ValueError, match="goal-env Dict"):
