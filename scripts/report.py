@@ -319,14 +319,20 @@ def plot_cpu_curves(ax: plt.Axes, data: ExperimentData, key: str, title: str) ->
     """One line per run (seeds do not share a CPU axis), coloured by condition, against CPU-minutes."""
     drawn = False
     for index, (condition, runs) in enumerate(data.conditions.items()):
-        for k, run in enumerate(runs):
+        labelled = False
+        for run in runs:
             cpu, values = cpu_curve(run, key)
             if len(cpu):
-                label = data.label(condition) if k == 0 else None
+                label = None if labelled else data.label(condition)
                 ax.plot(cpu, values, color=f"C{index}", marker="o", markersize=3, label=label)
-                drawn = True
+                drawn = labelled = True
+    return _finish_axes(ax, title, "CPU-minutes (training and evaluation)", drawn)
+
+
+def _finish_axes(ax: plt.Axes, title: str, xlabel: str, drawn: bool) -> bool:
+    """Title and x label of a curve panel, and its legend if anything was drawn; returns ``drawn``."""
     ax.set_title(title)
-    ax.set_xlabel("CPU-minutes (training and evaluation)")
+    ax.set_xlabel(xlabel)
     if drawn:
         ax.legend(fontsize="small")
     return drawn
@@ -442,11 +448,7 @@ def plot_curves(ax: plt.Axes, data: ExperimentData, key: str, title: str, onsets
         if onsets and runs[0].args.get("imagination", "none") != "none" and onset is not None:
             ax.axvline(onset, color=colour, linestyle="--", linewidth=1)
         drawn = True
-    ax.set_title(title)
-    ax.set_xlabel("episodes")
-    if drawn:
-        ax.legend(fontsize="small")
-    return drawn
+    return _finish_axes(ax, title, "episodes", drawn)
 
 
 def plot_bars(ax: plt.Axes, data: ExperimentData, keys: dict[str, str], title: str) -> bool:

@@ -216,3 +216,19 @@ def test_sr_at_equal_cpu_minutes_and_updates_per_transition(report, runs, tmp_pa
     # Runs without cpu_seconds (the onset fixture's) get neither the table nor the figure.
     onset = report.main(report.Args(runs_dir=runs, output_dir=tmp_path / "onset", experiments=("onset",)))
     assert "equal CPU-minutes" not in onset and not (tmp_path / "onset" / "onset_sr_train_cpu.png").exists()
+
+
+def test_the_cpu_figure_names_each_condition_once_even_when_its_first_run_lacks_cpu_seconds(report, runs):
+    import matplotlib.pyplot as plt
+
+    for seed, with_cpu in ((0, False), (1, True), (2, True)):
+        run_dir = runs / "updates" / "batch512" / f"seed_{seed}"
+        run_dir.mkdir(parents=True)
+        (run_dir / "args.json").write_text(json.dumps({"batch_size": 512}))
+        header, row = ("episodes,cpu_seconds,sr_train", "100,60,0.2") if with_cpu else ("episodes,sr_train", "100,0.2")
+        (run_dir / "eval.csv").write_text(f"{header}\n{row}\n")
+        (run_dir / "final.json").write_text(json.dumps({"sr": {"train": 0.2}}))
+    fig, ax = plt.subplots()
+    assert report.plot_cpu_curves(ax, report.find_runs(runs)["updates"], "sr_train", "SR")
+    assert ax.get_legend_handles_labels()[1] == ["batch512"] and len(ax.get_lines()) == 2
+    plt.close(fig)
