@@ -77,9 +77,9 @@ class Args:
     """standardise R's goal embeddings before the actor and critic read them (README, "Goal embeddings that stay
     put": it wins the go-goal check and lost full IMAGINE); off, the paper's raw embeddings; with --goal-encoder own
     there is nothing to standardise"""
-    critic_layer_norm: bool = False
+    critic_layer_norm: bool = True
     """a layer norm after every hidden layer of the critic, before its ReLU (not in the paper; README, "Other
-    sample-efficiency levers")"""
+    sample-efficiency levers"); --no-critic-layer-norm is the paper's critic"""
     reward_source: Literal["learned", "oracle"] = "learned"
     """hindsight rewards from the learned R, or from the env's oracle (a baseline)"""
     goal_family: Literal["all", "go", "grasp", "grow"] = "all"

@@ -81,7 +81,10 @@ class ImagineDDPG(DDPG):
         runs bf16 fast: a GPU with bf16, or a CPU with AMX or AVX512-BF16; fp32 elsewhere), ``"bf16"``
         or ``"fp32"``. Weights, optimiser states, losses and targets stay fp32 in every case.
     :param action_noise: not used (SB3's argument, refused with a clear error): exploration is the reference's
-    :param policy_kwargs: forwarded to the policy (e.g. ``architecture="flat"``, or ``normalize_goals=True``)
+    :param policy_kwargs: forwarded to the policy (e.g. ``architecture="flat"``, or ``normalize_goals=True``). With
+        :class:`ImaginePolicy`, ``critic_layer_norm`` is ``True`` unless given: a layer norm in the critics, not in the
+        paper, measured to learn faster (docs/departures.md); ``{"critic_layer_norm": False}`` is the paper's critic.
+        A model saved without the key loads as it was saved, without the layer norm.
     :param stats_window_size: episodes averaged in the rollout logs (SB3's)
     :param tensorboard_log: tensorboard log folder
     :param verbose: verbosity level
@@ -142,6 +145,10 @@ class ImagineDDPG(DDPG):
             raise ValueError(f"target_update_interval must be a positive integer or None, got {target_update_interval!r}")
         if noise_std < 0 or action_l2 < 0:
             raise ValueError(f"noise_std and action_l2 must be non-negative, got {noise_std} and {action_l2}")
+        if policy == "ImaginePolicy" or (isinstance(policy, type) and issubclass(policy, ImaginePolicy)):
+            # SB3's load() builds the model with no policy_kwargs, then sets the saved ones: this default reaches
+            # only models made here.
+            policy_kwargs = {"critic_layer_norm": True, **(policy_kwargs or {})}
         super().__init__(
             policy,
             env,  # type: ignore[arg-type]

@@ -293,3 +293,26 @@ def test_raw_goal_embeddings_by_default_and_standardised_ones_load_as_saved(tmp_
     model = ImagineDDPG("ImaginePolicy", env, **SMALL)
     model.save(tmp_path / "raw")
     assert ImagineDDPG.load(tmp_path / "raw", env=env).policy.normalize_goals is False
+
+
+def test_imagine_ddpg_normalises_the_critic_by_default_and_older_models_load_as_saved(tmp_path):
+    env = make_vec_env("playground_env:Playground-v1", n_envs=2, seed=0)
+
+    def layer_norms(model):
+        return sum(isinstance(module, th.nn.LayerNorm) for module in model.policy.critic.modules())
+
+    model = ImagineDDPG("ImaginePolicy", env, **SMALL)
+    assert model.policy.critic_layer_norm is True and layer_norms(model) > 0
+    model.save(tmp_path / "normalised")
+    assert ImagineDDPG.load(tmp_path / "normalised", env=env).policy.critic_layer_norm is True
+    # The paper's critic: asked for explicitly, and what plain DDPG builds from ImaginePolicy's own default.
+    paper = ImagineDDPG("ImaginePolicy", env, policy_kwargs={"critic_layer_norm": False}, **SMALL)
+    assert layer_norms(paper) == 0
+    assert DDPG("ImaginePolicy", env, batch_size=32).policy.critic_layer_norm is False
+    # A model saved before the default existed has no such key: it loads without the layer norm, weights intact.
+    del paper.policy_kwargs["critic_layer_norm"]
+    paper.save(tmp_path / "older")
+    loaded = ImagineDDPG.load(tmp_path / "older", env=env)
+    assert loaded.policy.critic_layer_norm is False
+    for name, value in loaded.policy.state_dict().items():
+        assert th.equal(value, paper.policy.state_dict()[name]), name
