@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from playground_env.grammar import parse_goal
+from playground_env.grammar import decode_goal, parse_goal
 from playground_env.objects import (
     BODY_FEATURES,
     CATEGORIES,
@@ -40,6 +40,16 @@ ZONE_TARGETS = {
     "bottom right": (0.6, -0.6),
     "center": (0.0, 0.0),
 }
+
+
+class ExpertPolicy:
+    """The expert behind a ``predict`` like SB3's, on a batch of Playground observations (their ``observation`` and
+    ``desired_goal`` word ids), so that whatever plays a model plays the expert (e.g. ``sb3_imagine.play``)."""
+
+    def predict(self, observation: dict[str, np.ndarray], deterministic: bool = True) -> tuple[np.ndarray, None]:
+        goals = [decode_goal(ids) for ids in observation["desired_goal"]]
+        states = observation["observation"]
+        return np.stack([expert_action(state, goal) for state, goal in zip(states, goals, strict=True)]), None
 
 
 def expert_action(state: np.ndarray, goal: str) -> np.ndarray:

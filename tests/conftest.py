@@ -1,4 +1,7 @@
+import importlib
 import os
+import sys
+from pathlib import Path
 
 # Headless rendering everywhere in the test suite.
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
@@ -15,3 +18,18 @@ def one_torch_thread():
     th.set_num_threads(1)
     yield
     th.set_num_threads(threads)
+
+
+@pytest.fixture(scope="session")
+def import_script():
+    """Imports a module of ``scripts/`` by name (the scripts are files, not a package)."""
+    scripts = str(Path(__file__).resolve().parent.parent / "scripts")
+
+    def load(name):
+        sys.path.insert(0, scripts)
+        try:
+            return importlib.import_module(name)
+        finally:
+            sys.path.remove(scripts)
+
+    return load

@@ -14,8 +14,8 @@ from torch import nn
 
 import playground_env  # noqa: F401 (registers Playground-v1)
 from playground_env import EXTRA_DESCRIPTIONS, TEST_FAMILIES, PlaygroundEnv, grow_plant_scenes
-from playground_env.expert import expert_action
-from playground_env.grammar import TEST_GOALS, TRAIN_GOALS, VOCABULARY, decode_goal, holds, true_sentences
+from playground_env.expert import ExpertPolicy
+from playground_env.grammar import TEST_GOALS, TRAIN_GOALS, VOCABULARY, holds, true_sentences
 from playground_env.objects import (
     BODY_FEATURES,
     N_OBJECTS,
@@ -57,14 +57,6 @@ LAYOUT = StateLayout.of(PlaygroundEnv())
 
 def make_env():
     return gym.make("Playground-v1")
-
-
-class Expert:
-    """The scripted expert behind a ``predict`` like SB3's."""
-
-    def predict(self, obs, deterministic=True):
-        goals = [decode_goal(ids) for ids in obs["desired_goal"]]
-        return np.stack([expert_action(s, g) for s, g in zip(obs["observation"], goals, strict=True)]), None
 
 
 class Still:
@@ -207,23 +199,21 @@ def test_contact_agrees_with_the_oracle_on_random_states():
 def test_behavioural_adaptation_of_the_expert_and_of_a_still_agent():
     scenes = grow_plant_scenes(["grow red rose", "grow any tree", "grow green plant"], n_per_goal=3)
     # The expert carries water onto the plant (water makes plants grow, food does not).
-    expert = behavioural_adaptation(Expert(), make_env, scenes)
+    expert = behavioural_adaptation(ExpertPolicy(), make_env, scenes)
     assert expert["water_share"] == 1.0 and expert["adaptation_sr"] == 1.0
     assert behavioural_adaptation(Still(), make_env, scenes) == {"water_share": 0.0, "food_share": 0.0, "adaptation_sr": 0.0}
 
 
 def test_run_episode_ends_keeps_final_observations_and_scenes():
     scene = [("cat", "red"), ("water", "blue"), ("food", "green")]
-    ends = run_episode_ends(Expert(), make_env, ["grasp red cat", "go left"], [0, 1], scenes=[scene, scene])
+    ends = run_episode_ends(ExpertPolicy(), make_env, ["grasp red cat", "go left"], [0, 1], scenes=[scene, scene])
     assert all(isinstance(end, EpisodeEnd) for end in ends) and ends[0].info["is_success"]
     state = ends[0].observation["observation"]
     assert state.shape == (240,) and "grasp red cat" in true_sentences(state)
-    assert [end.info["is_success"] for end in run_episode_ends(Expert(), make_env, ["grasp red cat", "go left"], [0, 1])] == [
-        True,
-        True,
-    ]
+    ends = run_episode_ends(ExpertPolicy(), make_env, ["grasp red cat", "go left"], [0, 1])
+    assert [end.info["is_success"] for end in ends] == [True, True]
     with pytest.raises(ValueError, match="one scene per episode"):
-        run_episode_ends(Expert(), make_env, ["go left"], [0], scenes=[scene, scene])
+        run_episode_ends(ExpertPolicy(), make_env, ["go left"], [0], scenes=[scene, scene])
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -231,16 +221,16 @@ def test_run_episode_ends_keeps_final_observations_and_scenes():
 # ---------------------------------------------------------------------------------------------------
 def test_sentences_outside_the_grammar_are_played_with_a_warning():
     with pytest.warns(UserWarning, match="'grasp red' is outside the env's grammar.*scores 0"):
-        rates = success_rates(Expert(), make_env, ["grasp red", "go left"], n_episodes=2)
+        rates = success_rates(ExpertPolicy(), make_env, ["grasp red", "go left"], n_episodes=2)
     assert rates == {"grasp red": 0.0, "go left": 1.0}  # the env took it
     with pytest.warns(UserWarning, match="'grow red door' is outside"):
         episode = play(StillOne(), PlaygroundEnv(), "grow red door", seed=0)
     with pytest.warns(UserWarning, match="'go', 'grow red door' are outside"):
-        run_episode_ends(Expert(), make_env, ["go", "go left", "grow red door"], [0, 1, 2])
+        run_episode_ends(ExpertPolicy(), make_env, ["go", "go left", "grow red door"], [0, 1, 2])
     assert episode.goal == "grow red door" and not episode.success
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        success_rates(Expert(), make_env, ["grasp red cat", "go left"], n_episodes=1)
+        success_rates(ExpertPolicy(), make_env, ["grasp red cat", "go left"], n_episodes=1)
         play(StillOne(), PlaygroundEnv(), "grow any flower", seed=0)  # a test goal
         with pytest.raises(ValueError, match="unknown word 'unicorn'"):  # refused by the env, without a warning first
             play(StillOne(), PlaygroundEnv(), "grasp red unicorn")
@@ -331,13 +321,13 @@ def test_evaluate_agent_with_the_expert():
     sets = {"train": ["grasp red cat", "go left"], "test": ["grasp any animal", "grow red rose"]}
     scenes = grow_plant_scenes(["grow red rose"], n_per_goal=2)
     evaluation = evaluate_agent(
-        Expert(), make_env, sets, n_episodes=2, adaptation_scenes=scenes, imagined_goals=["grow red rose"]
+        ExpertPolicy(), make_env, sets, n_episodes=2, adaptation_scenes=scenes, imagined_goals=["grow red rose"]
     )
     assert evaluation.sr == {"train": 1.0, "test": 1.0} and len(evaluation.success_rates) == 4
     assert evaluation.behaviour["water_share"] == 1.0
     assert evaluation.imagination == {"coverage": 0.5, "precision": 1.0, "n_imagined": 1.0}
     with pytest.raises(ValueError, match="ImaginePolicy"):
-        evaluate_agent(Expert(), make_env, sets, n_episodes=1, reward_sets=["train"])
+        evaluate_agent(ExpertPolicy(), make_env, sets, n_episodes=1, reward_sets=["train"])
 
 
 # ---------------------------------------------------------------------------------------------------

@@ -1,5 +1,4 @@
 import csv
-import importlib
 import json
 import math
 import subprocess
@@ -17,12 +16,8 @@ SR_TEST = {"early": [0.70, 0.80, 0.75], "never": [0.50, 0.55, 0.45]}
 
 
 @pytest.fixture(scope="module")
-def report():
-    sys.path.insert(0, str(SCRIPTS))
-    try:
-        yield importlib.import_module("report")
-    finally:
-        sys.path.remove(str(SCRIPTS))
+def report(import_script):
+    return import_script("report")
 
 
 def write_run(run_dir: Path, sr_test: float, ic_test: int, with_ic=True, with_behaviour=True, finished=True):

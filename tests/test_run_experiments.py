@@ -30,12 +30,8 @@ if os.environ.get("FAKE_SLEEP"):
 
 
 @pytest.fixture(scope="module")
-def runner():
-    sys.path.insert(0, str(SCRIPTS))
-    try:
-        yield importlib.import_module("run_experiments")
-    finally:
-        sys.path.remove(str(SCRIPTS))
+def runner(import_script):
+    return import_script("run_experiments")
 
 
 @pytest.fixture
