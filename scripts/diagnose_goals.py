@@ -25,7 +25,7 @@ import torch as th
 import tyro
 
 import playground_env  # noqa: F401 (registers Playground-v1)
-from playground_env import TEST_GOALS, TRAIN_GOALS
+from playground_env import TEST_GOALS, TRAIN_GOALS, VOCABULARY
 from playground_env.expert import ExpertPolicy
 from sb3_imagine import ImagineDDPG
 from sb3_imagine.evaluation import goal_episodes, reward_predictions
@@ -88,9 +88,7 @@ def diagnose(
     :param seed: reset seed of the first episode
     """
     goals = list(goals)
-    env = env_fn()
-    encode = Vocabulary(env.unwrapped.vocabulary).encode_batch  # type: ignore[attr-defined]
-    env.close()
+    encode = Vocabulary(VOCABULARY).encode_batch
     expert = goal_episodes(ExpertPolicy(), env_fn, goals, n_episodes, seed)  # type: ignore[arg-type]
     agent = goal_episodes(model, env_fn, goals, n_episodes, seed)
     expert_verdicts = _verdicts(model, encode, goals, expert, n_episodes)
