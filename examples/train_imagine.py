@@ -25,7 +25,6 @@ import json
 import math
 import shutil
 import signal
-import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Literal
@@ -261,7 +260,6 @@ def train(args: Args, env: VecEnv, checkpoint: Path | None) -> dict:
         print(f"resuming from {checkpoint} ({checkpoint_callback.n_episodes} episodes, {model.num_timesteps} steps)")
     (args.output_dir / "args.json").write_text(json.dumps(asdict(args), default=str, indent=2))
 
-    start, start_cpu = time.perf_counter(), time.process_time()
     model.learn(
         max(0, total_episodes * 50 - model.num_timesteps),
         callback=CallbackList(callbacks),
@@ -269,7 +267,6 @@ def train(args: Args, env: VecEnv, checkpoint: Path | None) -> dict:
         log_interval=120,
         reset_num_timesteps=checkpoint is None,
     )
-    train_seconds, train_cpu_seconds = time.perf_counter() - start, time.process_time() - start_cpu
     if checkpoint_callback.stopped:
         print(
             f"\nstopped by SIGTERM after {reward_callback.n_episodes} episodes; checkpoint "
@@ -297,9 +294,10 @@ def train(args: Args, env: VecEnv, checkpoint: Path | None) -> dict:
         "episodes": reward_callback.n_episodes,
         "env_steps": model.num_timesteps,
         "gradient_steps": model._n_updates,
-        "train_seconds": train_seconds,
-        # CPU time of this process (all its threads; subprocess envs excluded), training only
-        "train_cpu_seconds": train_cpu_seconds,
+        # Training only, every stretch of a resumed run (None: resumed from a checkpoint without the clock)
+        "train_seconds": checkpoint_callback.train_seconds,
+        # CPU time of this process (all its threads; subprocess envs excluded)
+        "train_cpu_seconds": checkpoint_callback.train_cpu_seconds,
         "resumed_from": None if checkpoint is None else checkpoint.name,
         "n_known": len(reward_callback.known_goals),
         "n_imagined": len(reward_callback.imagined_goals),
@@ -414,7 +412,8 @@ def forget_after(output_dir: Path, checkpoints: EpisodeCheckpointCallback) -> No
 def report(summary: dict) -> None:
     print(
         f"\ntrained {summary['episodes']} episodes ({summary['env_steps']} steps, {summary['gradient_steps']} "
-        f"gradient steps) in {summary['train_seconds'] / 60:.1f} min"
+        f"gradient steps) in "
+        + ("an unknown time" if summary["train_seconds"] is None else f"{summary['train_seconds'] / 60:.1f} min")
     )
     print(
         f"known goals: {summary['n_known']}, imagined goals: {summary['n_imagined']}, reward F1 (held-out): "

@@ -28,6 +28,7 @@ import shutil
 import signal
 import tempfile
 import threading
+import time
 import warnings
 from collections.abc import Iterator, Sequence
 from pathlib import Path
@@ -299,6 +300,10 @@ class EpisodeCheckpointCallback(BaseCallback):
     keep what resuming needs; older ones keep ``model.zip`` only (a replay buffer takes about 0.2 GB per
     million transitions).
 
+    It also keeps the run's training clock: :attr:`train_seconds` and :attr:`train_cpu_seconds` count every
+    stretch of training the run had, resumed ones included (None after resuming from a checkpoint written
+    before the clock was kept).
+
     On SIGTERM (a scheduler's stop, ``kill``) training goes on to the end of the round, checkpoints and stops;
     :attr:`stopped` is then True. Resume with :func:`load_checkpoint` and the same callbacks, this one last.
 
@@ -339,6 +344,11 @@ class EpisodeCheckpointCallback(BaseCallback):
         self._stop_requested = False
         self._saved_at_timesteps: int | None = None
         self._previous_handler: Any = None
+        # Seconds of training before this process took over (None: unknown, an older checkpoint's run).
+        self._seconds_before: float | None = 0.0
+        self._cpu_seconds_before: float | None = 0.0
+        self._start, self._cpu_start = time.perf_counter(), time.process_time()
+        self._end: tuple[float, float] | None = None  # the clock stops with training
 
     def _init_callback(self) -> None:
         buffer, train_freq = self.model.replay_buffer, self.model.train_freq  # type: ignore[attr-defined]
@@ -354,6 +364,8 @@ class EpisodeCheckpointCallback(BaseCallback):
         _remove_stale(self.save_path, f".{self.name_prefix}_*.zip")  # left by killed saves of the earlier one-file checkpoints
 
     def _on_training_start(self) -> None:
+        self._start, self._cpu_start = time.perf_counter(), time.process_time()
+        self._end = None
         if self.handle_sigterm and threading.current_thread() is threading.main_thread():
             self._previous_handler = signal.signal(signal.SIGTERM, self._request_stop)
 
@@ -389,6 +401,7 @@ class EpisodeCheckpointCallback(BaseCallback):
             else:
                 self.save()
         self.stopped = self.stopped or self._stop_requested
+        self._end = (time.perf_counter(), time.process_time())
 
     def save(self) -> Path:
         """Write a checkpoint now (between rounds: see the class docstring) and point ``latest`` at it."""
@@ -417,13 +430,35 @@ class EpisodeCheckpointCallback(BaseCallback):
             for name in CHECKPOINT_FILES[1:]:
                 (path / name).unlink(missing_ok=True)
 
+    @property
+    def train_seconds(self) -> float | None:
+        """Wall-clock seconds of training so far, over every stretch of the run."""
+        now = time.perf_counter() if self._end is None else self._end[0]
+        return None if self._seconds_before is None else self._seconds_before + now - self._start
+
+    @property
+    def train_cpu_seconds(self) -> float | None:
+        """CPU seconds of this process's training so far (all its threads), over every stretch of the run."""
+        if self._cpu_seconds_before is None:
+            return None
+        now = time.process_time() if self._end is None else self._end[1]
+        return self._cpu_seconds_before + now - self._cpu_start
+
     def state_dict(self) -> dict[str, Any]:
-        """The episode count and the timesteps of the checkpoint being written."""
-        return {"n_episodes": self.n_episodes, "saved_at_timesteps": self._saved_at_timesteps}
+        """The episode count, the timesteps of the checkpoint being written and the training clock."""
+        return {
+            "n_episodes": self.n_episodes,
+            "saved_at_timesteps": self._saved_at_timesteps,
+            "train_seconds": self.train_seconds,
+            "train_cpu_seconds": self.train_cpu_seconds,
+        }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.n_episodes = int(state["n_episodes"])
         self._saved_at_timesteps = state["saved_at_timesteps"]
+        # Absent from checkpoints written before the clock was kept: the run's earlier time is unknown.
+        self._seconds_before = state.get("train_seconds")
+        self._cpu_seconds_before = state.get("train_cpu_seconds")
 
 
 # ---------------------------------------------------------------------------------------------------

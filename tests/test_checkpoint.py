@@ -145,6 +145,16 @@ def test_a_run_resumed_from_any_checkpoint_ends_bit_identical(tmp_path):
     assert (tmp_path / "extended" / "eval.csv").read_text().count("\n") == 1 + 3
     with zipfile.ZipFile(tmp_path / "extended" / "checkpoints" / "model_8_episodes" / "model.zip") as archive:
         assert '"n_episodes": 8' in archive.read("data").decode()
+    # The training clock went on too: the extended run's time counts its first 16 episodes (the evaluation
+    # callback's clock, kept apart, says how long the whole run took up to its last evaluation).
+    clock, first_clock = again[-1], first[-1]
+    assert clock.train_seconds > first_clock.train_seconds and clock.train_cpu_seconds > first_clock.train_cpu_seconds
+    assert clock.train_seconds >= again[3].history[-1]["seconds"] > first_clock.train_seconds
+    # A checkpoint written before the clock was kept: the run's earlier time is unknown, not zero.
+    old_state = {"n_episodes": 16, "saved_at_timesteps": 800}
+    unknown = EpisodeCheckpointCallback(8, tmp_path / "old")
+    unknown.load_state_dict(old_state)
+    assert unknown.train_seconds is None and unknown.train_cpu_seconds is None
 
 
 def test_load_puts_back_the_global_generators_and_the_decision_cache(tmp_path):

@@ -155,6 +155,7 @@ def test_a_finished_run_resumed_to_a_larger_budget_ends_bit_identical(straight_r
     out = tmp_path / "run"
     first = train(out, *RESUME_SETTINGS, "--total-episodes", "24")
     assert first.returncode == 0, first.stderr[-3000:]
+    first_final = json.loads((out / "final.json").read_text())
     resumed = train(out, "--resume", "--total-episodes", "48")
     assert resumed.returncode == 0, resumed.stderr[-3000:]
     assert "resuming from" in resumed.stdout and "model_24_episodes (24 episodes, 1200 steps)" in resumed.stdout
@@ -162,6 +163,10 @@ def test_a_finished_run_resumed_to_a_larger_budget_ends_bit_identical(straight_r
     assert eval_rows(out) == eval_rows(straight_run)  # continued, not rewritten nor appended twice
     final, straight = json.loads((out / "final.json").read_text()), json.loads((straight_run / "final.json").read_text())
     assert final["episodes"] == 48 and final["resumed_from"] == "model_24_episodes" and final["sr"] == straight["sr"]
+    # Its time is the whole run's, both stretches: at least what the first one took and what the evaluations saw.
+    last_eval = list(csv.DictReader((out / "eval.csv").open()))[-1]
+    assert final["train_seconds"] >= float(last_eval["seconds"]) > first_final["train_seconds"]
+    assert final["train_cpu_seconds"] > first_final["train_cpu_seconds"]
     assert sorted(p.name for p in (out / "checkpoints").iterdir()) == sorted(
         p.name for p in (straight_run / "checkpoints").iterdir()
     )
