@@ -10,7 +10,8 @@ printed) and the figures to ``--output-dir``:
 - per experiment, tables of mean ± standard deviation over seeds (sample std, ddof = 1; a single
   seed shows its value alone) of SR on train, test, test without flower and T1-T5 (final
   evaluation), then IC on the train, test and extra sets (last 600 training episodes), R against
-  the oracle, behavioural adaptation and the imagined set's coverage and precision. A metric
+  the oracle, behavioural adaptation and the imagined set's coverage and precision, and SR per
+  predicate (go, grasp, grow) on train and test goals, from ``final.json``'s per-goal rates. A metric
   missing from ``final.json`` is read from the last row of ``eval.csv`` (marked †) or shown as —;
   no number is made up;
 - the interquartile mean (IQM) of SR train / test with its 95% percentile-bootstrap interval over
@@ -46,6 +47,8 @@ import tyro
 from run_experiments import EXPERIMENTS
 from scipy import stats
 
+from playground_env import TEST_GOALS, TRAIN_GOALS
+
 SR_METRICS = {
     "sr_train": "SR train",
     "sr_test": "SR test",
@@ -53,6 +56,14 @@ SR_METRICS = {
     **{f"sr_T{i}": f"SR T{i}" for i in range(1, 6)},
 }
 IQM_METRICS = {key: SR_METRICS[key] for key in ("sr_train", "sr_test", "sr_test_no_flower")}
+# SR over the goals of one predicate (the sentence's first word), from final.json's sr_per_goal.
+GOAL_SETS = {"train": TRAIN_GOALS, "test": TEST_GOALS}
+PREDICATE_METRICS = {
+    f"sr_{name}_{predicate}": f"{predicate} ({name}, {sum(g.split()[0] == predicate for g in goals)} goals)"
+    for name, goals in GOAL_SETS.items()
+    for predicate in ("go", "grasp", "grow")
+    if any(g.split()[0] == predicate for g in goals)
+}
 OTHER_METRICS = {
     "ic_train": "IC train",
     "ic_test": "IC test",
@@ -140,6 +151,12 @@ def final_metrics(final: dict) -> dict[str, float]:
         metrics.update({f"reward_{key}_{name}": value for key, value in scores.items()})
     metrics.update(final.get("behaviour") or {})
     metrics.update(final.get("imagination") or {})
+    per_goal = final.get("sr_per_goal") or {}
+    for key in PREDICATE_METRICS:
+        _, name, predicate = key.split("_")
+        rates = [per_goal[g] for g in GOAL_SETS[name] if g.split()[0] == predicate and g in per_goal]
+        if rates and len(rates) == sum(g.split()[0] == predicate for g in GOAL_SETS[name]):
+            metrics[key] = float(np.mean(rates))  # only over every goal of the predicate, never a part of them
     return {k: float(v) for k, v in metrics.items() if isinstance(v, int | float) and math.isfinite(v)}
 
 
@@ -533,6 +550,11 @@ def experiment_section(data: ExperimentData, baseline: str | None, alpha: float)
     else:
         parts += ["### Success rates (final evaluation)", metric_table(data, SR_METRICS)]
         parts += ["### Success rates: IQM [95% bootstrap CI] over seeds", iqm_table(data, IQM_METRICS)]
+        if any(key in run.metrics for runs in data.conditions.values() for run in runs for key in PREDICATE_METRICS):
+            parts += [
+                "### Success rates per predicate (final evaluation, per-goal rates)",
+                metric_table(data, PREDICATE_METRICS),
+            ]
         parts += ["### Exploration, reward function, behaviour, imagination", metric_table(data, OTHER_METRICS)]
         parts += ["### Every run: budget, result, cost", runs_table(data)]
         budget = budget_table(data)

@@ -227,3 +227,28 @@ def test_the_cpu_figure_names_each_condition_once_even_when_its_first_run_lacks_
     assert report.plot_cpu_curves(ax, report.find_runs(runs)["updates"], "sr_train", "SR")
     assert ax.get_legend_handles_labels()[1] == ["batch512"] and len(ax.get_lines()) == 2
     plt.close(fig)
+
+
+def test_sr_per_predicate_averages_every_goal_of_it_and_only_then(report, runs, tmp_path):
+    from playground_env import TEST_GOALS, TRAIN_GOALS
+
+    # Train goals: go 1.0, grasp 0.5, grow 0.1; test goals: grasp 0.3, grow 0.0.
+    rates = {"go": 1.0, "grasp": 0.5, "grow": 0.1}
+    per_goal = {g: rates[g.split()[0]] for g in TRAIN_GOALS} | {g: 0.3 if g.startswith("grasp") else 0.0 for g in TEST_GOALS}
+    for seed, goals in enumerate((per_goal, {g: r for g, r in per_goal.items() if g != "grow any cat"})):
+        run_dir = runs / "families" / "early" / f"seed_{seed}"
+        run_dir.mkdir(parents=True)
+        (run_dir / "final.json").write_text(json.dumps({"sr": {"train": 0.5}, "sr_per_goal": goals}))
+    data = report.find_runs(runs)["families"]
+    whole, partial = data.conditions["early"]
+    assert whole.metrics["sr_train_go"] == 1.0 and whole.metrics["sr_train_grasp"] == 0.5
+    assert whole.metrics["sr_train_grow"] == pytest.approx(0.1)
+    assert whole.metrics["sr_test_grasp"] == pytest.approx(0.3) and whole.metrics["sr_test_grow"] == 0.0
+    assert "sr_test_go" not in whole.metrics  # no test goal is a go goal
+    assert "sr_train_grow" not in partial.metrics and partial.metrics["sr_train_grasp"] == 0.5  # a grow goal missing
+    markdown = report.main(report.Args(runs_dir=runs, output_dir=tmp_path / "out", experiments=("families",)))
+    table = markdown.split("### Success rates per predicate")[1].split("###")[0]
+    assert "grow (train, 46 goals)" in table and "grasp (test, 15 goals)" in table
+    assert row_of(table, "early")[1:] == ["2", "1.00 ± 0.00", "0.50 ± 0.00", "0.10 (n=1)", "0.30 ± 0.00", "0.00 ± 0.00"]
+    # The onset fixture's runs have no per-goal rates: no table.
+    assert "per predicate" not in report.main(report.Args(runs_dir=runs, output_dir=tmp_path / "o", experiments=("onset",)))
