@@ -41,10 +41,11 @@ docs: setup
 
 check: lint type test docs
 
-# A small IMAGINE run with the reference settings and a short budget; prints what the agent learned.
+# A small IMAGINE run: the defaults, the onset grid's imagination onset and batch (512, so that it learns in about
+# 10 minutes on a CPU without AMX too) and a short budget; prints what the agent learned.
 demo: setup
-	$(BIN)/python examples/train_imagine.py --total-episodes 3000 --imagination-onset 1500 --eval-freq 0 \
-		--checkpoint-freq 0 --final-eval-episodes 10 --torch-threads 2 --output-dir runs/demo --overwrite
+	$(BIN)/python examples/train_imagine.py --total-episodes 1500 --imagination-onset 431 --batch-size 512 \
+		--eval-freq 0 --checkpoint-freq 0 --final-eval-episodes 10 --torch-threads 2 --output-dir runs/demo --overwrite
 	@echo
 	@echo "Watch the shipped agent (pretrained/imagine.zip) pursue a sentence, as a GIF or in a window:"
 	@echo "  $(BIN)/python examples/watch.py \"go left\"                  # -> go_left.gif"
