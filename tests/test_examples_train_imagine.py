@@ -17,6 +17,9 @@ from playground_env import PlaygroundEnv
 from sb3_imagine import ImagineDDPG
 
 SCRIPT = Path(__file__).parent.parent / "examples" / "train_imagine.py"
+# Catches a hang, not a slow run: alone each run takes under a minute, on a loaded 2-core machine (CI beside training
+# runs) one took over 300 s.
+TIMEOUT = 900
 
 
 def test_train_imagine_runs_end_to_end(tmp_path):
@@ -35,7 +38,7 @@ def test_train_imagine_runs_end_to_end(tmp_path):
     ]
     command += ["--final-eval-episodes", "1", "--checkpoint-freq", "4", "--no-progress-bar", "--batch-size", "32"]
     command += ["--gradient-steps", "2", "--imagination-onset", "2", "--torch-threads", "1", "--output-dir", str(out)]
-    result = subprocess.run(command, capture_output=True, text=True, timeout=300)
+    result = subprocess.run(command, capture_output=True, text=True, timeout=TIMEOUT)
     assert result.returncode == 0, result.stderr[-3000:]
     assert "success rate on train" in result.stdout
     final = json.loads((out / "final.json").read_text())
@@ -59,7 +62,7 @@ def test_train_imagine_go_family_with_oracle_and_reward_schedule(tmp_path):
     command += ["--first-reward-update", "4", "--torch-threads", "1", "--output-dir", str(out)]
     # The reward-fit settings reach RewardTrainer (a misnamed keyword would fail the fit).
     command += ["--reward-learning-rate", "3e-3", "--reward-weight-decay", "0.5", "--reward-lr-drops", "1"]
-    result = subprocess.run(command, capture_output=True, text=True, timeout=300)
+    result = subprocess.run(command, capture_output=True, text=True, timeout=TIMEOUT)
     assert result.returncode == 0, result.stderr[-3000:]
     assert "reward update at 4 episodes" in result.stdout
     final = json.loads((out / "final.json").read_text())
@@ -73,14 +76,14 @@ def test_a_second_run_into_the_same_folder_is_refused_unless_overwrite(tmp_path)
     command = [sys.executable, str(SCRIPT), "--total-episodes", "4", "--n-envs", "2", "--eval-freq", "2"]
     command += ["--eval-episodes", "1", "--final-eval-episodes", "1", "--checkpoint-freq", "0", "--no-progress-bar"]
     command += ["--batch-size", "32", "--gradient-steps", "2", "--output-dir", str(out)]
-    first = subprocess.run(command, capture_output=True, text=True, timeout=300)
+    first = subprocess.run(command, capture_output=True, text=True, timeout=TIMEOUT)
     assert first.returncode == 0, first.stderr
     rows = (out / "eval.csv").read_text().splitlines()
     final = (out / "final.json").read_text()
-    again = subprocess.run(command, capture_output=True, text=True, timeout=300)
+    again = subprocess.run(command, capture_output=True, text=True, timeout=TIMEOUT)
     assert again.returncode != 0 and "already holds a run" in again.stderr and "--overwrite" in again.stderr
     assert (out / "final.json").read_text() == final  # nothing of the first run was touched
-    replaced = subprocess.run([*command, "--overwrite"], capture_output=True, text=True, timeout=300)
+    replaced = subprocess.run([*command, "--overwrite"], capture_output=True, text=True, timeout=TIMEOUT)
     assert replaced.returncode == 0, replaced.stderr
     assert len((out / "eval.csv").read_text().splitlines()) == len(rows)  # not appended to the first run's
 
@@ -92,7 +95,7 @@ def test_tensorboard_gets_every_logged_value_and_monitor_every_episode(tmp_path)
     command += ["--eval-episodes", "1", "--final-eval-episodes", "1", "--checkpoint-freq", "0", "--no-progress-bar"]
     command += ["--batch-size", "32", "--gradient-steps", "2", "--imagination-onset", "2", "--torch-threads", "1"]
     command += ["--output-dir", str(out), "--tensorboard-log", str(board)]
-    result = subprocess.run(command, capture_output=True, text=True, timeout=300)
+    result = subprocess.run(command, capture_output=True, text=True, timeout=TIMEOUT)
     assert result.returncode == 0, result.stderr[-3000:]
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
@@ -123,7 +126,7 @@ RESUME_SETTINGS += ["--imagination-onset", "4", "--torch-threads", "1"]
 
 def train(out, *flags):
     command = [sys.executable, str(SCRIPT), *flags, "--output-dir", str(out)]
-    return subprocess.run(command, capture_output=True, text=True, timeout=300)
+    return subprocess.run(command, capture_output=True, text=True, timeout=TIMEOUT)
 
 
 def policy_tensors(path):
@@ -182,11 +185,11 @@ def test_sigterm_checkpoints_and_the_resumed_run_ends_bit_identical(straight_run
     process = subprocess.Popen(
         [*command, "--output-dir", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True
     )
-    deadline = time.monotonic() + 240
+    deadline = time.monotonic() + TIMEOUT
     while not (out / "eval.csv").exists() and process.poll() is None and time.monotonic() < deadline:
         time.sleep(0.02)  # the first evaluation, at 16 episodes
     os.killpg(process.pid, signal.SIGTERM)
-    stdout, stderr = process.communicate(timeout=240)
+    stdout, stderr = process.communicate(timeout=TIMEOUT)
     assert process.returncode == 0, stderr[-3000:]
     assert "stopped by SIGTERM after" in stdout and "--resume" in stdout
     assert not (out / "final.json").exists() and not (out / "model.zip").exists()
