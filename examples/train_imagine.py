@@ -81,6 +81,9 @@ class Args:
     sample-efficiency levers"); --no-critic-layer-norm is the paper's critic"""
     reward_source: Literal["learned", "oracle"] = "learned"
     """hindsight rewards from the learned R, or from the env's oracle (a baseline)"""
+    positive_choice: Literal["uniform", "rarest"] = "uniform"
+    """which transitions get a positive hindsight goal, and which goal: uniformly (the reference), or the rarely
+    achieved goals first (not in the paper; ImagineReplayBuffer's docstring)"""
     goal_family: Literal["all", "go", "grasp", "grow"] = "all"
     """restrict the goals the agent can learn to one family (e.g. go, with the oracle, as a sanity check)"""
     batch_size: int = 1536
@@ -236,7 +239,11 @@ def train(args: Args, env: VecEnv, checkpoint: Path | None) -> dict:
             mixed_precision=args.mixed_precision,
             gradient_steps=args.gradient_steps,
             target_update_interval=args.target_update_interval,
-            replay_buffer_kwargs={"reward_source": args.reward_source, "seed": args.seed},
+            replay_buffer_kwargs={
+                "reward_source": args.reward_source,
+                "positive_choice": args.positive_choice,
+                "seed": args.seed,
+            },
             policy_kwargs={
                 "architecture": args.architecture,
                 "goal_encoder": args.goal_encoder,

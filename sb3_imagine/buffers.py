@@ -23,6 +23,7 @@ from sb3_imagine.reward import RewardNetwork
 
 REWARD_SOURCES = ("learned", "oracle")
 REWARD_STATES = ("current", "next")
+POSITIVE_CHOICES = ("uniform", "rarest")
 # Goal columns of the decision cache are allocated in blocks of this many (one byte holds 8).
 _COLUMN_BLOCK = 64
 # Episodes scored per pass when the decision cache is refreshed.
@@ -51,6 +52,16 @@ class ImagineReplayBuffer(HerReplayBuffer):
     3. the reward function's verdict on every (transition, candidate) pair is read;
     4. each transition gets a candidate goal: positives for half of the batch where possible,
        negatives for the rest; rewards are 0 (positive) or -1 (negative).
+
+    Which transitions get a positive goal, and which of the goals they achieve, is left open by the paper and
+    the reference; ``positive_choice="uniform"`` (the default) draws both uniformly. Goals that hold in most
+    states (the go goals: the agent is always somewhere) then take most of the positives: at the end of a
+    7,200-episode run go sentences (the 9 known go goals and imagined ones) took 61% of them and grow sentences 9%
+    (docs/departures.md).
+    ``positive_choice="rarest"`` gives the positives to the rarely achieved goals first: the transitions
+    whose rarest achieved candidate holds in the fewest transitions of the batch are relabelled positively
+    first, and each takes one of its achieved candidates with probability inversely proportional to the
+    number of transitions of the batch it holds for (not in the paper; docs/departures.md).
 
     The reward function is the learned R of the policy (attach it with :meth:`attach_reward_network`,
     which ``LearnedRewardCallback`` does) or, with ``reward_source="oracle"``, the env's
@@ -91,6 +102,7 @@ class ImagineReplayBuffer(HerReplayBuffer):
     :param reward_source: ``"learned"`` (R) or ``"oracle"`` (the env's ``compute_reward``)
     :param reward_state: ``"current"`` (s_t, the reference) or ``"next"`` (s_{t+1})
     :param goal_balanced: balance episodes across reached goals (else uniform over episodes)
+    :param positive_choice: ``"uniform"`` (the reference's) or ``"rarest"`` (rarely achieved goals first), see above
     :param seed: seed of the buffer's sampling generators (default: drawn from NumPy's global generator,
         which the algorithm seeds with its own seed)
     """
@@ -115,6 +127,7 @@ class ImagineReplayBuffer(HerReplayBuffer):
         reward_source: str = "learned",
         reward_state: str = "current",
         goal_balanced: bool = True,
+        positive_choice: str = "uniform",
         seed: int | None = None,
     ) -> None:
         if not (
@@ -130,6 +143,8 @@ class ImagineReplayBuffer(HerReplayBuffer):
             raise ValueError(f"unknown reward_source {reward_source!r}; choose one of {REWARD_SOURCES}")
         if reward_state not in REWARD_STATES:
             raise ValueError(f"unknown reward_state {reward_state!r}; choose one of {REWARD_STATES}")
+        if positive_choice not in POSITIVE_CHOICES:
+            raise ValueError(f"unknown positive_choice {positive_choice!r}; choose one of {POSITIVE_CHOICES}")
         for name, fraction in (("imagined_fraction", imagined_fraction), ("positive_fraction", positive_fraction)):
             if not 0.0 <= fraction <= 1.0:
                 raise ValueError(f"{name} must lie in [0, 1], got {fraction}")
@@ -157,6 +172,7 @@ class ImagineReplayBuffer(HerReplayBuffer):
         self.reward_source = reward_source
         self.reward_state = reward_state
         self.goal_balanced = goal_balanced
+        self.positive_choice = positive_choice
         # Whole episodes, at least one per env (two envs never write one slot), as SB3's buffers keep a step per env.
         self.n_slots = max(buffer_size // max_episode_steps, n_envs)
         self.state_dim = int(state_space.shape[0])
@@ -237,6 +253,7 @@ class ImagineReplayBuffer(HerReplayBuffer):
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         generator_state, n_stored = state.pop("_generator"), state.pop("_n_slots_stored")
+        state.setdefault("positive_choice", "uniform")  # buffers pickled before the option
         self.__dict__.update(state)
         self.env = None  # as in HerReplayBuffer: call set_env() (SB3's load_replay_buffer does)
         for name in ("constants", "varying", "actions"):
@@ -555,16 +572,27 @@ class ImagineReplayBuffer(HerReplayBuffer):
         """For each transition a candidate index, positive for up to ``positive_fraction`` of the batch."""
         batch = len(positive)
         has_positive, has_negative = positive.any(dim=1), (~positive).any(dim=1)
-        # The transitions to relabel positively: a random subset of those that can be (random keys, eligible first).
+        # The transitions to relabel positively: a random subset of those that can be (random keys, eligible first;
+        # with "rarest", the integer count of the rarest achieved candidate ranks them, the random key breaks ties).
         keys = th.rand(batch, generator=self._generator, device=self.device) - has_positive.float()
+        holds_for = positive.sum(dim=0)  # per candidate, the transitions of the batch it holds for
+        if self.positive_choice == "rarest":
+            rarest = th.where(positive, holds_for, batch + 1).amin(dim=1)
+            keys = keys + rarest + (batch + 2) * (~has_positive).float()
         rank = th.empty(batch, dtype=th.long, device=self.device)
         rank[th.argsort(keys)] = th.arange(batch, device=self.device)
         wants_positive = has_positive & (rank < round(self.positive_fraction * batch))
         wants_positive |= ~has_negative  # nothing negative to give: all candidates hold
-        # A uniform random candidate of the wanted sign: argmax of random keys masked by the sign.
+        # A random candidate of the wanted sign: argmax of random keys masked by the sign, uniform, or for "rarest"
+        # positives weighted by 1 / holds_for (log(u) / weight, the exponential-races form of weighted sampling).
         wanted = th.where(wants_positive[:, None], positive, ~positive)
         candidate_keys = th.rand(positive.shape, generator=self._generator, device=self.device)
-        choice = th.argmax(th.where(wanted, candidate_keys, -1.0), dim=1)
+        if self.positive_choice == "rarest":
+            weighted = th.log(candidate_keys.clamp_min(1e-12)) * holds_for.clamp_min(1)
+            candidate_keys = th.where(wants_positive[:, None], weighted, candidate_keys)
+            choice = th.argmax(th.where(wanted, candidate_keys, -th.inf), dim=1)
+        else:
+            choice = th.argmax(th.where(wanted, candidate_keys, -1.0), dim=1)
         return choice, wants_positive
 
 

@@ -147,6 +147,36 @@ def test_relabelled_rewards_match_the_oracle_with_reward_source_oracle():
     assert buffer.last_stats.n_candidates == 5 and buffer.last_stats.n_imagined_candidates == 2
 
 
+@pytest.mark.parametrize("choice", ["uniform", "rarest"])
+def test_positive_choice_rarest_gives_the_positives_to_rarely_achieved_goals(choice):
+    vec_env = make_vec_env(PlaygroundEnv, n_envs=1)
+    buffer = make_buffer(env=vec_env, reward_source="oracle", positive_choice=choice)
+    # "go center" holds in every state of both episodes, the grasp goals only while the cat is held (4 of 5 steps
+    # of the first episode): the rare goals of a batch.
+    add_episode(buffer, cat_states(held=True), "grasp red cat", ["grasp red cat"])
+    add_episode(buffer, cat_states(held=False), "go center", ["go center"])
+    goals = ["grasp red cat", "grasp any animal", "go center", "grasp blue door"]  # the door: a negative for every state
+    buffer.set_goals(VOCAB.encode_batch(goals), VOCAB.encode_batch([]))
+    rare, rare_given_rare = 0, 0
+    for _ in range(10):
+        batch = buffer.sample(256)
+        states = batch.observations["observation"].numpy()
+        sentences = VOCAB.decode_batch(batch.observations["desired_goal"].numpy())
+        oracle = holds(states, sentences)
+        np.testing.assert_array_equal(batch.rewards.numpy()[:, 0], np.where(oracle, 0.0, -1.0))  # R's verdicts, always
+        assert holds(states, ["go center"] * len(states)).all()
+        assert abs(buffer.last_stats.positive_ratio - 0.5) < 0.01  # half of the batch positive, either way
+        cat_held = holds(states, ["grasp red cat"] * len(states))
+        assert 0.2 < cat_held.mean() < 0.5  # fewer than the positives to give
+        rare += cat_held.sum()
+        rare_given_rare += (cat_held & oracle & np.array([s.startswith("grasp") for s in sentences])).sum()
+    share = rare_given_rare / rare  # of the transitions where a grasp goal holds, the share relabelled with one
+    if choice == "uniform":
+        assert 0.2 < share < 0.45  # half of them are chosen to be positive, then 2 goals of the 3 that hold
+    else:
+        assert share > 0.75  # all of them are positive (rarest first), most with a grasp goal (1 / count weights)
+
+
 def test_relabelled_rewards_match_the_learned_reward_network():
     th.manual_seed(0)
     network = RewardNetwork(len(VOCABULARY))
@@ -253,9 +283,10 @@ def test_sampling_without_a_reward_function_says_what_to_do():
         ({"reward_source": "env"}, "reward_source"),
         ({"reward_state": "later"}, "reward_state"),
         ({"positive_fraction": 1.5}, "positive_fraction"),
+        ({"positive_choice": "rare"}, "positive_choice"),
         ({"optimize_memory_usage": True}, "optimize_memory_usage"),
     ],
-    ids=["source", "state", "fraction", "memory"],
+    ids=["source", "state", "fraction", "choice", "memory"],
 )
 def test_bad_arguments(kwargs, message):
     with pytest.raises(ValueError, match=message):
@@ -266,7 +297,10 @@ def test_sb3_save_and_load_replay_buffer_round_trip(tmp_path):
     from sb3_imagine import ImagineDDPG, LearnedRewardCallback
 
     env = make_vec_env(PlaygroundEnv, n_envs=2, seed=0)
-    model = ImagineDDPG("ImaginePolicy", env, buffer_size=50_000, batch_size=32, gradient_steps=2, seed=0)
+    rarest = {"positive_choice": "rarest"}  # trains, and travels with the buffer
+    model = ImagineDDPG(
+        "ImaginePolicy", env, buffer_size=50_000, batch_size=32, gradient_steps=2, seed=0, replay_buffer_kwargs=rarest
+    )
     model.learn(8 * 50, callback=LearnedRewardCallback(imagination=None, first_reward_update=10**6))
     buffer = model.replay_buffer
     model.save_replay_buffer(tmp_path / "buffer")
@@ -276,6 +310,12 @@ def test_sb3_save_and_load_replay_buffer_round_trip(tmp_path):
     loaded_model.load_replay_buffer(tmp_path / "buffer")
     loaded = loaded_model.replay_buffer
     assert isinstance(loaded, ImagineReplayBuffer) and loaded.env is env and loaded.size() == buffer.size()
+    assert loaded.positive_choice == "rarest"
+    older = buffer.__getstate__()
+    del older["positive_choice"]  # a buffer pickled before the option
+    restored = ImagineReplayBuffer.__new__(ImagineReplayBuffer)
+    restored.__setstate__(older)
+    assert restored.positive_choice == "uniform"
     for slot in range(8):
         np.testing.assert_array_equal(loaded.episode_states(slot), buffer.episode_states(slot))
     loaded.attach_reward_network(model.policy.reward_network)
