@@ -9,8 +9,9 @@ Each run writes ``<runs-dir>/<experiment>/<condition>/seed_<k>/`` (what ``train_
 plus ``train.log``, its stdout and stderr). Every ``--status-freq`` seconds (5 minutes) the runner prints a
 status line: runs finished, each running run's episode (from its ``monitor/`` files) and latest success rates
 (from its ``eval.csv``), and an estimate of the time left. The runner is resumable: a run whose ``final.json``
-exists is skipped; a run folder without it (a crash, an interrupted run) is moved aside to
-``seed_<k>.failed-<n>`` and the run starts again from scratch. Use one runner per runs folder.
+exists is skipped; a run folder without it (a crash, an interrupted run) is resumed from its last checkpoint
+(``train_imagine.py --resume``), or, without one, moved aside to ``seed_<k>.failed-<n>`` and trained again from
+scratch. Use one runner per runs folder.
 
 Experiments and their conditions (the paper's, Karch, Lair, Colas et al. 2020):
 
