@@ -575,8 +575,9 @@ class ImagineReplayBuffer(HerReplayBuffer):
         # The transitions to relabel positively: a random subset of those that can be (random keys, eligible first;
         # with "rarest", the integer count of the rarest achieved candidate ranks them, the random key breaks ties).
         keys = th.rand(batch, generator=self._generator, device=self.device) - has_positive.float()
-        holds_for = positive.sum(dim=0)  # per candidate, the transitions of the batch it holds for
-        if self.positive_choice == "rarest":
+        rarest_first = self.positive_choice == "rarest"
+        if rarest_first:
+            holds_for = positive.sum(dim=0)  # per candidate, the transitions of the batch it holds for
             rarest = th.where(positive, holds_for, batch + 1).amin(dim=1)
             keys = keys + rarest + (batch + 2) * (~has_positive).float()
         rank = th.empty(batch, dtype=th.long, device=self.device)
@@ -587,7 +588,7 @@ class ImagineReplayBuffer(HerReplayBuffer):
         # positives weighted by 1 / holds_for (log(u) / weight, the exponential-races form of weighted sampling).
         wanted = th.where(wants_positive[:, None], positive, ~positive)
         candidate_keys = th.rand(positive.shape, generator=self._generator, device=self.device)
-        if self.positive_choice == "rarest":
+        if rarest_first:
             weighted = th.log(candidate_keys.clamp_min(1e-12)) * holds_for.clamp_min(1)
             candidate_keys = th.where(wants_positive[:, None], weighted, candidate_keys)
             choice = th.argmax(th.where(wanted, candidate_keys, -th.inf), dim=1)

@@ -28,7 +28,6 @@ import shutil
 import signal
 import tempfile
 import threading
-import time
 import warnings
 from collections.abc import Iterator, Sequence
 from pathlib import Path
@@ -43,6 +42,7 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.type_aliases import GymEnv, TrainFrequencyUnit
 
 from sb3_imagine.buffers import ImagineReplayBuffer
+from sb3_imagine.clock import TrainingClock
 from sb3_imagine.policies import ImaginePolicy
 
 CHECKPOINT_FILES = ("model.zip", "replay_buffer.pkl", "state.pkl")
@@ -344,11 +344,7 @@ class EpisodeCheckpointCallback(BaseCallback):
         self._stop_requested = False
         self._saved_at_timesteps: int | None = None
         self._previous_handler: Any = None
-        # Seconds of training before this process took over (None: unknown, an older checkpoint's run).
-        self._seconds_before: float | None = 0.0
-        self._cpu_seconds_before: float | None = 0.0
-        self._start, self._cpu_start = time.perf_counter(), time.process_time()
-        self._end: tuple[float, float] | None = None  # the clock stops with training
+        self.clock = TrainingClock()
 
     def _init_callback(self) -> None:
         buffer, train_freq = self.model.replay_buffer, self.model.train_freq  # type: ignore[attr-defined]
@@ -364,8 +360,7 @@ class EpisodeCheckpointCallback(BaseCallback):
         _remove_stale(self.save_path, f".{self.name_prefix}_*.zip")  # left by killed saves of the earlier one-file checkpoints
 
     def _on_training_start(self) -> None:
-        self._start, self._cpu_start = time.perf_counter(), time.process_time()
-        self._end = None
+        self.clock.start()
         if self.handle_sigterm and threading.current_thread() is threading.main_thread():
             self._previous_handler = signal.signal(signal.SIGTERM, self._request_stop)
 
@@ -401,7 +396,7 @@ class EpisodeCheckpointCallback(BaseCallback):
             else:
                 self.save()
         self.stopped = self.stopped or self._stop_requested
-        self._end = (time.perf_counter(), time.process_time())
+        self.clock.stop()
 
     def save(self) -> Path:
         """Write a checkpoint now (between rounds: see the class docstring) and point ``latest`` at it."""
@@ -433,16 +428,12 @@ class EpisodeCheckpointCallback(BaseCallback):
     @property
     def train_seconds(self) -> float | None:
         """Wall-clock seconds of training so far, over every stretch of the run."""
-        now = time.perf_counter() if self._end is None else self._end[0]
-        return None if self._seconds_before is None else self._seconds_before + now - self._start
+        return self.clock.seconds
 
     @property
     def train_cpu_seconds(self) -> float | None:
         """CPU seconds of this process's training so far (all its threads), over every stretch of the run."""
-        if self._cpu_seconds_before is None:
-            return None
-        now = time.process_time() if self._end is None else self._end[1]
-        return self._cpu_seconds_before + now - self._cpu_start
+        return self.clock.cpu_seconds
 
     def state_dict(self) -> dict[str, Any]:
         """The episode count, the timesteps of the checkpoint being written and the training clock."""
@@ -457,8 +448,7 @@ class EpisodeCheckpointCallback(BaseCallback):
         self.n_episodes = int(state["n_episodes"])
         self._saved_at_timesteps = state["saved_at_timesteps"]
         # Absent from checkpoints written before the clock was kept: the run's earlier time is unknown.
-        self._seconds_before = state.get("train_seconds")
-        self._cpu_seconds_before = state.get("train_cpu_seconds")
+        self.clock.resume_from(state.get("train_seconds"), state.get("train_cpu_seconds"))
 
 
 # ---------------------------------------------------------------------------------------------------

@@ -20,7 +20,6 @@ library never imports the env: sentences and goal sets come from the caller (e.g
 from __future__ import annotations
 
 import csv
-import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -33,6 +32,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_imagine.behaviour import InteractionCounter, Scene, behavioural_adaptation
+from sb3_imagine.clock import TrainingClock
 from sb3_imagine.imagination import GoalRepertoire, coverage, precision
 from sb3_imagine.language import Vocabulary
 from sb3_imagine.metrics import ClassificationMetrics, macro_f1
@@ -387,34 +387,34 @@ class GoalEvalCallback(BaseCallback):
         self.vocabulary: Sequence[str] | None = None
         self.n_training_episodes = 0
         self.history: list[dict[str, float]] = []
-        self._seconds_before = 0.0  # training seconds of the run before it was resumed
-        self._cpu_seconds_before = 0.0
-        self._start = time.perf_counter()
-        self._cpu_start = time.process_time()
+        self.clock = TrainingClock()  # training seconds of the run, the stretches before a resume included
 
     def _init_callback(self) -> None:
         if self.reward_sets:
             self.vocabulary = self.training_env.get_attr("vocabulary", indices=[0])[0]
 
     def _on_training_start(self) -> None:
-        self._start = time.perf_counter() - self._seconds_before
-        self._cpu_start = time.process_time() - self._cpu_seconds_before
+        self.clock.start()
 
     def state_dict(self) -> dict[str, Any]:
         """The episode count, the rows so far and the seconds of training, for a checkpoint."""
         return {
             "n_training_episodes": self.n_training_episodes,
             "history": [dict(row) for row in self.history],
-            "seconds": time.perf_counter() - self._start,
-            "cpu_seconds": time.process_time() - self._cpu_start,
+            **self._clock_reading(),
         }
+
+    def _clock_reading(self) -> dict[str, float]:
+        seconds, cpu_seconds = self.clock.seconds, self.clock.cpu_seconds
+        assert seconds is not None and cpu_seconds is not None  # resumed from a state that always has them
+        return {"seconds": seconds, "cpu_seconds": cpu_seconds}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Take back a :meth:`state_dict`; ``csv_path`` is rewritten with its rows, dropping any written after it."""
         self.n_training_episodes = int(state["n_training_episodes"])
         self.history = [dict(row) for row in state["history"]]
-        self._seconds_before = float(state["seconds"])
-        self._cpu_seconds_before = float(state.get("cpu_seconds", 0.0))  # absent in checkpoints written before it
+        # cpu_seconds is absent in checkpoints written before it
+        self.clock.resume_from(float(state["seconds"]), float(state.get("cpu_seconds", 0.0)))
         if self.csv_path is not None:
             self.csv_path.unlink(missing_ok=True)
             for row in self.history:
@@ -447,8 +447,7 @@ class GoalEvalCallback(BaseCallback):
         row = {
             "episodes": float(self.n_training_episodes),
             "timesteps": float(self.num_timesteps),
-            "seconds": time.perf_counter() - self._start,
-            "cpu_seconds": time.process_time() - self._cpu_start,
+            **self._clock_reading(),
         }
         row.update(evaluation.row())
         if self.interaction_counter is not None:

@@ -57,12 +57,16 @@ SR_METRICS = {
 }
 IQM_METRICS = {key: SR_METRICS[key] for key in ("sr_train", "sr_test", "sr_test_no_flower")}
 # SR over the goals of one predicate (the sentence's first word), from final.json's sr_per_goal.
-GOAL_SETS = {"train": TRAIN_GOALS, "test": TEST_GOALS}
-PREDICATE_METRICS = {
-    f"sr_{name}_{predicate}": f"{predicate} ({name}, {sum(g.split()[0] == predicate for g in goals)} goals)"
-    for name, goals in GOAL_SETS.items()
+_PREDICATE_SETS = [
+    (name, predicate, [g for g in goals if g.split()[0] == predicate])
+    for name, goals in (("train", TRAIN_GOALS), ("test", TEST_GOALS))
     for predicate in ("go", "grasp", "grow")
-    if any(g.split()[0] == predicate for g in goals)
+]
+PREDICATE_GOALS = {f"sr_{name}_{predicate}": goals for name, predicate, goals in _PREDICATE_SETS if goals}
+PREDICATE_METRICS = {
+    f"sr_{name}_{predicate}": f"{predicate} ({name}, {len(goals)} goals)"
+    for name, predicate, goals in _PREDICATE_SETS
+    if goals
 }
 OTHER_METRICS = {
     "ic_train": "IC train",
@@ -152,11 +156,9 @@ def final_metrics(final: dict) -> dict[str, float]:
     metrics.update(final.get("behaviour") or {})
     metrics.update(final.get("imagination") or {})
     per_goal = final.get("sr_per_goal") or {}
-    for key in PREDICATE_METRICS:
-        _, name, predicate = key.split("_")
-        rates = [per_goal[g] for g in GOAL_SETS[name] if g.split()[0] == predicate and g in per_goal]
-        if rates and len(rates) == sum(g.split()[0] == predicate for g in GOAL_SETS[name]):
-            metrics[key] = float(np.mean(rates))  # only over every goal of the predicate, never a part of them
+    for key, goals in PREDICATE_GOALS.items():
+        if all(g in per_goal for g in goals):  # only over every goal of the predicate, never a part of them
+            metrics[key] = float(np.mean([per_goal[g] for g in goals]))
     return {k: float(v) for k, v in metrics.items() if isinstance(v, int | float) and math.isfinite(v)}
 
 
