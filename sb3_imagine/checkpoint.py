@@ -11,7 +11,8 @@ A checkpoint is a folder, written whole under a temporary name and renamed into 
   buffer's decision cache.
 
 :func:`load_checkpoint` rebuilds the model and puts all of it back, so that a run stopped at a checkpoint
-and trained on ends bit-identical to one never stopped (README, "Stopping and resuming").
+and trained on ends bit-identical to one never stopped (README, "Stopping and resuming");
+:func:`load_checkpoint_model` loads only the model, its replay buffer and R's decision cache, to inspect them.
 :class:`EpisodeCheckpointCallback` takes them between rounds of updates, at the end of training and on
 SIGTERM, and names the newest in ``<save_path>/latest``.
 """
@@ -236,13 +237,11 @@ def load_checkpoint(
     names = [type(callback).__name__ for callback in callbacks]
     if names != saved_names:
         raise ValueError(f"{path} holds the states of callbacks {saved_names}, got {names}: pass the same, in that order")
-    model = state["algorithm"].load(path / "model.zip", env=env, device=device, force_reset=False)
+    model = _load_model(path, state, env, device)
     vec_env = model.get_env()
+    assert vec_env is not None  # load wrapped the env it was given
     if len(state["envs"]) != vec_env.num_envs:
         raise ValueError(f"{path} was taken with {len(state['envs'])} envs, got {vec_env.num_envs}")
-    model.load_replay_buffer(path / "replay_buffer.pkl", truncate_last_traj=False)
-    network = model.policy.reward_network if isinstance(model.policy, ImaginePolicy) else None
-    model.replay_buffer.restore_decision_cache(state["decision_cache"], network)
     # After the load, which seeded the global generators and rebuilt the exploration one.
     _set_random_states(model, state["random"])
     vec_env.reset()  # the wrappers want a reset before a step; the snapshots then overwrite what it drew
@@ -250,6 +249,29 @@ def load_checkpoint(
         vec_env.env_method("set_state", env_state, indices=[index])
     for callback, (_, callback_state) in zip(callbacks, state["callbacks"], strict=True):
         callback.load_state_dict(callback_state)  # type: ignore[attr-defined]
+    return model
+
+
+def load_checkpoint_model(path: str | os.PathLike, env: GymEnv, device: th.device | str = "auto") -> OffPolicyAlgorithm:
+    """The model of a :func:`save_checkpoint` folder with its replay buffer and R's decision cache, to inspect it.
+
+    Unlike :func:`load_checkpoint`, it leaves the random generators, the envs and the callbacks as they are: what
+    the model samples and does from here is not what the saved run would have done. Like SB3's ``load``, this
+    unpickles the checkpoint's files: load only checkpoints you trust.
+
+    :param path: the checkpoint folder
+    :param env: an env (or envs) of the run's id and settings
+    :param device: torch device of the model
+    """
+    path = Path(path)
+    return _load_model(path, read_checkpoint_state(path), env, device)
+
+
+def _load_model(path: Path, state: dict[str, Any], env: GymEnv, device: th.device | str) -> OffPolicyAlgorithm:
+    model = state["algorithm"].load(path / "model.zip", env=env, device=device, force_reset=False)
+    model.load_replay_buffer(path / "replay_buffer.pkl", truncate_last_traj=False)
+    network = model.policy.reward_network if isinstance(model.policy, ImaginePolicy) else None
+    model.replay_buffer.restore_decision_cache(state["decision_cache"], network)
     return model
 
 

@@ -25,7 +25,7 @@ import tyro
 from playground_env import VOCABULARY, PlaygroundEnv
 from sb3_imagine import ImagineDDPG
 from sb3_imagine.buffers import ImagineReplayBuffer
-from sb3_imagine.checkpoint import read_checkpoint_state
+from sb3_imagine.checkpoint import load_checkpoint_model
 from sb3_imagine.imagination import GoalRepertoire
 from sb3_imagine.language import Vocabulary
 
@@ -55,11 +55,9 @@ def load(checkpoint: Path) -> ImagineDDPG:
             f"{checkpoint} lacks {', '.join(missing)}: give a checkpoint folder of train_imagine.py that keeps its "
             "replay buffer (the newest two do)"
         )
-    model = ImagineDDPG.load(checkpoint / "model.zip", env=PlaygroundEnv(), device="cpu")
-    model.load_replay_buffer(checkpoint / "replay_buffer.pkl", truncate_last_traj=False)
-    model.replay_buffer.restore_decision_cache(  # type: ignore[union-attr]
-        read_checkpoint_state(checkpoint)["decision_cache"], model.policy.reward_network
-    )
+    model = load_checkpoint_model(checkpoint, PlaygroundEnv(), device="cpu")
+    if not isinstance(model, ImagineDDPG):
+        raise SystemExit(f"{checkpoint} holds a {type(model).__name__}, not an ImagineDDPG")
     return model
 
 

@@ -24,6 +24,7 @@ from sb3_imagine.checkpoint import (
     continued_csv_logger,
     latest_checkpoint,
     load_checkpoint,
+    load_checkpoint_model,
     save_atomically,
     save_checkpoint,
 )
@@ -174,6 +175,23 @@ def test_load_puts_back_the_global_generators_and_the_decision_cache(tmp_path):
     # The loaded buffer holds the same bits, valid for the loaded network (whose version the load bumped).
     np.testing.assert_array_equal(loaded_buffer._scored_version[scored], loaded.policy.reward_network.version)
     assert th.equal(loaded_buffer._decisions[scored], buffer._decisions[scored])
+
+
+def test_the_model_alone_loads_with_its_memory_for_inspection(tmp_path):
+    """load_checkpoint_model: the policy, the stored episodes and R's verdicts on them, with any envs and no callbacks."""
+    model = new_model()
+    model.learn(8 * 50, callback=make_callbacks(tmp_path))
+    save_checkpoint(model, tmp_path / "now")
+    loaded = load_checkpoint_model(tmp_path / "now", PlaygroundEnv(), device="cpu")  # one env; the run had two
+    for name, value in model.policy.state_dict().items():
+        assert th.equal(value, loaded.policy.state_dict()[name]), name
+    buffer, loaded_buffer = model.replay_buffer, loaded.replay_buffer
+    assert loaded_buffer.n_allocated == buffer.n_allocated > 0
+    scored = buffer._scored_version == model.policy.reward_network.version
+    assert scored.any()
+    np.testing.assert_array_equal(loaded_buffer._scored_version[scored], loaded.policy.reward_network.version)
+    assert th.equal(loaded_buffer._decisions[scored], buffer._decisions[scored])
+    assert loaded_buffer.sample(64).rewards.shape == (64, 1)  # R is attached: it samples as training does
 
 
 def test_checkpoint_files_modes_and_pruning(tmp_path):
