@@ -2,6 +2,7 @@
 
     python scripts/report.py                                  # results/runs/ -> results/runs/report/report.md, figures
     python scripts/report.py --runs-dir results/runs --output-dir results --experiments onset mechanisms
+    python scripts/report.py --runs-dir results/runs --output-dir results --experiments onset --update RESULTS.md
 
 Reads ``<runs-dir>/<experiment>/<condition>/seed_<k>/`` (what ``run_experiments.py`` writes; only
 runs with a ``final.json`` count, unfinished ones are listed) and writes ``report.md`` (also
@@ -25,6 +26,10 @@ printed) and the figures to ``--output-dir``:
   ``relaxations_fig8.png`` (SR test over episodes per social-partner setting). Curves come from
   ``eval.csv`` (IC: from ``progress.csv``, every 600 episodes, when it has them), each seed
   interpolated on the episodes common to all seeds. A figure without runs is skipped with a note.
+
+``--update FILE`` also rewrites, in FILE, what lies between each ``<!-- report.py <experiment> -->`` line and the
+next ``<!-- /report.py -->`` line with that experiment's tables (its headings one level deeper), so that a
+results page quotes the runs as they are; the rest of FILE is left as it was.
 """
 
 from __future__ import annotations
@@ -98,6 +103,8 @@ class Args:
     """compare every condition with this one (default: the baseline of each experiment in run_experiments.py)"""
     alpha: float = 0.05
     """significance level of the t-tests"""
+    update: Path | None = None
+    """a Markdown file whose <!-- report.py <experiment> --> ... <!-- /report.py --> blocks get the tables"""
 
 
 @dataclass
@@ -544,32 +551,63 @@ def experiment_figures(data: ExperimentData, output_dir: Path) -> tuple[list[Pat
 # ---------------------------------------------------------------------------------------------------
 # The report
 # ---------------------------------------------------------------------------------------------------
+def experiment_tables(data: ExperimentData, baseline: str | None, alpha: float, level: int = 3) -> str:
+    """An experiment's tables, each under a Markdown heading of ``level``."""
+    if not data.conditions:
+        return "No finished runs."
+    heading = "#" * level
+    parts = [f"{heading} Success rates (final evaluation)", metric_table(data, SR_METRICS)]
+    parts += [f"{heading} Success rates: IQM [95% bootstrap CI] over seeds", iqm_table(data, IQM_METRICS)]
+    if any(key in run.metrics for runs in data.conditions.values() for run in runs for key in PREDICATE_METRICS):
+        parts += [
+            f"{heading} Success rates per predicate (final evaluation, per-goal rates)",
+            metric_table(data, PREDICATE_METRICS),
+        ]
+    parts += [f"{heading} Exploration, reward function, behaviour, imagination", metric_table(data, OTHER_METRICS)]
+    parts += [f"{heading} Every run: budget, result, cost", runs_table(data)]
+    budget = budget_table(data)
+    if budget:
+        parts += [f"{heading} SR on G_train at equal CPU-minutes (eval.csv's cpu_seconds)", budget]
+    pairs = comparisons(data, baseline)
+    if pairs:
+        parts += [f"{heading} Welch's t-tests (p-values; * p < {alpha})", ttest_table(data, pairs, alpha)]
+    else:
+        parts.append("No t-tests: no baseline with runs for this experiment (see --baseline).")
+    return "\n\n".join(parts)
+
+
 def experiment_section(data: ExperimentData, baseline: str | None, alpha: float) -> str:
     figure = f" ({EXPERIMENTS[data.name].figure})" if data.name in EXPERIMENTS else ""
-    parts = [f"## {data.name}{figure}"]
-    if not data.conditions:
-        parts.append("No finished runs.")
-    else:
-        parts += ["### Success rates (final evaluation)", metric_table(data, SR_METRICS)]
-        parts += ["### Success rates: IQM [95% bootstrap CI] over seeds", iqm_table(data, IQM_METRICS)]
-        if any(key in run.metrics for runs in data.conditions.values() for run in runs for key in PREDICATE_METRICS):
-            parts += [
-                "### Success rates per predicate (final evaluation, per-goal rates)",
-                metric_table(data, PREDICATE_METRICS),
-            ]
-        parts += ["### Exploration, reward function, behaviour, imagination", metric_table(data, OTHER_METRICS)]
-        parts += ["### Every run: budget, result, cost", runs_table(data)]
-        budget = budget_table(data)
-        if budget:
-            parts += ["### SR on G_train at equal CPU-minutes (eval.csv's cpu_seconds)", budget]
-        pairs = comparisons(data, baseline)
-        if pairs:
-            parts += [f"### Welch's t-tests (p-values; * p < {alpha})", ttest_table(data, pairs, alpha)]
-        else:
-            parts.append("No t-tests: no baseline with runs for this experiment (see --baseline).")
+    parts = [f"## {data.name}{figure}", experiment_tables(data, baseline, alpha)]
     if data.unfinished:
         parts.append("Unfinished runs (left out): " + ", ".join(str(p) for p in data.unfinished))
     return "\n\n".join(parts)
+
+
+UPDATE_BLOCK = re.compile(r"^(<!-- report\.py (?P<name>\S+) -->\n).*?^(<!-- /report\.py -->)$", re.DOTALL | re.MULTILINE)
+
+
+def update_file(path: Path, found: dict[str, ExperimentData], baseline: str | None, alpha: float) -> None:
+    """Rewrite the ``<!-- report.py <experiment> -->`` blocks of ``path`` with those experiments' tables."""
+    if not path.is_file():
+        raise SystemExit(f"--update {path}: no such file")
+    text = path.read_text()
+    names = [match["name"] for match in UPDATE_BLOCK.finditer(text)]
+    if not names:
+        raise SystemExit(
+            f"--update {path}: no block to fill; mark one with a line '<!-- report.py <experiment> -->' and, "
+            "further down, a line '<!-- /report.py -->'"
+        )
+    missing = sorted(set(names) - set(found))
+    if missing:
+        raise SystemExit(f"--update {path}: no runs of {', '.join(missing)} here (found: {', '.join(found) or 'none'})")
+    updated = UPDATE_BLOCK.sub(
+        lambda match: f"{match[1]}\n{experiment_tables(found[match['name']], baseline, alpha, level=4)}\n\n{match[3]}",
+        text,
+    )
+    temporary = path.with_name(f".{path.name}.tmp")
+    temporary.write_text(updated)
+    temporary.replace(path)  # a crash leaves the old file or the new one, never half of one
 
 
 def main(args: Args) -> str:
@@ -596,6 +634,8 @@ def main(args: Args) -> str:
     tail = ["## Figures", *(f"- {p.name}" for p in figures), *(f"- {note}" for note in notes)]
     report = "\n\n".join([intro, *sections, "\n".join(tail)]) + "\n"
     (output_dir / "report.md").write_text(report)
+    if args.update is not None:
+        update_file(args.update, found, args.baseline, args.alpha)
     print(report)
     return report
 

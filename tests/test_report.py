@@ -252,3 +252,34 @@ def test_sr_per_predicate_averages_every_goal_of_it_and_only_then(report, runs, 
     assert row_of(table, "early")[1:] == ["2", "1.00 ± 0.00", "0.50 ± 0.00", "0.10 (n=1)", "0.30 ± 0.00", "0.00 ± 0.00"]
     # The onset fixture's runs have no per-goal rates: no table.
     assert "per predicate" not in report.main(report.Args(runs_dir=runs, output_dir=tmp_path / "o", experiments=("onset",)))
+
+
+def test_update_rewrites_only_the_marked_blocks(report, runs, tmp_path):
+    page = tmp_path / "RESULTS.md"
+    before, after = "# Results\n\nProse that stays.\n\n", "\n\n## What reproduces\n\nMore prose.\n"
+    page.write_text(f"{before}<!-- report.py onset -->\nstale table\n<!-- /report.py -->{after}")
+    markdown = report.main(report.Args(runs_dir=runs, output_dir=tmp_path / "out", update=page))
+    text = page.read_text()
+    assert text.startswith(before + "<!-- report.py onset -->\n") and text.endswith("<!-- /report.py -->" + after)
+    assert "stale table" not in text
+    block = text.split("<!-- report.py onset -->\n")[1].split("<!-- /report.py -->")[0]
+    # The report's tables, headings one level deeper; no experiment heading, no list of unfinished runs.
+    section = markdown.split("\n## onset")[1].split("\n\n", 1)[1].split("\n\nUnfinished runs")[0]
+    assert "### Welch" in section and block.strip() == section.replace("### ", "#### ")
+    report.main(report.Args(runs_dir=runs, output_dir=tmp_path / "out", update=page))
+    assert page.read_text() == text  # a second update changes nothing
+    assert not list(tmp_path.glob(".RESULTS.md*"))  # no temporary file left
+
+
+def test_update_refuses_a_file_it_cannot_fill(report, runs, tmp_path):
+    page = tmp_path / "RESULTS.md"
+    for text, message in (
+        ("no markers at all\n", "no block to fill"),
+        ("<!-- report.py mechanisms -->\n<!-- /report.py -->\n", "no runs of mechanisms"),
+    ):
+        page.write_text(text)
+        with pytest.raises(SystemExit, match=message):
+            report.main(report.Args(runs_dir=runs, output_dir=tmp_path / "out", update=page))
+        assert page.read_text() == text
+    with pytest.raises(SystemExit, match="no such file"):
+        report.main(report.Args(runs_dir=runs, output_dir=tmp_path / "out", update=tmp_path / "missing.md"))
