@@ -12,7 +12,8 @@ Schedules (each with the rest of the agent's recipe, ``REWARD_TRAINER_DEFAULTS``
 - ``reference``: the 2020 release's, today's default: epochs of 200 batches, patience 15;
 - ``paper``: the paper's (Supp. Section 11.1): epochs of 100 batches, patience 10;
 - ``paper_no_drop``: the same without the learning-rate drop (the fit ends at its first plateau);
-- ``short_epochs``: the paper's epochs with the release's patience.
+- ``short_epochs``: the paper's epochs with the release's patience;
+- ``short_patience``: the release's epochs with a patience of 5.
 
 Usage: python benchmarks/reward_fit_schedules.py RUN/checkpoints/model_1200_episodes RUN/checkpoints/model_2400_episodes
 """
@@ -43,6 +44,7 @@ SCHEDULES: dict[str, dict[str, Any]] = {
     "paper": {"n_batches_per_epoch": 100, "patience": 10},
     "paper_no_drop": {"n_batches_per_epoch": 100, "patience": 10, "lr_drops": 0},
     "short_epochs": {"n_batches_per_epoch": 100, "patience": 15},
+    "short_patience": {"n_batches_per_epoch": 200, "patience": 5},
 }
 
 
