@@ -106,7 +106,9 @@ def save_atomically(model: BaseAlgorithm, path: str | os.PathLike) -> Path:
     return path
 
 
-def _write_text_atomically(path: Path, text: str) -> None:
+def write_text_atomically(path: Path, text: str) -> None:
+    """``path.write_text(text)`` through a temporary file beside it, fsync and a rename: a crash leaves the old
+    file or the new one, never part of one."""
     with tempfile.NamedTemporaryFile("w", dir=path.parent, prefix=f".{path.name}.", suffix=_TEMP_SUFFIX, delete=False) as tmp:
         tmp.write(text)
         tmp.flush()
@@ -426,7 +428,7 @@ class EpisodeCheckpointCallback(BaseCallback):
         self._saved_at_timesteps = self.num_timesteps
         path = self.save_path / f"{self.name_prefix}_{self.n_episodes}_episodes"
         save_checkpoint(self.model, path, [*self.callbacks, self])  # type: ignore[arg-type]
-        _write_text_atomically(self.save_path / LATEST, path.name + "\n")
+        write_text_atomically(self.save_path / LATEST, path.name + "\n")
         self.last_checkpoint = path
         self._prune()
         if self.verbose >= 1:

@@ -25,7 +25,7 @@ import tyro
 from playground_env import VOCABULARY, PlaygroundEnv
 from sb3_imagine import ImagineDDPG
 from sb3_imagine.buffers import ImagineReplayBuffer
-from sb3_imagine.checkpoint import load_checkpoint_model
+from sb3_imagine.checkpoint import CHECKPOINT_FILES, load_checkpoint_model
 from sb3_imagine.imagination import GoalRepertoire
 from sb3_imagine.language import Vocabulary
 
@@ -49,7 +49,7 @@ Group = tuple[str, str]  # (predicate, "known" or "imagined")
 
 def load(checkpoint: Path) -> ImagineDDPG:
     """The checkpoint's model with its replay buffer and R attached, as training left them."""
-    missing = [name for name in ("model.zip", "replay_buffer.pkl", "state.pkl") if not (checkpoint / name).is_file()]
+    missing = [name for name in CHECKPOINT_FILES if not (checkpoint / name).is_file()]
     if missing:
         raise SystemExit(
             f"{checkpoint} lacks {', '.join(missing)}: give a checkpoint folder of train_imagine.py that keeps its "

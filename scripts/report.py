@@ -605,9 +605,10 @@ def update_file(path: Path, found: dict[str, ExperimentData], baseline: str | No
         lambda match: f"{match[1]}\n{experiment_tables(found[match['name']], baseline, alpha, level=4)}\n\n{match[3]}",
         text,
     )
-    temporary = path.with_name(f".{path.name}.tmp")
-    temporary.write_text(updated)
-    temporary.replace(path)  # a crash leaves the old file or the new one, never half of one
+    # Imported here: the package imports torch and SB3, which the rest of the report does without.
+    from sb3_imagine.checkpoint import write_text_atomically
+
+    write_text_atomically(path, updated)
 
 
 def main(args: Args) -> str:
