@@ -84,6 +84,14 @@ class Args:
     positive_choice: Literal["uniform", "rarest"] = "uniform"
     """which transitions get a positive hindsight goal, and which goal: uniformly (the reference), or the rarely
     achieved goals first (not in the paper; ImagineReplayBuffer's docstring)"""
+    future_fraction: float = 0.0
+    """share of each batch that may take a goal its episode achieves later (HER's "future"; 0: the reference)"""
+    n_steps: int = 1
+    """steps of the critic's return before bootstrapping (1: the reference's one-step targets)"""
+    random_gripper_prob: float = 1.0
+    """probability that an exploratory random action also redraws the gripper (1: the reference; 0 keeps hold)"""
+    tau: float = 0.05
+    """polyak coefficient of the target-network updates (the reference: 0.05 once per round)"""
     goal_family: Literal["all", "go", "grasp", "grow"] = "all"
     """restrict the goals the agent can learn to one family (e.g. go, with the oracle, as a sanity check)"""
     batch_size: int = 1536
@@ -239,9 +247,13 @@ def train(args: Args, env: VecEnv, checkpoint: Path | None) -> dict:
             mixed_precision=args.mixed_precision,
             gradient_steps=args.gradient_steps,
             target_update_interval=args.target_update_interval,
+            tau=args.tau,
+            random_gripper_prob=args.random_gripper_prob,
             replay_buffer_kwargs={
                 "reward_source": args.reward_source,
                 "positive_choice": args.positive_choice,
+                "future_fraction": args.future_fraction,
+                "n_steps": args.n_steps,
                 "seed": args.seed,
             },
             policy_kwargs={

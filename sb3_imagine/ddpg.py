@@ -76,6 +76,9 @@ class ImagineDDPG(DDPG):
     :param noise_std: std of the Gaussian exploration noise, in units of the action range
     :param random_action_prob: probability of a uniform random action instead
     :param noise_free_fraction: probability that a whole round of rollouts uses the plain policy
+    :param random_gripper_prob: probability that a uniform random action redraws the gripper (the action's last
+        dimension, Playground-v1's a[2]) with the movement; otherwise it keeps the noisy policy's gripper, so that
+        exploring does not drop what the agent carries. 1.0 is the reference (not in the paper; docs/departures.md)
     :param clip_target: clip critic targets to [-1 / (1 - gamma), 0] (rewards are in {-1, 0})
     :param mixed_precision: ``"auto"`` (bf16 autocast of the updates' matrix products where the device
         runs bf16 fast: a GPU with bf16, or a CPU with AMX or AVX512-BF16; fp32 elsewhere), ``"bf16"``
@@ -115,6 +118,7 @@ class ImagineDDPG(DDPG):
         noise_std: float = 0.2,
         random_action_prob: float = 0.3,
         noise_free_fraction: float = 0.1,
+        random_gripper_prob: float = 1.0,
         clip_target: bool = True,
         mixed_precision: str = "auto",
         target_update_interval: int | None = None,
@@ -127,7 +131,12 @@ class ImagineDDPG(DDPG):
         device: th.device | str = "auto",
         _init_setup_model: bool = True,
     ) -> None:
-        for name, value in (("random_action_prob", random_action_prob), ("noise_free_fraction", noise_free_fraction)):
+        probabilities = (
+            ("random_action_prob", random_action_prob),
+            ("noise_free_fraction", noise_free_fraction),
+            ("random_gripper_prob", random_gripper_prob),
+        )
+        for name, value in probabilities:
             if not 0.0 <= value <= 1.0:
                 raise ValueError(f"{name} must be a probability, got {value}")
         if action_noise is not None:
@@ -149,6 +158,10 @@ class ImagineDDPG(DDPG):
             # SB3's load() builds the model with no policy_kwargs, then sets the saved ones: this default reaches
             # only models made here.
             policy_kwargs = {"critic_layer_norm": True, **(policy_kwargs or {})}
+        buffer_class = ImagineReplayBuffer if replay_buffer_class is None else replay_buffer_class
+        if issubclass(buffer_class, ImagineReplayBuffer) and (replay_buffer_kwargs or {}).get("n_steps", 1) > 1:
+            # The multi-step return discounts with the algorithm's gamma.
+            replay_buffer_kwargs = {"gamma": gamma, **(replay_buffer_kwargs or {})}
         super().__init__(
             policy,
             env,  # type: ignore[arg-type]
@@ -173,6 +186,7 @@ class ImagineDDPG(DDPG):
         self.noise_std = noise_std
         self.random_action_prob = random_action_prob
         self.noise_free_fraction = noise_free_fraction
+        self.random_gripper_prob = random_gripper_prob
         self.clip_target = clip_target
         self.mixed_precision = mixed_precision
         self.target_update_interval = target_update_interval
@@ -235,7 +249,12 @@ class ImagineDDPG(DDPG):
             # The reference's exploration: Gaussian noise, then a share of uniform random actions.
             scaled = np.clip(scaled + self.noise_std * self.exploration_rng.standard_normal(scaled.shape), -1.0, 1.0)
             random = self.exploration_rng.random(n_envs) < self.random_action_prob
+            gripper = scaled[:, -1].copy()
             scaled[random] = self.exploration_rng.uniform(-1.0, 1.0, size=(int(random.sum()), scaled.shape[1]))
+            if self.random_gripper_prob < 1.0:
+                # The random action keeps the (noisy) policy's gripper, unless it redraws it too.
+                keep = random & (self.exploration_rng.random(n_envs) >= self.random_gripper_prob)
+                scaled[keep, -1] = gripper[keep]
         scaled = scaled.astype(np.float32)
         return self.policy.unscale_action(scaled), scaled
 
@@ -256,7 +275,8 @@ class ImagineDDPG(DDPG):
                     next_q = th.cat(self.critic_target(data.next_observations, next_actions), dim=1).min(dim=1, keepdim=True)[
                         0
                     ]
-                    targets = data.rewards + (1 - data.dones) * self.gamma * next_q.float()
+                    discounts = self.gamma if data.discounts is None else data.discounts  # n-step returns: gamma^n
+                    targets = data.rewards + (1 - data.dones) * discounts * next_q.float()
                     if self.clip_target:
                         targets = targets.clamp(-1.0 / (1.0 - self.gamma), 0.0)
                 current_q = self.critic(data.observations, data.actions)

@@ -149,6 +149,28 @@ def test_exploration_modes():
     assert np.abs(random.mean()) < 0.1 and random.min() < -0.9 and random.max() > 0.9
 
 
+def test_random_actions_keep_the_gripper_unless_they_redraw_it():
+    env = make_vec_env("playground_env:Playground-v1", n_envs=4, seed=0)
+    model = ImagineDDPG("ImaginePolicy", env, seed=0, random_action_prob=1.0, noise_std=0.0, random_gripper_prob=0.0, **SMALL)
+    model._last_obs, model._noise_free_round = env.reset(), False
+    greedy, _ = model.predict(model._last_obs, deterministic=True)
+    actions = np.stack([model._sample_action(0, n_envs=4)[0] for _ in range(100)])
+    np.testing.assert_allclose(actions[:, :, 2], np.broadcast_to(greedy[:, 2], (100, 4)), atol=1e-6)  # held as it was
+    assert actions[:, :, :2].std() > 0.5  # the movement is redrawn
+    model.random_gripper_prob = 0.25
+    actions = np.stack([model._sample_action(0, n_envs=4)[0] for _ in range(400)])
+    redrawn = np.abs(actions[:, :, 2] - greedy[:, 2]) > 1e-6
+    assert redrawn.mean() == pytest.approx(0.25, abs=0.05)
+    with pytest.raises(ValueError, match="random_gripper_prob"):
+        ImagineDDPG("ImaginePolicy", env, random_gripper_prob=1.5, **SMALL)
+
+
+def test_n_step_returns_train_with_the_algorithm_s_discount():
+    model, _ = small_run(n_episodes=8, gamma=0.9, replay_buffer_kwargs={"n_steps": 3})
+    assert model.replay_buffer.n_steps == 3 and model.replay_buffer.gamma == 0.9
+    assert model.replay_buffer.sample(16).discounts is not None
+
+
 def test_save_and_load_keep_actions_and_goals(tmp_path):
     model, callback = small_run()
     obs, _ = PlaygroundEnv().reset(seed=0, options={"goal": "grasp any animal"})
