@@ -104,6 +104,9 @@ class Args:
     """bf16 autocast of the updates where the hardware runs it fast (auto), always, or never"""
     sp_presence: float = 1.0
     """probability that the social partner speaks in an episode"""
+    held_supply_prob: float = 0.0
+    """probability that a training episode with a grow goal starts with its supply in hand (a curriculum; 0: the
+    paper's; evaluation episodes always start empty-handed)"""
     sp_mode: Literal["exhaustive", "one_pos_one_neg"] = "exhaustive"
     """the social partner describes everything true (exhaustive) or one true and one false sentence"""
     feedback_episodes: int | None = None
@@ -172,7 +175,7 @@ def main(args: Args) -> dict:
             args.total_episodes = DEFAULT_TOTAL_EPISODES
     if args.torch_threads:
         th.set_num_threads(args.torch_threads)
-    env_kwargs = {"sp_presence": args.sp_presence, "sp_mode": args.sp_mode}
+    env_kwargs = {"sp_presence": args.sp_presence, "sp_mode": args.sp_mode, "held_supply_prob": args.held_supply_prob}
     vec_env_cls = SubprocVecEnv if args.vec_env == "subproc" else DummyVecEnv
     env = make_vec_env(
         "playground_env:Playground-v1",

@@ -108,6 +108,9 @@ class PlaygroundEnv(gym.Env):
       changes it.
     - ``sp_mode``: ``"exhaustive"`` (default) or ``"one_pos_one_neg"``.
     - ``shuffle_objects``: shuffle the scene order (default False: goal object, its supply, then random objects).
+    - ``held_supply_prob``: probability that an episode whose goal is a ``grow`` goal starts with the scene's supply in
+      the agent's closed gripper (default 0, the paper's Playground; a start-state curriculum for training envs, as
+      HER's pick-and-place started half of its episodes with the object in hand; evaluate with 0).
 
     ## Version History
     - v1: the reference Playground of 2020 on gymnasium 1.x, with pymunk contacts.
@@ -121,12 +124,16 @@ class PlaygroundEnv(gym.Env):
         sp_presence: float = 1.0,
         sp_mode: str = "exhaustive",
         shuffle_objects: bool = False,
+        held_supply_prob: float = 0.0,
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"unknown render_mode {render_mode!r}; choose None or one of {self.metadata['render_modes']}")
         if sp_mode not in SP_MODES:
             raise ValueError(f"unknown sp_mode {sp_mode!r}; choose one of {SP_MODES}")
+        if not 0.0 <= held_supply_prob <= 1.0:
+            raise ValueError(f"held_supply_prob must be a probability, got {held_supply_prob}")
         self.render_mode = render_mode
+        self.held_supply_prob = held_supply_prob
         self.social_partner = SocialPartner(presence=sp_presence, mode=sp_mode, shuffle_objects=shuffle_objects)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
         # Every feature and every change since reset lies in [-2.4, 2.4] (positions in [-1.2, 1.2]).
@@ -170,6 +177,10 @@ class PlaygroundEnv(gym.Env):
         else:
             objects = self.social_partner.organise_scene(self.goal, self.np_random)
         self.world.reset(objects)
+        if self.held_supply_prob and "scene" not in options and self.goal.startswith("grow "):
+            if self.np_random.random() < self.held_supply_prob:
+                supply = next(i for i, obj in enumerate(objects) if obj.category == "supply")
+                self.world.hold(supply)
         self._initial = self._body_and_objects()
         self._n_steps = 0
         self._descriptions = None

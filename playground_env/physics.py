@@ -73,6 +73,15 @@ class PlaygroundWorld:
         self.gripper_closed = False
         self._sync_agent()
 
+    def hold(self, index: int) -> None:
+        """Put object ``index`` in the agent's closed gripper, at the agent's position (a start-state curriculum)."""
+        if any(obj.held for obj in self.objects):
+            raise ValueError("the agent already holds an object")
+        self.gripper_closed = True
+        self.objects[index].held = True
+        self.objects[index].position = np.clip(self.agent_position, -OBJECT_BOUND, OBJECT_BOUND)
+        self._sync_object(index)
+
     def step(self, action: np.ndarray) -> None:
         """Apply one (already validated) action, in the reference's order (docs/environment.md, "Dynamics")."""
         action = np.clip(action, -1.0, 1.0)

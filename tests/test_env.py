@@ -297,3 +297,26 @@ def test_compute_reward_refuses_ids_outside_the_vocabulary(goal_ids, message):
     obs, _ = env.reset(seed=0)
     with pytest.raises(ValueError, match=message):
         env.compute_reward(obs["achieved_goal"], np.array(goal_ids), None)
+
+
+def test_held_supply_curriculum_starts_grow_episodes_with_the_supply_in_hand():
+    env = PlaygroundEnv(held_supply_prob=1.0)
+    obs, _ = env.reset(seed=0, options={"goal": "grow any cat"})
+    held = [obj for obj in env.world.objects if obj.held]
+    assert env.world.gripper_closed and len(held) == 1 and held[0].category == "supply"
+    np.testing.assert_allclose(held[0].position, env.world.agent_position)
+    # Opening the gripper drops it where it is; the episode goes on as any other.
+    env.step(np.array([0.5, 0.0, -1.0], dtype=np.float32))
+    assert not any(obj.held for obj in env.world.objects)
+    # Other goals, and the default env, start empty-handed.
+    env.reset(seed=0, options={"goal": "grasp any cat"})
+    assert not env.world.gripper_closed and not any(obj.held for obj in env.world.objects)
+    plain = PlaygroundEnv()
+    plain.reset(seed=0, options={"goal": "grow any cat"})
+    assert not any(obj.held for obj in plain.world.objects)
+    # Half of the grow episodes, drawn from the env's generator.
+    env = PlaygroundEnv(held_supply_prob=0.5)
+    starts = [env.reset(seed=seed, options={"goal": "grow any plant"}) and env.world.gripper_closed for seed in range(400)]
+    assert 0.4 < np.mean(starts) < 0.6
+    with pytest.raises(ValueError, match="held_supply_prob"):
+        PlaygroundEnv(held_supply_prob=2.0)
