@@ -34,9 +34,8 @@ def explore(model: ImagineDDPG, goals: list[str], gripper_prob: float | None, se
     reached, grew = 0, 0
     for start in range(0, len(goals), N_ENVS):
         batch = goals[start : start + N_ENVS]
-        observations = [
-            env.reset(seed=seed + start + i, options={"goal": goal})[0] for i, (env, goal) in enumerate(zip(envs, batch))
-        ]
+        pairs = enumerate(zip(envs, batch, strict=False))
+        observations = [env.reset(seed=seed + start + i, options={"goal": goal})[0] for i, (env, goal) in pairs]
         infos: list[dict] = [{} for _ in batch]
         for _ in range(50):
             model._last_obs = {key: np.stack([obs[key] for obs in observations]) for key in observations[0]}
@@ -45,7 +44,7 @@ def explore(model: ImagineDDPG, goals: list[str], gripper_prob: float | None, se
             else:
                 model._noise_free_round = False
                 actions = model._sample_action(0, n_envs=len(batch))[0]
-            steps = [env.step(action) for env, action in zip(envs, actions)]
+            steps = [env.step(action) for env, action in zip(envs, actions, strict=False)]
             observations = [step[0] for step in steps]
             infos = [step[4] for step in steps]
         reached += sum(bool(info["is_success"]) for info in infos)

@@ -177,10 +177,9 @@ class PlaygroundEnv(gym.Env):
         else:
             objects = self.social_partner.organise_scene(self.goal, self.np_random)
         self.world.reset(objects)
-        if self.held_supply_prob and "scene" not in options and self.goal.startswith("grow "):
-            if self.np_random.random() < self.held_supply_prob:
-                supply = next(i for i, obj in enumerate(objects) if obj.category == "supply")
-                self.world.hold(supply)
+        curriculum = self.held_supply_prob and "scene" not in options and self.goal.startswith("grow ")
+        if curriculum and self.np_random.random() < self.held_supply_prob:
+            self.world.hold(next(i for i, obj in enumerate(objects) if obj.category == "supply"))
         self._initial = self._body_and_objects()
         self._n_steps = 0
         self._descriptions = None

@@ -301,7 +301,7 @@ def test_compute_reward_refuses_ids_outside_the_vocabulary(goal_ids, message):
 
 def test_held_supply_curriculum_starts_grow_episodes_with_the_supply_in_hand():
     env = PlaygroundEnv(held_supply_prob=1.0)
-    obs, _ = env.reset(seed=0, options={"goal": "grow any cat"})
+    env.reset(seed=0, options={"goal": "grow any cat"})
     held = [obj for obj in env.world.objects if obj.held]
     assert env.world.gripper_closed and len(held) == 1 and held[0].category == "supply"
     np.testing.assert_allclose(held[0].position, env.world.agent_position)
