@@ -92,6 +92,8 @@ class Args:
     """probability that an exploratory random action also redraws the gripper (1: the reference; 0 keeps hold)"""
     tau: float = 0.05
     """polyak coefficient of the target-network updates (the reference: 0.05 once per round)"""
+    goal_selection: Literal["uniform", "learning_progress"] = "uniform"
+    """targets drawn uniformly (the paper), or over the goal families by learning progress (not in the paper)"""
     goal_family: Literal["all", "go", "grasp", "grow"] = "all"
     """restrict the goals the agent can learn to one family (e.g. go, with the oracle, as a sanity check)"""
     batch_size: int = 1536
@@ -206,6 +208,7 @@ def train(args: Args, env: VecEnv, checkpoint: Path | None) -> dict:
         reward_update_freq=args.reward_update_freq,
         first_reward_update=args.first_reward_update,
         allowed_goals=allowed,
+        goal_selection=args.goal_selection,
         reward_trainer_kwargs={
             "learning_rate": args.reward_learning_rate,
             "weight_decay": args.reward_weight_decay,

@@ -8,9 +8,11 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_imagine.buffers import ImagineReplayBuffer
+from sb3_imagine.goal_selection import FAMILIES, LearningProgress, family_of
 from sb3_imagine.imagination import IMAGINATION_METHODS, GoalImagination, GoalRepertoire, read_feedback
 from sb3_imagine.language import Vocabulary
 from sb3_imagine.policies import ImaginePolicy
@@ -20,6 +22,7 @@ from sb3_imagine.reward_trainer import RewardMetrics, RewardTrainer
 # The agent's reward fit (README, "Learning the reward function"): AdamW with decoupled weight decay 0.5 and
 # one tenfold learning-rate drop, from 3e-3, on the 2020 release's schedule (epochs of 200 batches, patience 15).
 # RewardTrainer's own defaults are the release's (Adam 1e-3).
+GOAL_SELECTIONS = ("uniform", "learning_progress")
 REWARD_TRAINER_DEFAULTS: dict[str, Any] = {
     "learning_rate": 3e-3,
     "weight_decay": 0.5,
@@ -69,6 +72,12 @@ class LearnedRewardCallback(BaseCallback):
     :param train_goals: G_train for the ``oracle`` variant (default: the env's ``train_goals``)
     :param allowed_goals: if given, only these sentences can become known goals (e.g. the 9 ``go`` goals
         for a sanity check); the reward memory still hears every description
+    :param goal_selection: ``"uniform"`` (the paper: targets drawn uniformly among known goals, and among imagined
+        ones) or ``"learning_progress"``: each half spread over the goal families by absolute learning progress
+        (:mod:`sb3_imagine.goal_selection`; not in the paper). Competence is the agent's own judgement of the
+        episodes of noise-free rounds: the partner's descriptions where they settle it, R's verdict otherwise.
+    :param learning_progress_kwargs: forwarded to :class:`~sb3_imagine.goal_selection.LearningProgress`
+        (``epsilon``, ``window``)
     :param seed: seed of the imagination variants and of the reward training (default: the model's)
     :param verbose: 1 to print each reward update
     """
@@ -84,10 +93,14 @@ class LearnedRewardCallback(BaseCallback):
         test_goals: list[str] | None = None,
         train_goals: list[str] | None = None,
         allowed_goals: list[str] | None = None,
+        goal_selection: str = "uniform",
+        learning_progress_kwargs: dict[str, Any] | None = None,
         seed: int | None = None,
         verbose: int = 0,
     ) -> None:
         super().__init__(verbose)
+        if goal_selection not in GOAL_SELECTIONS:
+            raise ValueError(f"unknown goal_selection {goal_selection!r}; choose one of {GOAL_SELECTIONS}")
         if imagination == "none":
             imagination = None
         if imagination is not None and imagination not in IMAGINATION_METHODS:
@@ -112,6 +125,8 @@ class LearnedRewardCallback(BaseCallback):
         self.seed = seed
         self.last_reward_metrics: RewardMetrics | None = None
         self.memory = RewardMemory(memory_capacity)
+        self.goal_selection = goal_selection
+        self.progress = LearningProgress(**(learning_progress_kwargs or {})) if goal_selection == "learning_progress" else None
         self._resumed_state: dict[str, Any] | None = None  # a checkpoint's state, applied when training starts
 
     @property
@@ -199,6 +214,7 @@ class LearnedRewardCallback(BaseCallback):
             "memory": self.memory,
             "trainer": trainer_state,
             "imaginer": self.imaginer,
+            "learning_progress": None if self.progress is None else self.progress.state_dict(),
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -224,6 +240,8 @@ class LearnedRewardCallback(BaseCallback):
         self.last_reward_metrics = state["last_reward_metrics"]
         self.trainer.load_state_dict(state["trainer"])
         self.imaginer = state["imaginer"]
+        if self.progress is not None and state.get("learning_progress") is not None:
+            self.progress.load_state_dict(state["learning_progress"])
 
     def _first_update_after(self, n_episodes: int) -> int:
         if n_episodes < self.first_reward_update:
@@ -260,9 +278,29 @@ class LearnedRewardCallback(BaseCallback):
         if not feedback.present:
             return False
         # Every sentence heard becomes a known goal, the negatives too; the memory hears all of them.
+        final_state = info["terminal_observation"]["observation"]
+        if self.progress is not None and getattr(self.model, "_noise_free_round", True):
+            self._judge(final_state, info["terminal_observation"]["desired_goal"], feedback)
         new_goals = self.repertoire.hear(feedback.positives + (feedback.negatives or []))
-        self.memory.add(info["terminal_observation"]["observation"], feedback.positives, feedback.negatives)
+        self.memory.add(final_state, feedback.positives, feedback.negatives)
         return bool(new_goals)
+
+    def _judge(self, final_state: np.ndarray, goal_ids: np.ndarray, feedback: Any) -> None:
+        """Count a noise-free episode's outcome for learning progress, as the agent can judge it: the partner's
+        descriptions where they settle it (said, or a known goal left unsaid by an exhaustive partner), else R."""
+        target = self.vocabulary.decode(goal_ids)
+        if not target:
+            return
+        if target in feedback.positives:
+            success = True
+        elif feedback.present and feedback.negatives is None and target in self.known_goals:
+            success = False
+        else:
+            network = self.model.policy.reward_network
+            device = next(network.parameters()).device
+            states = th.as_tensor(np.asarray(final_state, dtype=np.float32)[None], device=device)
+            success = bool(network.predict(states, th.as_tensor(np.asarray(goal_ids)[None], device=device)) > 0.5)
+        self.progress.record(target, success)
 
     def _update_reward(self) -> None:
         metrics = self.trainer.fit()
@@ -278,12 +316,21 @@ class LearnedRewardCallback(BaseCallback):
 
     def _publish_goals(self) -> None:
         """Push G_known and G_imagined to every env's goal pool and to the replay buffer; keep them on the model."""
-        goals, weights = self.repertoire.goal_pool()
-        self.training_env.env_method("set_goal_pool", goals, weights)
+        self._publish_pool()
         buffer = getattr(self.model, "replay_buffer", None)
         if isinstance(buffer, ImagineReplayBuffer):
             buffer.set_goals(self._encode(self.known_goals), self._encode(self.imagined_goals))
         setattr(self.model, GoalRepertoire.ATTRIBUTE, self.repertoire.to_dict())
+
+    def _publish_pool(self) -> None:
+        """Every env's goal pool: the goals and their draw weights (uniform, or by learning progress)."""
+        goals, weights = self.repertoire.goal_pool(self.progress)
+        self.training_env.env_method("set_goal_pool", goals, weights)
+        shares = dict.fromkeys(FAMILIES, 0.0)
+        for goal, weight in zip(goals, weights or [1.0 / max(len(goals), 1)] * len(goals), strict=True):
+            if family_of(goal) in shares:
+                shares[family_of(goal)] += weight
+        self._target_shares = shares
 
     def _encode(self, goals: list[str]) -> np.ndarray:
         return self.vocabulary.encode_batch(goals) if goals else np.zeros((0, self.vocabulary.max_length), dtype=np.int64)
@@ -299,6 +346,14 @@ class LearnedRewardCallback(BaseCallback):
             self.logger.record("imagine/n_candidate_goals", buffer.last_stats.n_candidates)
         if self.last_reward_metrics is not None:
             self.logger.record("imagine/reward_f1", self.last_reward_metrics.f1)
+        if self.progress is not None:
+            self._publish_pool()  # the weights follow the progress
+            competence, progress = self.progress.competence(), self.progress.progress()
+            for family in FAMILIES:
+                self.logger.record(f"imagine/competence_{family}", competence[family])
+                self.logger.record(f"imagine/learning_progress_{family}", progress[family])
+        for family, share in self._target_shares.items():
+            self.logger.record(f"imagine/target_share_{family}", share)
 
 
 class FeedbackScheduleCallback(BaseCallback):

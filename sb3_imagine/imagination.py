@@ -18,6 +18,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from sb3_imagine.goal_selection import LearningProgress
 from sb3_imagine.language import split_words
 
 IMAGINATION_METHODS = ("cgh", "low_coverage", "low_precision", "oracle", "random")
@@ -359,18 +360,25 @@ class GoalRepertoire:
         self._known_set.update(new)
         return new
 
-    def goal_pool(self) -> tuple[list[str], list[float] | None]:
+    def goal_pool(self, progress: LearningProgress | None = None) -> tuple[list[str], list[float] | None]:
         """The goals to draw targets from and their weights (None: uniform).
 
         Half of the draws go to known goals and half to imagined ones once some goal is imagined; nothing
-        (the empty goal) while no goal is known.
+        (the empty goal) while no goal is known. With ``progress``, each half is spread over the goal families by
+        their learning progress (:class:`sb3_imagine.goal_selection.LearningProgress`) instead of uniformly.
         """
         if not self.known_goals:
             return [], None
-        if not self.imagined_goals:
-            return list(self.known_goals), None
-        weights = [0.5 / len(self.known_goals)] * len(self.known_goals)
-        weights += [0.5 / len(self.imagined_goals)] * len(self.imagined_goals)
+        if progress is None:
+            if not self.imagined_goals:
+                return list(self.known_goals), None
+            weights = [0.5 / len(self.known_goals)] * len(self.known_goals)
+            weights += [0.5 / len(self.imagined_goals)] * len(self.imagined_goals)
+            return self.known_goals + self.imagined_goals, weights
+        share = 0.5 if self.imagined_goals else 1.0
+        weights = [share * w for w in progress.goal_weights(self.known_goals)]
+        if self.imagined_goals:
+            weights += [share * w for w in progress.goal_weights(self.imagined_goals)]
         return self.known_goals + self.imagined_goals, weights
 
     def to_dict(self) -> dict[str, Any]:
