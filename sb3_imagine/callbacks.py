@@ -288,6 +288,7 @@ class LearnedRewardCallback(BaseCallback):
     def _judge(self, final_state: np.ndarray, goal_ids: np.ndarray, feedback: Any) -> None:
         """Count a noise-free episode's outcome for learning progress, as the agent can judge it: the partner's
         descriptions where they settle it (said, or a known goal left unsaid by an exhaustive partner), else R."""
+        assert self.progress is not None
         target = self.vocabulary.decode(goal_ids)
         if not target:
             return
@@ -296,7 +297,7 @@ class LearnedRewardCallback(BaseCallback):
         elif feedback.present and feedback.negatives is None and target in self.known_goals:
             success = False
         else:
-            network = self.model.policy.reward_network
+            network = self.trainer.network
             device = next(network.parameters()).device
             states = th.as_tensor(np.asarray(final_state, dtype=np.float32)[None], device=device)
             success = bool(network.predict(states, th.as_tensor(np.asarray(goal_ids)[None], device=device)) > 0.5)
