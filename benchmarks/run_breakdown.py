@@ -24,12 +24,12 @@ import torch as th
 import tyro
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "examples"))
-import train_imagine  # noqa: E402
+import train_imagine
 
-from sb3_imagine import evaluation  # noqa: E402
-from sb3_imagine.buffers import ImagineReplayBuffer  # noqa: E402
-from sb3_imagine.ddpg import ImagineDDPG  # noqa: E402
-from sb3_imagine.reward_trainer import RewardTrainer  # noqa: E402
+from sb3_imagine import evaluation
+from sb3_imagine.buffers import ImagineReplayBuffer
+from sb3_imagine.ddpg import ImagineDDPG
+from sb3_imagine.reward_trainer import RewardTrainer
 
 DEFAULT_FLAGS = [
     "--total-episodes", "1200", "--batch-size", "512", "--eval-freq", "600", "--eval-episodes", "2",
