@@ -15,6 +15,7 @@ nav:
   - Architecture: architecture.md
   - The Playground: environment.md
   - Departures from the paper: departures.md
+  - How the defaults were chosen: defaults.md
   - API:
       - playground_env: api/env.md
       - sb3_imagine: api/agent.md
