@@ -11,21 +11,24 @@ with the interesting-interaction counts eval/ic_* every 600 episodes; the same v
 ``--tensorboard-log DIR``), ``monitor/`` (SB3's ``Monitor`` files, one per env: return, length and time of every
 episode; ``stable_baselines3.common.monitor.load_results`` reads them), ``eval.csv`` (periodic
 evaluations: success rates, R vs the oracle, behavioural adaptation, imagined-set coverage and
-precision, IC), ``checkpoints/`` (every ``--checkpoint-freq`` episodes, at the end and on SIGTERM; the
-newest named in ``checkpoints/latest``), ``model.zip`` and ``final.json`` (success rate per goal, judged
+precision, IC), ``checkpoints/`` (every ``--checkpoint-freq`` episodes, at the end and on SIGTERM or Ctrl-C;
+the newest named in ``checkpoints/latest``), ``model.zip`` and ``final.json`` (success rate per goal, judged
 by the oracle, and the run's figures: the same measures on the final evaluation, IC over the last 600
-training episodes). ``--resume`` continues a stopped or finished run exactly where its latest checkpoint
-left it: on one torch thread it ends bit-identical to a run never stopped (README, "Stopping and resuming").
+training episodes); ``run.lock`` while it runs (``sb3_imagine.run_folder``). ``--resume`` continues a stopped
+or finished run exactly where its latest checkpoint left it: on one torch thread it ends bit-identical to a run
+never stopped (README, "Stopping and resuming").
 """
 
 from __future__ import annotations
 
+import errno
 import importlib.util
 import json
 import math
-import shutil
 import signal
-from dataclasses import asdict, dataclass
+import sys
+from collections.abc import Collection
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Literal
 
@@ -34,8 +37,6 @@ import torch as th
 import tyro
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.env_util import make_vec_env
-from stable_baselines3.common.logger import Logger, make_output_format
-from stable_baselines3.common.utils import get_latest_run_id
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 
 import playground_env
@@ -43,14 +44,20 @@ from playground_env import grow_plant_scenes
 from sb3_imagine import ImagineDDPG, LearnedRewardCallback
 from sb3_imagine.behaviour import InteractionCountCallback
 from sb3_imagine.callbacks import REWARD_TRAINER_DEFAULTS, FeedbackScheduleCallback
-from sb3_imagine.checkpoint import (
-    EpisodeCheckpointCallback,
-    continued_csv_logger,
-    latest_checkpoint,
-    load_checkpoint,
-    save_atomically,
-)
+from sb3_imagine.checkpoint import EpisodeCheckpointCallback, save_atomically
 from sb3_imagine.evaluation import GoalEvalCallback, evaluate_agent, goal_sets
+from sb3_imagine.run_folder import (
+    RunFolderError,
+    RunLock,
+    fields_on_command_line,
+    forget_after,
+    load_resumable,
+    make_logger,
+    prepare,
+    resumed_settings,
+    saved_settings,
+    write_json,
+)
 
 
 @dataclass
@@ -132,6 +139,8 @@ class Args:
     resume: bool = False
     """continue the run in --output-dir from its latest checkpoint, with its settings (args.json); --total-episodes
     may extend it"""
+    strict_resume: bool = False
+    """with --resume, refuse a latest checkpoint that does not load, rather than resume from the newest one that does"""
     progress_bar: bool = True
     """show SB3's progress bar (tqdm and rich)"""
     device: str = "auto"
@@ -142,24 +151,37 @@ class Args:
 
 
 DEFAULT_TOTAL_EPISODES = 100_200
-# What a resumed run may set anew (where given otherwise than the default); every other setting comes from args.json.
-RESUME_OVERRIDES = ("total_episodes", "progress_bar", "device", "output_dir", "resume")
+# What a resumed run may set anew (when the command line gives it); every other setting comes from args.json.
+RESUME_OVERRIDES = ("total_episodes", "progress_bar", "device", "strict_resume")
 
 
-def main(args: Args) -> dict:
+def main(args: Args, given: Collection[str] | None = None) -> dict:
+    """Train, evaluate and report; ``given`` names the fields the command line set (None: those unlike the defaults)."""
     if args.tensorboard_log is not None and importlib.util.find_spec("tensorboard") is None:
         raise SystemExit('--tensorboard-log needs tensorboard: pip install tensorboard (or "sb3-imagine[examples]")')
-    checkpoint = None
+    if args.resume and args.overwrite:
+        raise SystemExit("--resume continues the run in --output-dir and --overwrite deletes it: pass one of them")
+    if args.resume and not args.output_dir.is_dir():
+        raise SystemExit(f"{args.output_dir} holds no run to resume (no args.json)")
+    try:
+        # The folder is this process's until it ends: a second run, a resume or an overwrite meanwhile is refused.
+        with RunLock(args.output_dir):
+            return run(args, given)
+    except RunFolderError as error:
+        raise SystemExit(str(error)) from None
+    except KeyboardInterrupt:
+        raise SystemExit(f"interrupted: continue with --output-dir {args.output_dir} --resume") from None
+    except OSError as error:
+        if error.errno not in (errno.ENOSPC, errno.EDQUOT):
+            raise
+        raise SystemExit(f"{error}: free some space, then continue with --output-dir {args.output_dir} --resume") from None
+
+
+def run(args: Args, given: Collection[str] | None) -> dict:
     if args.resume:
-        args = resumed_args(args)
-        checkpoint = latest_checkpoint(args.output_dir / "checkpoints")
-        if checkpoint is None:
-            raise SystemExit(
-                f"{args.output_dir} holds no checkpoint to resume from (a run writes one every --checkpoint-freq "
-                "episodes, at its end and on SIGTERM): start it again with --overwrite"
-            )
+        args = resumed_args(args, given)
     else:
-        prepare_output_dir(args.output_dir, args.overwrite)
+        prepare(args.output_dir, args.overwrite)
         if args.total_episodes is None:
             args.total_episodes = DEFAULT_TOTAL_EPISODES
     if args.torch_threads:
@@ -173,18 +195,19 @@ def main(args: Args) -> dict:
         env_kwargs=env_kwargs,
         vec_env_cls=vec_env_cls,
         monitor_dir=str(args.output_dir / "monitor"),
-        # A resumed run appends to its monitor files.
+        # A resumed run appends to its monitor files (cut back to its checkpoint by forget_after).
         monitor_kwargs={"override_existing": not args.resume},
-        # SIGTERM is the trainer's to handle (it checkpoints, then closes the workers), also when sent to the group.
-        wrapper_class=_ignore_sigterm if args.vec_env == "subproc" else None,
+        # SIGTERM and SIGINT are the trainer's to handle (it checkpoints, then closes the workers), also when sent to
+        # the group (Ctrl-C in a terminal).
+        wrapper_class=_ignore_stop_signals if args.vec_env == "subproc" else None,
     )
     try:
-        return train(args, env, checkpoint)
+        return train(args, env)
     finally:
         env.close()
 
 
-def train(args: Args, env: VecEnv, checkpoint: Path | None) -> dict:
+def train(args: Args, env: VecEnv) -> dict:
     total_episodes = args.total_episodes
     assert total_episodes is not None
     train_goals, test_goals = playground_env.TRAIN_GOALS, playground_env.TEST_GOALS
@@ -227,11 +250,16 @@ def train(args: Args, env: VecEnv, checkpoint: Path | None) -> dict:
     )
     callbacks += [ic_callback, eval_callback]
     checkpoint_callback = EpisodeCheckpointCallback(
-        args.checkpoint_freq or None, args.output_dir / "checkpoints", callbacks=list(callbacks), verbose=1
+        args.checkpoint_freq or None,
+        args.output_dir / "checkpoints",
+        callbacks=list(callbacks),
+        settings=_as_json(args),
+        verbose=1,
     )
     callbacks.append(checkpoint_callback)
 
-    if checkpoint is None:
+    checkpoint = None
+    if not args.resume:
         model = ImagineDDPG(
             "ImaginePolicy",
             env,
@@ -255,17 +283,17 @@ def train(args: Args, env: VecEnv, checkpoint: Path | None) -> dict:
         )
         model.set_logger(make_logger(args.output_dir, args.tensorboard_log))
     else:
-        model = load_checkpoint(checkpoint, env, callbacks, device=args.device)
+        model, checkpoint = load_resumable(checkpoint_callback, env, callbacks, args.device, fallback=not args.strict_resume)
         # A run stops at the first round of updates that reaches its budget.
         steps_per_round = model.train_freq.frequency * args.n_envs
         if model.num_timesteps > -(-total_episodes * 50 // steps_per_round) * steps_per_round:
             raise SystemExit(
                 f"{checkpoint} is at {checkpoint_callback.n_episodes} episodes, past --total-episodes {total_episodes}"
             )
-        forget_after(args.output_dir, checkpoint_callback)
+        forget_after(args.output_dir, checkpoint_callback, env)
         model.set_logger(make_logger(args.output_dir, args.tensorboard_log, continue_from=model.num_timesteps))
         print(f"resuming from {checkpoint} ({checkpoint_callback.n_episodes} episodes, {model.num_timesteps} steps)")
-    (args.output_dir / "args.json").write_text(json.dumps(asdict(args), default=str, indent=2))
+    write_json(args.output_dir / "args.json", asdict(args))
 
     model.learn(
         max(0, total_episodes * 50 - model.num_timesteps),
@@ -276,7 +304,7 @@ def train(args: Args, env: VecEnv, checkpoint: Path | None) -> dict:
     )
     if checkpoint_callback.stopped:
         print(
-            f"\nstopped by SIGTERM after {reward_callback.n_episodes} episodes; checkpoint "
+            f"\nstopped by {checkpoint_callback.stop_signal} after {reward_callback.n_episodes} episodes; checkpoint "
             f"{checkpoint_callback.last_checkpoint}; continue with: --output-dir {args.output_dir} --resume"
         )
         return {
@@ -320,43 +348,29 @@ def train(args: Args, env: VecEnv, checkpoint: Path | None) -> dict:
         "behaviour": final.behaviour,
         "imagination": final.imagination,
     }
-    (args.output_dir / "final.json").write_text(json.dumps(summary, indent=2))
+    write_json(args.output_dir / "final.json", summary)
     report(summary)
     return summary
 
 
-def _ignore_sigterm(env: gym.Env) -> gym.Env:
-    """Run in each SubprocVecEnv worker as it builds its env: a SIGTERM to the process group leaves the worker be."""
+def _ignore_stop_signals(env: gym.Env) -> gym.Env:
+    """Run in each SubprocVecEnv worker as it builds its env: a SIGTERM or SIGINT to the process group leaves the
+    worker be."""
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     return env
 
 
-def resumed_args(args: Args) -> Args:
-    """The run's settings from its args.json, with those of :data:`RESUME_OVERRIDES` that the command line sets.
+def resumed_args(args: Args, given: Collection[str] | None) -> Args:
+    """The run's settings (args.json), with those of :data:`RESUME_OVERRIDES` that the command line gives.
 
-    Any other setting given on the command line must agree with the run's: a resumed run is the same run.
+    Any other setting the command line gives must agree with the run's, even when it gives its default value.
     """
-    path = args.output_dir / "args.json"
-    if args.overwrite:
-        raise SystemExit("--resume continues the run in --output-dir and --overwrite deletes it: pass one of them")
-    if not path.exists():
-        raise SystemExit(f"{args.output_dir} holds no run to resume (no args.json)")
-    saved = json.loads(path.read_text())
-    given, defaults = _as_json(args), _as_json(Args())
-    conflicts = [
-        f"--{name.replace('_', '-')} {given[name]} (the run's: {saved.get(name, defaults[name])})"
-        for name in given
-        if name not in RESUME_OVERRIDES and given[name] != defaults[name] and given[name] != saved.get(name, defaults[name])
-    ]
-    if conflicts:
-        raise SystemExit(
-            f"a resumed run keeps its settings (args.json); these differ: {', '.join(conflicts)}. Only "
-            f"{', '.join('--' + name.replace('_', '-') for name in RESUME_OVERRIDES[:3])} may change"
-        )
-    merged = {**defaults, **{name: value for name, value in saved.items() if name in defaults}}
-    for name in RESUME_OVERRIDES:
-        if given[name] != defaults[name]:
-            merged[name] = given[name]
+    asked, defaults = _as_json(args), _as_json(Args())
+    if given is None:
+        given = {name for name in asked if asked[name] != defaults[name]}
+    saved = saved_settings(args.output_dir, args.output_dir / "checkpoints")
+    merged = resumed_settings(saved, asked, defaults, set(given) - {"output_dir", "resume"}, RESUME_OVERRIDES)
     if merged["total_episodes"] is None:
         merged["total_episodes"] = DEFAULT_TOTAL_EPISODES
     merged.update(output_dir=args.output_dir, resume=True, overwrite=False)
@@ -365,55 +379,6 @@ def resumed_args(args: Args) -> Args:
 
 def _as_json(args: Args) -> dict:
     return json.loads(json.dumps(asdict(args), default=str))
-
-
-# What a run writes into its --output-dir (run_experiments.py adds train.log and running.pid beside them).
-RUN_FILES = ("args.json", "progress.csv", "eval.csv", "final.json", "model.zip", "checkpoints", "monitor")
-
-
-def prepare_output_dir(output_dir: Path, overwrite: bool) -> None:
-    """Create ``output_dir``; refuse one that holds another run's files unless ``overwrite`` (then delete them).
-
-    Without the check a second run would append to the first one's eval.csv and replace its other files.
-    """
-    existing = [name for name in RUN_FILES if (output_dir / name).exists()]
-    if existing and not overwrite:
-        raise SystemExit(
-            f"{output_dir} already holds a run ({', '.join(existing)}): pass --resume to continue it, --overwrite to "
-            "replace it, or choose another --output-dir"
-        )
-    for name in existing:
-        path = output_dir / name
-        if path.is_dir():
-            shutil.rmtree(path)
-        else:
-            path.unlink()
-    output_dir.mkdir(parents=True, exist_ok=True)
-
-
-def make_logger(output_dir: Path, tensorboard_log: Path | None, continue_from: int | None = None) -> Logger:
-    """SB3's logger: ``progress.csv`` in the run's folder, and tensorboard events in ``DIR/ImagineDDPG_<n>``
-    (the next free n, as ``tensorboard_log=`` does in SB3) when ``tensorboard_log`` is given. A resumed run
-    (``continue_from``: its env steps) keeps progress.csv's rows up to its checkpoint and appends to them."""
-    formats = (
-        [make_output_format("csv", str(output_dir))]
-        if continue_from is None
-        else continued_csv_logger(output_dir, continue_from).output_formats
-    )
-    if tensorboard_log is not None:
-        run_id = get_latest_run_id(str(tensorboard_log), "ImagineDDPG") + 1
-        formats.append(make_output_format("tensorboard", str(tensorboard_log / f"ImagineDDPG_{run_id}")))
-    return Logger(None, formats)
-
-
-def forget_after(output_dir: Path, checkpoints: EpisodeCheckpointCallback) -> None:
-    """Delete what the run wrote after the checkpoint it resumes from, which the resumed run writes again (eval.csv
-    and progress.csv are cut back by the evaluation callback and the logger)."""
-    (output_dir / "final.json").unlink(missing_ok=True)
-    (output_dir / "model.zip").unlink(missing_ok=True)
-    for episodes, path in checkpoints.checkpoints():
-        if episodes > checkpoints.n_episodes:
-            shutil.rmtree(path)
 
 
 def report(summary: dict) -> None:
@@ -450,4 +415,4 @@ def _shown(value: float | None) -> str:
 
 
 if __name__ == "__main__":
-    main(tyro.cli(Args))
+    main(tyro.cli(Args), given=fields_on_command_line(sys.argv[1:], [field.name for field in fields(Args)]))

@@ -55,6 +55,8 @@ def main(args: Args) -> list[bool]:
     if args.episodes < 1 or args.fps < 1:
         raise SystemExit(f"--episodes and --fps must be positive, got {args.episodes} and {args.fps}")
     goal = " ".join(args.goal.split())
+    if not goal:
+        raise SystemExit('the sentence is empty: give one of the agent\'s words, e.g. "grasp red cat"')
     try:
         Vocabulary(playground_env.VOCABULARY).encode(goal)
     except ValueError as error:

@@ -8,19 +8,21 @@ A checkpoint is a folder, written whole under a temporary name and renamed into 
 - ``state.pkl``: the rest of what decides what the run does next: the callbacks' states (reward memory,
   the reward fit's optimiser, imagination, counters), every random generator (Python's, NumPy's,
   torch's, the exploration's, the action space's), every env's snapshot (``get_state``) and the replay
-  buffer's decision cache.
+  buffer's decision cache;
+- ``settings.json``, when given: the run's settings (``train_imagine.py``'s arguments), so that a run whose
+  ``args.json`` is lost still resumes.
 
 :func:`load_checkpoint` rebuilds the model and puts all of it back, so that a run stopped at a checkpoint
 and trained on ends bit-identical to one never stopped (README, "Stopping and resuming");
 :func:`load_checkpoint_model` loads only the model, its replay buffer and R's decision cache, to inspect them.
 :class:`EpisodeCheckpointCallback` takes them between rounds of updates, at the end of training and on
-SIGTERM, and names the newest in ``<save_path>/latest``.
+SIGTERM or SIGINT (Ctrl-C), and names the newest in ``<save_path>/latest``.
 """
 
 from __future__ import annotations
 
 import contextlib
-import csv
+import json
 import os
 import pickle
 import random
@@ -30,7 +32,7 @@ import signal
 import tempfile
 import threading
 import warnings
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -38,7 +40,6 @@ import numpy as np
 import torch as th
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
-from stable_baselines3.common.logger import CSVOutputFormat, Logger
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.type_aliases import GymEnv, TrainFrequencyUnit
 
@@ -47,6 +48,7 @@ from sb3_imagine.clock import TrainingClock
 from sb3_imagine.policies import ImaginePolicy
 
 CHECKPOINT_FILES = ("model.zip", "replay_buffer.pkl", "state.pkl")
+SETTINGS_FILE = "settings.json"  # optional, beside CHECKPOINT_FILES
 LATEST = "latest"  # the file naming the newest checkpoint folder
 _FORMAT = 1  # of state.pkl
 _TEMP_SUFFIX = ".tmp"  # every temporary name in a checkpoint folder ends so; stale ones are removed
@@ -107,14 +109,22 @@ def save_atomically(model: BaseAlgorithm, path: str | os.PathLike) -> Path:
 
 
 def write_text_atomically(path: Path, text: str) -> None:
-    """``path.write_text(text)`` through a temporary file beside it, fsync and a rename: a crash leaves the old
-    file or the new one, never part of one."""
+    """``path.write_text(text)`` through a temporary file beside it, fsync and a rename: a crash or a full disk
+    leaves the old file or the new one, never part of one (nor the temporary file, when the write fails)."""
     with tempfile.NamedTemporaryFile("w", dir=path.parent, prefix=f".{path.name}.", suffix=_TEMP_SUFFIX, delete=False) as tmp:
-        tmp.write(text)
-        tmp.flush()
-        os.fsync(tmp.fileno())
-    os.chmod(tmp.name, _default_mode())
-    os.replace(tmp.name, path)
+        tmp_path = Path(tmp.name)
+        try:
+            tmp.write(text)
+            tmp.flush()
+            os.fsync(tmp.fileno())
+        except BaseException:
+            tmp_path.unlink(missing_ok=True)
+            raise
+    try:
+        os.chmod(tmp_path, _default_mode())
+        os.replace(tmp_path, path)
+    finally:
+        tmp_path.unlink(missing_ok=True)
     _fsync(path.parent)
 
 
@@ -146,7 +156,12 @@ def _atomic_folder(path: Path) -> Iterator[Path]:
 # ---------------------------------------------------------------------------------------------------
 # Saving and loading
 # ---------------------------------------------------------------------------------------------------
-def save_checkpoint(model: OffPolicyAlgorithm, path: str | os.PathLike, callbacks: Sequence[BaseCallback] = ()) -> Path:
+def save_checkpoint(
+    model: OffPolicyAlgorithm,
+    path: str | os.PathLike,
+    callbacks: Sequence[BaseCallback] = (),
+    settings: Mapping[str, Any] | None = None,
+) -> Path:
     """Write the checkpoint folder ``path`` (see the module's docstring), atomically.
 
     Take it between rounds of updates with no episode in progress (:class:`EpisodeCheckpointCallback` does):
@@ -156,6 +171,7 @@ def save_checkpoint(model: OffPolicyAlgorithm, path: str | os.PathLike, callback
     :param path: the folder to write (replaced if it exists)
     :param callbacks: callbacks whose ``state_dict()`` to keep; give the same ones, in the same order, to
         :func:`load_checkpoint`
+    :param settings: the run's settings (JSON-serialisable), written as ``settings.json``
     :return: ``path``
     """
     buffer, env = model.replay_buffer, model.get_env()
@@ -189,7 +205,37 @@ def save_checkpoint(model: OffPolicyAlgorithm, path: str | os.PathLike, callback
         model.save_replay_buffer(tmp / "replay_buffer.pkl")
         with (tmp / "state.pkl").open("wb") as file:
             pickle.dump(state, file, protocol=pickle.HIGHEST_PROTOCOL)
+        if settings is not None:
+            (tmp / SETTINGS_FILE).write_text(json.dumps(dict(settings), default=str, indent=2))
     return path
+
+
+class CorruptCheckpointError(ValueError):
+    """A file of a checkpoint folder that does not load: torn (a crash, a full disk) or garbled.
+
+    :param file: the file
+    :param reason: why it does not load (the error it gave)
+    """
+
+    def __init__(self, file: Path, reason: str) -> None:
+        super().__init__(f"{file} does not load ({reason})")
+        self.file = file
+        self.reason = reason
+
+
+@contextlib.contextmanager
+def _loading(file: Path) -> Iterator[None]:
+    """Report any failure to read ``file`` as a :class:`CorruptCheckpointError` naming it.
+
+    A torn or garbled file fails in as many ways as its readers have (pickle, zipfile, torch, SB3's own asserts):
+    within this block, whatever the error, it is the file that does not load.
+    """
+    try:
+        yield
+    except Exception as error:
+        raise CorruptCheckpointError(
+            file, f"{type(error).__name__}: {error}" if str(error) else type(error).__name__
+        ) from error
 
 
 # Classes that moved since checkpoints were first written: (old module, name) -> new module. A checkpoint's state.pkl
@@ -212,8 +258,10 @@ def read_checkpoint_state(path: str | os.PathLike) -> dict[str, Any]:
     missing = [name for name in CHECKPOINT_FILES if not (path / name).exists()]
     if missing:
         raise FileNotFoundError(f"{path} is not a complete checkpoint: it lacks {', '.join(missing)}")
-    with (path / "state.pkl").open("rb") as file:
+    with (path / "state.pkl").open("rb") as file, _loading(path / "state.pkl"):
         state = _StateUnpickler(file).load()
+        if not isinstance(state, dict):
+            raise TypeError(f"it holds a {type(state).__name__}, not a checkpoint's state")
     if state.get("format") != _FORMAT:
         raise ValueError(f"{path} was written in checkpoint format {state.get('format')}; this version reads {_FORMAT}")
     return state
@@ -232,6 +280,7 @@ def load_checkpoint(
     :param env: envs built as the run's were (same id, number and settings)
     :param callbacks: the callbacks given to :func:`save_checkpoint`, built with the run's settings, in the same order
     :param device: torch device of the model
+    :raises CorruptCheckpointError: naming the file that does not load
     """
     path = Path(path)
     state = read_checkpoint_state(path)
@@ -270,8 +319,11 @@ def load_checkpoint_model(path: str | os.PathLike, env: GymEnv, device: th.devic
 
 
 def _load_model(path: Path, state: dict[str, Any], env: GymEnv, device: th.device | str) -> OffPolicyAlgorithm:
-    model = state["algorithm"].load(path / "model.zip", env=env, device=device, force_reset=False)
-    model.load_replay_buffer(path / "replay_buffer.pkl", truncate_last_traj=False)
+    # Open files, not paths: SB3 retries a missing path with its suffix added and names "model.zip.zip".
+    with (path / "model.zip").open("rb") as file, _loading(path / "model.zip"):
+        model = state["algorithm"].load(file, env=env, device=device, force_reset=False)
+    with (path / "replay_buffer.pkl").open("rb") as file, _loading(path / "replay_buffer.pkl"):
+        model.load_replay_buffer(file, truncate_last_traj=False)
     network = model.policy.reward_network if isinstance(model.policy, ImaginePolicy) else None
     model.replay_buffer.restore_decision_cache(state["decision_cache"], network)
     return model
@@ -283,9 +335,22 @@ def latest_checkpoint(folder: str | os.PathLike) -> Path | None:
     if not pointer.exists():
         return None
     path = Path(folder) / pointer.read_text().strip()
-    if not all((path / name).exists() for name in CHECKPOINT_FILES):
+    if not is_complete(path):
         raise FileNotFoundError(f"{pointer} names {path.name}, which is not a complete checkpoint")
     return path
+
+
+def list_checkpoints(folder: str | os.PathLike, name_prefix: str = "model") -> list[tuple[int, Path]]:
+    """(episodes, folder) of the checkpoint folders :class:`EpisodeCheckpointCallback` wrote in ``folder``, oldest
+    first, complete or not (older ones keep ``model.zip`` only); whatever ``latest`` says."""
+    pattern = re.compile(rf"{re.escape(name_prefix)}_(\d+)_episodes")
+    found = [(int(m.group(1)), p) for p in Path(folder).glob("*") if (m := pattern.fullmatch(p.name)) and p.is_dir()]
+    return sorted(found)
+
+
+def is_complete(path: str | os.PathLike) -> bool:
+    """Whether a checkpoint folder holds every file resuming needs (:data:`CHECKPOINT_FILES`)."""
+    return all((Path(path) / name).is_file() for name in CHECKPOINT_FILES)
 
 
 def _random_states(model: BaseAlgorithm) -> dict[str, Any]:
@@ -315,7 +380,7 @@ def _set_random_states(model: BaseAlgorithm, states: dict[str, Any]) -> None:
 # The callback
 # ---------------------------------------------------------------------------------------------------
 class EpisodeCheckpointCallback(BaseCallback):
-    """Checkpoints every ``save_freq`` episodes, at the end of training and on SIGTERM; each one resumes exactly.
+    """Checkpoints every ``save_freq`` episodes, at the end of training and on SIGTERM or SIGINT; each one resumes exactly.
 
     A checkpoint is taken between rounds of updates (at the next ``on_rollout_start``), where no episode is in
     progress: the first boundary after every ``save_freq``-th episode (all envs together). Each is the
@@ -326,17 +391,21 @@ class EpisodeCheckpointCallback(BaseCallback):
 
     It also keeps the run's training clock: :attr:`train_seconds` and :attr:`train_cpu_seconds` count every
     stretch of training the run had, resumed ones included (None after resuming from a checkpoint written
-    before the clock was kept).
+    before the clock was kept), and each env's episode count, :attr:`n_episodes_per_env` (what a resumed run
+    keeps of each env's ``Monitor`` file).
 
-    On SIGTERM (a scheduler's stop, ``kill``) training goes on to the end of the round, checkpoints and stops;
-    :attr:`stopped` is then True. Resume with :func:`load_checkpoint` and the same callbacks, this one last.
+    On SIGTERM (a scheduler's stop, ``kill``) or SIGINT (Ctrl-C) training goes on to the end of the round,
+    checkpoints and stops; :attr:`stopped` is then True and :attr:`stop_signal` names the signal. A second
+    SIGINT interrupts at once (``KeyboardInterrupt``), as without the callback. Resume with
+    :func:`load_checkpoint` and the same callbacks, this one last.
 
     :param save_freq: episodes between two checkpoints (None: only at the end of training and on SIGTERM)
     :param save_path: folder of the checkpoints
     :param callbacks: the other callbacks whose state to keep (e.g. ``LearnedRewardCallback``, ``GoalEvalCallback``)
     :param name_prefix: folder name prefix
     :param n_resumable: how many of the newest checkpoints keep their replay buffer and state (None: all)
-    :param handle_sigterm: checkpoint and stop on SIGTERM (only where training runs in the main thread)
+    :param handle_sigterm: checkpoint and stop on SIGTERM and SIGINT (only where training runs in the main thread)
+    :param settings: the run's settings, kept in every checkpoint as ``settings.json`` (see :func:`save_checkpoint`)
     :param verbose: 1 to print each checkpoint
     """
 
@@ -348,6 +417,7 @@ class EpisodeCheckpointCallback(BaseCallback):
         name_prefix: str = "model",
         n_resumable: int | None = 2,
         handle_sigterm: bool = True,
+        settings: Mapping[str, Any] | None = None,
         verbose: int = 0,
     ) -> None:
         super().__init__(verbose)
@@ -361,13 +431,15 @@ class EpisodeCheckpointCallback(BaseCallback):
         self.name_prefix = name_prefix
         self.n_resumable = n_resumable
         self.handle_sigterm = handle_sigterm
+        self.settings = None if settings is None else dict(settings)
         self.n_episodes = 0
+        self.n_episodes_per_env: list[int] = []  # sized at the first step (or by a checkpoint's state)
         self.last_checkpoint: Path | None = None
-        self.stopped = False  # True once a SIGTERM's checkpoint is written
+        self.stopped = False  # True once a signal's checkpoint is written
+        self.stop_signal: str | None = None  # "SIGTERM" or "SIGINT", once one asked to stop
         self._due = False
-        self._stop_requested = False
         self._saved_at_timesteps: int | None = None
-        self._previous_handler: Any = None
+        self._previous_handlers: dict[int, Any] = {}
         self.clock = TrainingClock()
 
     def _init_callback(self) -> None:
@@ -386,30 +458,43 @@ class EpisodeCheckpointCallback(BaseCallback):
     def _on_training_start(self) -> None:
         self.clock.start()
         if self.handle_sigterm and threading.current_thread() is threading.main_thread():
-            self._previous_handler = signal.signal(signal.SIGTERM, self._request_stop)
+            for signum in (signal.SIGTERM, signal.SIGINT):
+                # A SIGINT that the process ignores (a background job's, nohup's) stays ignored.
+                if not (signum == signal.SIGINT and signal.getsignal(signum) == signal.SIG_IGN):
+                    self._previous_handlers[signum] = signal.signal(signum, self._request_stop)
 
     def _request_stop(self, signum: int, frame: Any) -> None:
-        self._stop_requested = True
+        self.stop_signal = self.stop_signal or signal.Signals(signum).name
+        if signum == signal.SIGINT:
+            # A second Ctrl-C is the user's "now": the handler that was there before (KeyboardInterrupt) takes it.
+            signal.signal(signal.SIGINT, self._previous_handlers.get(signal.SIGINT) or signal.default_int_handler)
+            if self.verbose >= 1:
+                print("SIGINT: checkpointing at the end of this round, then stopping (Ctrl-C again to stop at once)")
 
     def _on_step(self) -> bool:
         if self.stopped:
-            return False  # the first step after the SIGTERM's checkpoint: SB3 stops before storing it
-        for _ in np.flatnonzero(self.locals["dones"]):
+            return False  # the first step after the signal's checkpoint: SB3 stops before storing it
+        dones = self.locals["dones"]
+        if not self.n_episodes_per_env:
+            self.n_episodes_per_env = [0] * len(dones)
+        for index in np.flatnonzero(dones):
             self.n_episodes += 1
+            self.n_episodes_per_env[index] += 1
             if self.save_freq is not None and self.n_episodes % self.save_freq == 0:
                 self._due = True
         return True
 
     def _on_rollout_start(self) -> None:
-        if self._due or self._stop_requested:
+        if self._due or self.stop_signal is not None:
             self.save()
-            self.stopped = self._stop_requested
+            self.stopped = self.stop_signal is not None
 
     def _on_training_end(self) -> None:
-        if self._previous_handler is not None:
-            signal.signal(signal.SIGTERM, self._previous_handler)
-            self._previous_handler = None
-        # Saved already: a SIGTERM's checkpoint (training then took one more step), or a resumed run with nothing to train.
+        for signum, handler in self._previous_handlers.items():
+            if handler is not None:  # None: a handler set outside Python, which cannot be put back
+                signal.signal(signum, handler)
+        self._previous_handlers = {}
+        # Saved already: a signal's checkpoint (training then took one more step), or a resumed run with nothing to train.
         if not self.stopped and self._saved_at_timesteps != self.num_timesteps:
             if self.model.replay_buffer.n_episodes_in_progress:  # type: ignore[attr-defined]
                 warnings.warn(
@@ -419,7 +504,7 @@ class EpisodeCheckpointCallback(BaseCallback):
                 )
             else:
                 self.save()
-        self.stopped = self.stopped or self._stop_requested
+        self.stopped = self.stopped or self.stop_signal is not None
         self.clock.stop()
 
     def save(self) -> Path:
@@ -427,7 +512,7 @@ class EpisodeCheckpointCallback(BaseCallback):
         self._due = False
         self._saved_at_timesteps = self.num_timesteps
         path = self.save_path / f"{self.name_prefix}_{self.n_episodes}_episodes"
-        save_checkpoint(self.model, path, [*self.callbacks, self])  # type: ignore[arg-type]
+        save_checkpoint(self.model, path, [*self.callbacks, self], self.settings)  # type: ignore[arg-type]
         write_text_atomically(self.save_path / LATEST, path.name + "\n")
         self.last_checkpoint = path
         self._prune()
@@ -437,9 +522,7 @@ class EpisodeCheckpointCallback(BaseCallback):
 
     def checkpoints(self) -> list[tuple[int, Path]]:
         """(episodes, folder) of the checkpoints in ``save_path``, oldest first."""
-        pattern = re.compile(rf"{re.escape(self.name_prefix)}_(\d+)_episodes")
-        found = [(int(m.group(1)), p) for p in self.save_path.glob("*") if (m := pattern.fullmatch(p.name)) and p.is_dir()]
-        return sorted(found)
+        return list_checkpoints(self.save_path, self.name_prefix)
 
     def _prune(self) -> None:
         """Older checkpoints than the ``n_resumable`` newest keep ``model.zip`` only."""
@@ -460,9 +543,10 @@ class EpisodeCheckpointCallback(BaseCallback):
         return self.clock.cpu_seconds
 
     def state_dict(self) -> dict[str, Any]:
-        """The episode count, the timesteps of the checkpoint being written and the training clock."""
+        """The episode counts (all envs, each env), the timesteps of the checkpoint being written and the training clock."""
         return {
             "n_episodes": self.n_episodes,
+            "n_episodes_per_env": list(self.n_episodes_per_env),
             "saved_at_timesteps": self._saved_at_timesteps,
             "train_seconds": self.train_seconds,
             "train_cpu_seconds": self.train_cpu_seconds,
@@ -470,42 +554,8 @@ class EpisodeCheckpointCallback(BaseCallback):
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.n_episodes = int(state["n_episodes"])
+        # Absent from checkpoints written before it was kept: sized again at the first step, unknown until then.
+        self.n_episodes_per_env = [int(n) for n in state.get("n_episodes_per_env", [])]
         self._saved_at_timesteps = state["saved_at_timesteps"]
         # Absent from checkpoints written before the clock was kept: the run's earlier time is unknown.
         self.clock.resume_from(state.get("train_seconds"), state.get("train_cpu_seconds"))
-
-
-# ---------------------------------------------------------------------------------------------------
-# The log of a resumed run
-# ---------------------------------------------------------------------------------------------------
-class ContinuedCSVOutputFormat(CSVOutputFormat):
-    """SB3's CSV log, continuing an existing file: its rows up to ``max_timesteps`` are kept, later ones dropped.
-
-    SB3's own format starts the file afresh. Rows past the checkpoint were written by the stopped run
-    after the checkpoint it resumes from; the resumed run writes them again.
-
-    :param filename: the CSV file (e.g. ``progress.csv``), which may not exist yet
-    :param max_timesteps: keep the rows whose ``time/total_timesteps`` is at most this
-    """
-
-    def __init__(self, filename: str | os.PathLike, max_timesteps: int) -> None:
-        path = Path(filename)
-        rows: list[dict[str, str]] = []
-        keys: list[str] = []
-        if path.exists():
-            with path.open(newline="") as file:
-                reader = csv.DictReader(file)
-                keys = list(reader.fieldnames or [])
-                rows = [row for row in reader if float(row.get("time/total_timesteps") or 0) <= max_timesteps]
-        super().__init__(str(path))  # opens the file afresh
-        if keys:
-            writer = csv.DictWriter(self.file, fieldnames=keys, lineterminator="\n")
-            writer.writeheader()
-            writer.writerows(rows)
-            self.file.flush()
-        self.keys = keys  # new columns extend these, as in SB3's format
-
-
-def continued_csv_logger(folder: str | os.PathLike, max_timesteps: int) -> Logger:
-    """A logger writing ``<folder>/progress.csv`` as ``configure(folder, ["csv"])`` does, continuing the file."""
-    return Logger(str(folder), [ContinuedCSVOutputFormat(Path(folder) / "progress.csv", max_timesteps)])

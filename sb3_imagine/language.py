@@ -57,6 +57,19 @@ def _check_range(ids: np.ndarray, vocab_size: int, what: str) -> None:
         raise ValueError(f"{what} {bad} are outside the vocabulary's ids [0, {vocab_size})")
 
 
+def check_word_ids(ids: object, vocab_size: int, what: str = "word ids") -> np.ndarray:
+    """``ids`` as int64 word ids, refusing values that are not whole numbers or lie outside ``[0, vocab_size)``.
+
+    :param ids: a NumPy array, a torch tensor or nested lists (floats holding whole numbers are accepted: SB3 hands
+        observations over as floats)
+    :param vocab_size: the vocabulary's size
+    :param what: the name the error messages give them
+    """
+    array = _as_int_array(ids, what)
+    _check_range(array, vocab_size, what)
+    return array
+
+
 class Vocabulary:
     """The words an agent can read, and the conversion of sentences to word ids and back.
 

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.policies import BaseModel, BasePolicy
@@ -15,6 +16,7 @@ from stable_baselines3.td3.policies import TD3Policy
 from torch import nn
 from torch.nn import functional as F
 
+from sb3_imagine.language import check_word_ids
 from sb3_imagine.reward import RewardNetwork
 from sb3_imagine.torch_layers import GatedDeepSet, GatedFlat, LanguageEncoder, split_objects
 
@@ -411,6 +413,27 @@ class ImaginePolicy(TD3Policy):
             object_slots=self.object_slots,
             layer_norm=self.critic_layer_norm,
         ).to(self.device)
+
+    def predict(
+        self,
+        observation: np.ndarray | dict[str, np.ndarray],
+        state: tuple[np.ndarray, ...] | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
+        """SB3's ``predict``, refusing what the networks would turn into NaN or garbage actions: a state holding NaN
+        or inf, goal word ids that are not whole numbers of the vocabulary (what the env's ``compute_reward`` refuses).
+        """
+        if isinstance(observation, dict):
+            states = np.asarray(observation["observation"], dtype=np.float64)
+            if not np.all(np.isfinite(states)):
+                raise ValueError(
+                    f"observation['observation'] holds {np.count_nonzero(~np.isfinite(states))} NaN or infinite values: "
+                    "the policy reads finite states only"
+                )
+            nvec = self.observation_space["desired_goal"].nvec  # type: ignore[index]
+            check_word_ids(observation["desired_goal"], int(nvec.flat[0]), "observation['desired_goal'] (goal word ids)")
+        return super().predict(observation, state, episode_start, deterministic)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()

@@ -5,7 +5,7 @@
     python scripts/report.py --runs-dir results/runs --output-dir results --experiments onset --update RESULTS.md
 
 Reads ``<runs-dir>/<experiment>/<condition>/seed_<k>/`` (what ``run_experiments.py`` writes; only
-runs with a ``final.json`` count, unfinished ones are listed) and writes ``report.md`` (also
+runs whose ``final.json`` reads count, unfinished ones are listed, a torn ``final.json`` named) and writes ``report.md`` (also
 printed) and the figures to ``--output-dir``:
 
 - per experiment, tables of mean ± standard deviation over seeds (sample std, ddof = 1; a single
@@ -35,7 +35,6 @@ results page quotes the runs as they are; the rest of FILE is left as it was.
 from __future__ import annotations
 
 import csv
-import json
 import math
 import re
 import warnings
@@ -53,6 +52,8 @@ from run_experiments import EXPERIMENTS
 from scipy import stats
 
 from playground_env import TEST_GOALS, TRAIN_GOALS
+from sb3_imagine.checkpoint import write_text_atomically
+from sb3_imagine.run_folder import RunFileError, read_final, read_json
 
 SR_METRICS = {
     "sr_train": "SR train",
@@ -169,10 +170,10 @@ def final_metrics(final: dict) -> dict[str, float]:
     return {k: float(v) for k, v in metrics.items() if isinstance(v, int | float) and math.isfinite(v)}
 
 
-def load_run(path: Path) -> RunData:
+def load_run(path: Path, final: dict) -> RunData:
+    """A finished run, from its ``final.json`` (``final``, read) and its other files."""
     match = SEED_DIR.match(path.name)
     assert match is not None
-    final = json.loads((path / "final.json").read_text())
     metrics = final_metrics(final)
     facts = {key: final[key] for key in RUN_FACTS if isinstance(final.get(key), int | float)}
     eval_rows = read_csv(path / "eval.csv")
@@ -182,7 +183,13 @@ def load_run(path: Path) -> RunData:
             if key not in metrics and key in eval_rows[-1]:
                 metrics[key] = eval_rows[-1][key]
                 from_eval_csv.add(key)
-    args = json.loads((path / "args.json").read_text()) if (path / "args.json").exists() else {}
+    try:
+        args = read_json(path / "args.json")
+    except FileNotFoundError:
+        args = {}
+    except RunFileError as error:
+        warnings.warn(f"{error}: the run's settings are left out", stacklevel=2)
+        args = {}
     progress = read_csv(path / "progress.csv")
     return RunData(path, int(match.group(1)), metrics, from_eval_csv, eval_rows, progress, args, facts)
 
@@ -203,11 +210,21 @@ def find_runs(runs_dir: Path, experiments: Sequence[str] = ()) -> dict[str, Expe
         conditions = sorted((p for p in folder.iterdir() if p.is_dir()), key=lambda p: _condition_order(name, p.name))
         for condition in conditions:
             seeds = sorted((p for p in condition.iterdir() if SEED_DIR.match(p.name) and p.is_dir()), key=_seed_of)
-            finished = [p for p in seeds if (p / "final.json").exists()]
-            data.unfinished += [p for p in seeds if p not in finished]
+            finals = {p: _final_of(p) for p in seeds}
+            data.unfinished += [p for p in seeds if finals[p] is None]
+            finished = [load_run(p, final) for p, final in finals.items() if final is not None]
             if finished:
-                data.conditions[condition.name] = [load_run(p) for p in finished]
+                data.conditions[condition.name] = finished
     return found
+
+
+def _final_of(path: Path) -> dict | None:
+    """A run's final.json, None while it has none; a torn one is named and the run counted as unfinished."""
+    try:
+        return read_final(path)
+    except RunFileError as error:
+        warnings.warn(f"{error}: the run is listed as unfinished", stacklevel=2)
+        return None
 
 
 def _seed_of(path: Path) -> int:
@@ -605,9 +622,6 @@ def update_file(path: Path, found: dict[str, ExperimentData], baseline: str | No
         lambda match: f"{match[1]}\n{experiment_tables(found[match['name']], baseline, alpha, level=4)}\n\n{match[3]}",
         text,
     )
-    # Imported here: the package imports torch and SB3, which the rest of the report does without.
-    from sb3_imagine.checkpoint import write_text_atomically
-
     write_text_atomically(path, updated)
 
 

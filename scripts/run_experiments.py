@@ -9,9 +9,10 @@ Each run writes ``<runs-dir>/<experiment>/<condition>/seed_<k>/`` (what ``train_
 plus ``train.log``, its stdout and stderr). Every ``--status-freq`` seconds (5 minutes) the runner prints a
 status line: runs finished, each running run's episode (from its ``monitor/`` files) and latest success rates
 (from its ``eval.csv``), and an estimate of the time left. The runner is resumable: a run whose ``final.json``
-exists is skipped; a run folder without it (a crash, an interrupted run) is resumed from its last checkpoint
-(``train_imagine.py --resume``), or, without one, moved aside to ``seed_<k>.failed-<n>`` and trained again from
-scratch. Use one runner per runs folder.
+reads is skipped; a run folder without one (a crash, an interrupted run; a torn ``final.json`` is named and
+counts as none) is resumed from its last checkpoint (``train_imagine.py --resume``), or, without one, moved aside
+to ``seed_<k>.failed-<n>`` and trained again from scratch. A folder that a live ``train_imagine.py`` owns (its
+``run.lock``, ``sb3_imagine.run_folder``) is left alone. Use one runner per runs folder.
 
 Experiments and their conditions (the paper's, Karch, Lair, Colas et al. 2020):
 
@@ -39,7 +40,6 @@ from __future__ import annotations
 
 import csv
 import functools
-import json
 import os
 import shlex
 import subprocess
@@ -54,6 +54,9 @@ from pathlib import Path
 from typing import Any, Literal
 
 import tyro
+
+from sb3_imagine.checkpoint import is_complete, list_checkpoints
+from sb3_imagine.run_folder import RunFileError, lock_owner, read_final, read_json
 
 PAPER_EPISODES = 100_200
 PAPER_ONSETS = {"early": 6_000, "half_way": 48_000}
@@ -224,7 +227,11 @@ class Run:
 
     @property
     def done(self) -> bool:
-        return (self.run_dir / "final.json").exists()
+        """Whether the run finished: its final.json reads (a torn one does not count)."""
+        try:
+            return read_final(self.run_dir) is not None
+        except RunFileError:
+            return False
 
 
 @dataclass
@@ -273,16 +280,6 @@ def train_command(args: Args, condition: Condition, seed: int, run_dir: Path) ->
     return command + shlex.split(args.train_args)
 
 
-def _running_elsewhere(run_dir: Path) -> bool:
-    """Whether a live process claims this run folder (its ``running.pid``)."""
-    try:
-        pid = int((run_dir / "running.pid").read_text())
-        os.kill(pid, 0)
-    except (OSError, ValueError):
-        return False
-    return pid != os.getpid()
-
-
 def _identity(command: list[str]) -> tuple[str, ...]:
     """A run's command without its output folder (and --resume): two runs with the same identity are the same run."""
     at = command.index("--output-dir")
@@ -315,14 +312,22 @@ def _same_setting(recorded: object, asked: str) -> bool:
 def finished_with_other_settings(run: Run) -> list[str]:
     """Where a finished run's args.json disagrees with the command asked for it: 'name: theirs != asked'."""
     try:
-        recorded = json.loads((run.run_dir / "args.json").read_text())
-    except (OSError, ValueError):
+        recorded = read_json(run.run_dir / "args.json")
+    except (OSError, RunFileError):
         return []
     return [
         f"{key}: {recorded[key]} != {value}"
         for key, value in _settings_of(run.command).items()
         if key in recorded and key not in _NOT_COMPARED and not _same_setting(recorded[key], value)
     ]
+
+
+def _report_torn_final(run_dir: Path) -> None:
+    """Say so when a run's final.json is torn (a crash or a full disk as it was written): the run is not done."""
+    try:
+        read_final(run_dir)
+    except RunFileError as error:
+        print(f"{error}: the run is not counted as done", file=sys.stderr)
 
 
 def plan_runs(args: Args) -> Plan:
@@ -332,6 +337,7 @@ def plan_runs(args: Args) -> Plan:
         for seed in args.seeds:
             run_dir = args.runs_dir / experiment / name / f"seed_{seed}"
             run = Run(experiment, name, seed, run_dir, train_command(args, condition, seed, run_dir))
+            _report_torn_final(run_dir)
             if run.done:
                 mismatches = finished_with_other_settings(run)
                 if mismatches:
@@ -340,9 +346,9 @@ def plan_runs(args: Args) -> Plan:
                         "choose another --runs-dir, or move that run away to train this one"
                     )
                 run.status = "done"
-            elif _running_elsewhere(run_dir):
+            elif lock_owner(run_dir) is not None:
                 run.status = "running"
-            elif (run_dir / "checkpoints" / "latest").is_file():
+            elif any(is_complete(path) for _, path in list_checkpoints(run_dir / "checkpoints")):
                 # Stopped (a session's end, SIGTERM, a crash) after a checkpoint: train_imagine.py continues it exactly.
                 run.status, run.command = "resume", [*run.command, "--resume"]
             elif run_dir.exists() or run_dir.is_symlink():
@@ -389,13 +395,9 @@ def execute(command: list[str], run_dir: str, threads: int) -> int:
     if not resume:
         _move_aside(path)
     path.mkdir(parents=True, exist_ok=resume)
-    (path / "running.pid").write_text(str(os.getpid()))
     env = {**os.environ, "OMP_NUM_THREADS": str(threads), "MKL_NUM_THREADS": str(threads)}
-    try:
-        with (path / "train.log").open("a" if resume else "w") as log:
-            return subprocess.run(command, stdout=log, stderr=subprocess.STDOUT, env=env, check=False).returncode
-    finally:
-        (path / "running.pid").unlink(missing_ok=True)
+    with (path / "train.log").open("a" if resume else "w") as log:
+        return subprocess.run(command, stdout=log, stderr=subprocess.STDOUT, env=env, check=False).returncode
 
 
 def run_local(runs: Sequence[Run], max_parallel: int, threads: int, report: Callable[[str], None] = print) -> None:
@@ -445,7 +447,7 @@ def status_line(runs: Sequence[Run], total_episodes: int, elapsed: float) -> str
     finished = [run for run in runs if run.returncode is not None]
     trained, parts = total_episodes * len(finished), []
     for run in runs:
-        if run.returncode is None and (run.run_dir / "running.pid").exists():
+        if run.returncode is None and lock_owner(run.run_dir) is not None:
             episodes, rates = run_progress(run.run_dir)
             trained += min(episodes, total_episodes)
             shown = "".join(f", SR {key[3:]} {rates[key]:.2f}" for key in ("sr_train", "sr_test") if key in rates)

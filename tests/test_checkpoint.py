@@ -21,7 +21,6 @@ from sb3_imagine.checkpoint import (
     CHECKPOINT_FILES,
     EpisodeCheckpointCallback,
     _StateUnpickler,
-    continued_csv_logger,
     latest_checkpoint,
     load_checkpoint,
     load_checkpoint_model,
@@ -273,20 +272,6 @@ def test_misuse_is_refused_clearly(tmp_path):
     (checkpoint / "replay_buffer.pkl").unlink()
     with pytest.raises(FileNotFoundError, match="not a complete checkpoint"):
         latest_checkpoint(tmp_path / "checkpoints")
-
-
-def test_the_csv_log_continues_from_the_checkpoint(tmp_path):
-    log = tmp_path / "progress.csv"
-    log.write_text("time/total_timesteps,train/loss\n100,0.5\n200,0.4\n300,0.3\n")
-    logger = continued_csv_logger(tmp_path, max_timesteps=200)
-    logger.record("time/total_timesteps", 300)
-    logger.record("train/loss", 0.25)
-    logger.record("imagine/n_known", 7)  # a new column: SB3's format rewrites the header
-    logger.dump(300)
-    logger.close()
-    lines = log.read_text().splitlines()
-    assert lines[0].split(",")[:2] == ["time/total_timesteps", "train/loss"] and "imagine/n_known" in lines[0]
-    assert [line.split(",")[:2] for line in lines[1:]] == [["100", "0.5"], ["200", "0.4"], ["300", "0.25"]]
 
 
 def test_a_state_file_naming_a_class_by_its_old_module_still_loads():

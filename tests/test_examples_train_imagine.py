@@ -1,25 +1,17 @@
 import csv
-import io
 import json
 import os
 import signal
 import subprocess
 import sys
 import time
-import zipfile
-from pathlib import Path
 
 import numpy as np
 import pytest
-import torch as th
+from runs import SCRIPT, TIMEOUT, assert_same_model, eval_rows, train
 
 from playground_env import PlaygroundEnv
 from sb3_imagine import ImagineDDPG
-
-SCRIPT = Path(__file__).parent.parent / "examples" / "train_imagine.py"
-# Catches a hang, not a slow run: alone each run takes under a minute, on a loaded 2-core machine (CI beside training
-# runs) one took over 300 s.
-TIMEOUT = 900
 
 
 def test_train_imagine_runs_end_to_end(tmp_path):
@@ -124,28 +116,6 @@ RESUME_SETTINGS += ["--checkpoint-freq", "8", "--no-progress-bar", "--batch-size
 RESUME_SETTINGS += ["--imagination-onset", "4", "--torch-threads", "1"]
 
 
-def train(out, *flags):
-    command = [sys.executable, str(SCRIPT), *flags, "--output-dir", str(out)]
-    return subprocess.run(command, capture_output=True, text=True, timeout=TIMEOUT)
-
-
-def policy_tensors(path):
-    with zipfile.ZipFile(path) as archive:
-        return th.load(io.BytesIO(archive.read("policy.pth")), weights_only=True)
-
-
-def assert_same_model(path, other):
-    tensors, other_tensors = policy_tensors(path), policy_tensors(other)
-    assert tensors.keys() == other_tensors.keys()
-    differing = [name for name, value in tensors.items() if not th.equal(value, other_tensors[name])]
-    assert not differing, f"{len(differing)} of {len(tensors)} tensors differ: {differing[:5]}"
-
-
-def eval_rows(out):
-    with (out / "eval.csv").open() as file:
-        return [{k: v for k, v in row.items() if k not in ("seconds", "cpu_seconds")} for row in csv.DictReader(file)]
-
-
 @pytest.fixture(scope="module")
 def straight_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("straight") / "run"
@@ -176,25 +146,37 @@ def test_a_finished_run_resumed_to_a_larger_budget_ends_bit_identical(straight_r
     assert json.loads((out / "args.json").read_text())["total_episodes"] == 48
 
 
-def test_sigterm_checkpoints_and_the_resumed_run_ends_bit_identical(straight_run, tmp_path):
+def _sigint_as_in_a_terminal():
+    # A test run started in the background (`pytest &`) ignores SIGINT, and so would the training it starts.
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+@pytest.mark.parametrize("stop_signal", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT-ctrl-c"])
+def test_a_stop_signal_checkpoints_and_the_resumed_run_ends_bit_identical(straight_run, tmp_path, stop_signal):
     out = tmp_path / "run"
-    # SubprocVecEnv workers, and the signal sent to the whole process group, as a scheduler does. No periodic
-    # checkpoints (they do not change training), so the only checkpoint before the end can be the SIGTERM's.
+    # SubprocVecEnv workers, and the signal sent to the whole process group, as a scheduler does (SIGTERM) and a
+    # terminal's Ctrl-C does (SIGINT). No periodic checkpoints (they do not change training), so the only checkpoint
+    # before the end can be the signal's.
     command = [sys.executable, str(SCRIPT), *RESUME_SETTINGS, "--total-episodes", "48", "--vec-env", "subproc"]
     command += ["--checkpoint-freq", "0"]
     process = subprocess.Popen(
-        [*command, "--output-dir", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True
+        [*command, "--output-dir", str(out)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+        preexec_fn=_sigint_as_in_a_terminal,
     )
     deadline = time.monotonic() + TIMEOUT
     while not (out / "eval.csv").exists() and process.poll() is None and time.monotonic() < deadline:
         time.sleep(0.02)  # the first evaluation, at 16 episodes
-    os.killpg(process.pid, signal.SIGTERM)
+    os.killpg(process.pid, stop_signal)
     stdout, stderr = process.communicate(timeout=TIMEOUT)
     assert process.returncode == 0, stderr[-3000:]
-    assert "stopped by SIGTERM after" in stdout and "--resume" in stdout
+    assert f"stopped by {stop_signal.name} after" in stdout and "--resume" in stdout and "Traceback" not in stderr
     assert not (out / "final.json").exists() and not (out / "model.zip").exists()
     stopped_at = (out / "checkpoints" / "latest").read_text().strip()
-    assert 16 <= int(stopped_at.split("_")[1]) < 48  # the checkpoint written at the SIGTERM
+    assert 16 <= int(stopped_at.split("_")[1]) < 48  # the checkpoint written at the signal
     resumed = train(out, "--resume")
     assert resumed.returncode == 0, resumed.stderr[-3000:]
     assert_same_model(straight_run / "model.zip", out / "model.zip")  # subprocess envs vs the straight run's dummy ones

@@ -39,5 +39,9 @@ def test_watch_writes_a_gif_of_the_episode_and_refuses_unknown_words(tmp_path):
     result = watch("grasp red unicorn", "--model", str(model), "--output-dir", str(tmp_path / "no"))
     assert result.returncode != 0 and "unknown word 'unicorn'" in result.stderr
     assert not (tmp_path / "no").exists()
+    for empty in ("", "  "):  # refused before an episode is played, not at the GIF's name
+        result = watch(empty, "--model", str(model), "--output-dir", str(tmp_path / "no"))
+        assert result.returncode != 0 and "the sentence is empty" in result.stderr and "episode 1" not in result.stdout
+    assert not (tmp_path / "no").exists()
     result = watch("go left", "--model", str(tmp_path / "missing.zip"))
     assert result.returncode != 0 and "no model at" in result.stderr

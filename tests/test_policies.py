@@ -251,3 +251,23 @@ def test_object_slots_are_cut_once_per_batch_and_follow_in_place_edits():
     th.testing.assert_close(first, split_objects(states, 3, 3))
     states.add_(1.0)
     th.testing.assert_close(slots(states), split_objects(states, 3, 3))
+
+
+@pytest.mark.parametrize(
+    ("where", "value", "message"),
+    [
+        ("observation", np.nan, "NaN or infinite"),
+        ("observation", np.inf, "NaN or infinite"),
+        ("desired_goal", 0.5, "must be whole numbers"),
+        ("desired_goal", 10_000, "outside the vocabulary"),
+    ],
+    ids=["nan-state", "inf-state", "fractional-goal-id", "goal-id-past-vocabulary"],
+)
+def test_predict_refuses_what_the_networks_cannot_read(where, value, message):
+    policy = make_policy()
+    obs, _ = PlaygroundEnv().reset(seed=0)
+    assert np.all(np.isfinite(policy.predict(obs, deterministic=True)[0]))
+    bad = {key: np.array(array, dtype=np.float64) for key, array in obs.items()}
+    bad[where][1] = value if where == "observation" else bad[where][1] + value
+    with pytest.raises(ValueError, match=message):
+        policy.predict(bad, deterministic=True)

@@ -8,6 +8,9 @@ from pathlib import Path
 import pytest
 import tyro
 
+from sb3_imagine.checkpoint import CHECKPOINT_FILES
+from sb3_imagine.run_folder import RunLock
+
 SCRIPTS = Path(__file__).parent.parent / "scripts"
 
 FAKE_TRAINER = """
@@ -20,6 +23,9 @@ print("training in", out)
 if os.environ.get("FAKE_FAIL"):
     sys.exit(3)
 if os.environ.get("FAKE_SLEEP"):
+    from sb3_imagine.run_folder import RunLock
+
+    RunLock(out).acquire()  # as train_imagine.py does, for its life
     (out / "monitor").mkdir()
     (out / "monitor" / "0.monitor.csv").write_text("#{}\\nr,l,t\\n" + "-50,50,0.1\\n" * 30)
     (out / "eval.csv").write_text("episodes,sr_train,sr_test\\n30,0.25,0.125\\n")
@@ -182,11 +188,11 @@ def test_failed_runs_are_reported_and_rerun(runner, fake, tmp_path, monkeypatch,
 
 def test_a_run_claimed_by_a_live_process_is_left_alone(runner, tmp_path):
     run_dir = tmp_path / "runs" / "onset" / "never" / "seed_0"
-    run_dir.mkdir(parents=True)
     args = runner.Args(runs_dir=tmp_path / "runs", conditions=("never",), seeds=(0,))
-    (run_dir / "running.pid").write_text(str(os.getppid()))  # alive, and not this process
-    assert runner.plan_runs(args).runs[0].status == "running"
-    (run_dir / "running.pid").write_text("not a pid")
+    with RunLock(run_dir):  # what a live train_imagine.py holds
+        assert runner.plan_runs(args).runs[0].status == "running"
+    # A lock file that a killed run left (its pid gone) claims nothing.
+    (run_dir / "run.lock").write_text('{"pid": 999999999, "host": "here"}')
     assert runner.plan_runs(args).runs[0].status == "rerun"
 
 
@@ -215,8 +221,9 @@ def test_a_finished_run_counts_as_done_only_with_the_settings_asked_for(runner, 
 def test_a_stopped_run_with_a_checkpoint_is_resumed_in_its_folder(runner, fake, tmp_path):
     script, calls = fake
     run_dir = tmp_path / "runs" / "onset" / "never" / "seed_0"
-    (run_dir / "checkpoints").mkdir(parents=True)
-    (run_dir / "checkpoints" / "latest").write_text("model_24_episodes\n")
+    (run_dir / "checkpoints" / "model_24_episodes").mkdir(parents=True)
+    for name in CHECKPOINT_FILES:  # a checkpoint's files (train_imagine.py --resume reads them; the fake does not)
+        (run_dir / "checkpoints" / "model_24_episodes" / name).touch()
     (run_dir / "train.log").write_text("the first sitting\n")
     args = runner.Args(runs_dir=tmp_path / "runs", conditions=("never", "early"), seeds=(0,), train_script=script)
     plan = runner.plan_runs(args)
@@ -274,7 +281,8 @@ def test_status_line_reads_episodes_and_success_rates_of_running_runs(runner, tm
     plan = runner.plan_runs(runner.Args(runs_dir=tmp_path, experiments=("onset",), conditions=("early", "never"), seeds=(0,)))
     early, never = plan.runs
     (early.run_dir / "monitor").mkdir(parents=True)
-    (early.run_dir / "running.pid").write_text("1")
+    lock = RunLock(early.run_dir)
+    lock.acquire()
     for rank, n_episodes in ((0, 30), (1, 20)):
         rows = "#{}\nr,l,t\n" + "-50,50,0.1\n" * n_episodes
         (early.run_dir / "monitor" / f"{rank}.monitor.csv").write_text(rows)
@@ -286,6 +294,8 @@ def test_status_line_reads_episodes_and_success_rates_of_running_runs(runner, tm
     assert line.endswith("about 30 min left") and "never" not in line
     never.returncode = 0
     assert "1/2 runs finished" in runner.status_line(plan.runs, total_episodes=100, elapsed=600.0)
+    lock.release()
+    assert "running" not in runner.status_line(plan.runs, total_episodes=100, elapsed=600.0)
 
 
 def test_the_runner_prints_status_lines_while_runs_train(runner, fake, tmp_path, monkeypatch, capsys):

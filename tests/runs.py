@@ -1,0 +1,37 @@
+"""Training runs of examples/train_imagine.py for the tests: run one, compare what two of them learned."""
+
+import csv
+import io
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import torch as th
+
+SCRIPT = Path(__file__).parent.parent / "examples" / "train_imagine.py"
+# Catches a hang, not a slow run: alone each run takes under a minute, on a loaded 2-core machine (CI beside training
+# runs) one took over 300 s.
+TIMEOUT = 900
+
+
+def train(out, *flags):
+    command = [sys.executable, str(SCRIPT), *flags, "--output-dir", str(out)]
+    return subprocess.run(command, capture_output=True, text=True, timeout=TIMEOUT)
+
+
+def policy_tensors(path):
+    with zipfile.ZipFile(path) as archive:
+        return th.load(io.BytesIO(archive.read("policy.pth")), weights_only=True)
+
+
+def assert_same_model(path, other):
+    tensors, other_tensors = policy_tensors(path), policy_tensors(other)
+    assert tensors.keys() == other_tensors.keys()
+    differing = [name for name, value in tensors.items() if not th.equal(value, other_tensors[name])]
+    assert not differing, f"{len(differing)} of {len(tensors)} tensors differ: {differing[:5]}"
+
+
+def eval_rows(out):
+    with (out / "eval.csv").open() as file:
+        return [{k: v for k, v in row.items() if k not in ("seconds", "cpu_seconds")} for row in csv.DictReader(file)]

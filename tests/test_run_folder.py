@@ -1,0 +1,364 @@
+import csv
+import json
+import multiprocessing
+import os
+import random
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+
+import pytest
+from runs import SCRIPT, TIMEOUT, assert_same_model, train
+
+from sb3_imagine.run_folder import (
+    LOCK_FILE,
+    Owner,
+    RunCSVOutputFormat,
+    RunFileError,
+    RunFolderError,
+    RunLock,
+    fields_on_command_line,
+    lock_owner,
+    read_final,
+    write_json,
+)
+
+# A tiny run with a checkpoint every 4 episodes; seed 1, --device cpu and no progress bar, none of them the defaults.
+TINY = ["--n-envs", "2", "--checkpoint-freq", "4", "--eval-freq", "0", "--final-eval-episodes", "1", "--batch-size", "32"]
+TINY += ["--gradient-steps", "2", "--seed", "1", "--device", "cpu", "--no-progress-bar", "--torch-threads", "1"]
+
+
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory):
+    """A run of 24 episodes trained straight through: checkpoints 4, 8, ..., 24 (20 and 24 complete)."""
+    out = tmp_path_factory.mktemp("finished") / "run"
+    result = train(out, *TINY, "--total-episodes", "24")
+    assert result.returncode == 0, result.stderr[-3000:]
+    return out
+
+
+def copy_of(run, tmp_path):
+    out = tmp_path / "run"
+    shutil.copytree(run, out)
+    return out
+
+
+def monitor_rows(out):
+    """Each env's monitor rows, (return, length, time), as SB3's Monitor wrote them."""
+    rows = {}
+    for path in sorted((out / "monitor").glob("*.monitor.csv")):
+        lines = path.read_text().splitlines()
+        assert lines[0].startswith("#") and lines[1] == "r,l,t"
+        rows[path.name] = [tuple(float(value) for value in line.split(",")) for line in lines[2:]]
+    return rows
+
+
+# ---------------------------------------------------------------------------------------------------
+# The lock
+# ---------------------------------------------------------------------------------------------------
+def _crash_holding_the_lock(folder):
+    RunLock(folder).acquire()
+    os.kill(os.getpid(), signal.SIGKILL)
+
+
+def test_a_live_lock_refuses_a_second_owner_and_a_crashed_ones_is_taken_over(tmp_path):
+    folder = tmp_path / "run"
+    with RunLock(folder):
+        assert lock_owner(folder) == Owner(os.getpid(), socket.gethostname())
+        with pytest.raises(RunFolderError, match=rf"in use by a run still going \(pid {os.getpid()} on "):
+            RunLock(folder).acquire()
+    assert lock_owner(folder) is None and not (folder / LOCK_FILE).exists()
+    crashed = multiprocessing.get_context("fork").Process(target=_crash_holding_the_lock, args=(folder,))
+    crashed.start()
+    crashed.join()
+    assert crashed.exitcode == -signal.SIGKILL and (folder / LOCK_FILE).exists()  # left behind, naming a dead pid
+    assert lock_owner(folder) is None
+    with pytest.warns(UserWarning, match=rf"took over .*run.lock from pid {crashed.pid} on .*no longer running"):
+        lock = RunLock(folder)
+        assert lock.acquire() == Owner(crashed.pid, socket.gethostname())
+    lock.release()
+
+
+def _try_to_own(folder, start, tried, owners):
+    start.wait()
+    try:
+        RunLock(folder).acquire()
+        owners.put(os.getpid())
+    except RunFolderError:
+        pass
+    tried.wait()  # an owner holds the lock until every process has tried
+
+
+@pytest.mark.parametrize("attempt", range(3))
+def test_of_processes_starting_at_once_exactly_one_owns_the_folder(tmp_path, attempt):
+    context = multiprocessing.get_context("fork")
+    n_processes = 6
+    start, tried, owners = context.Barrier(n_processes), context.Barrier(n_processes), context.Queue()
+    processes = [
+        context.Process(target=_try_to_own, args=(tmp_path / "run", start, tried, owners)) for _ in range(n_processes)
+    ]
+    for process in processes:
+        process.start()
+    for process in processes:
+        process.join(timeout=60)
+    won = []
+    while not owners.empty():
+        won.append(owners.get())
+    assert len(won) == 1, f"{len(won)} processes own the folder"
+
+
+def test_a_live_run_refuses_a_second_run_a_resume_and_an_overwrite(tmp_path):
+    out = tmp_path / "run"
+    live = subprocess.Popen(
+        [sys.executable, str(SCRIPT), *TINY, "--total-episodes", "2000", "--output-dir", str(out)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    deadline = time.monotonic() + TIMEOUT
+    while not (out / "checkpoints" / "latest").exists() and live.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert live.poll() is None, live.communicate()[1][-3000:]
+    others = {
+        name: subprocess.Popen(
+            [sys.executable, str(SCRIPT), *flags, "--output-dir", str(out)],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for name, flags in (("second", TINY), ("resume", ["--resume"]), ("overwrite", [*TINY, "--overwrite"]))
+    }
+    for name, other in others.items():
+        _, stderr = other.communicate(timeout=TIMEOUT)
+        assert other.returncode != 0, name
+        assert f"{out} is in use by a run still going (pid {live.pid} on " in stderr, (name, stderr[-3000:])
+    assert live.poll() is None and (out / "checkpoints").is_dir()  # the overwrite deleted nothing
+    live.terminate()  # SIGTERM: a checkpoint, then a clean stop
+    stdout, stderr = live.communicate(timeout=TIMEOUT)
+    assert live.returncode == 0 and "stopped by SIGTERM" in stdout, stderr[-3000:]
+    assert not (out / LOCK_FILE).exists()
+    episodes = int((out / "checkpoints" / "latest").read_text().split("_")[1])
+    assert sum(len(rows) for rows in monitor_rows(out).values()) == episodes  # one writer, no interleaved rows
+
+
+# ---------------------------------------------------------------------------------------------------
+# Killed at any point
+# ---------------------------------------------------------------------------------------------------
+def run_until_killed(out, flags, when):
+    """Start a run, SIGKILL it once ``when(checkpoints folder)`` holds; return what it had left in the folder."""
+    process = subprocess.Popen(
+        [sys.executable, str(SCRIPT), *flags, "--output-dir", str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
+    )
+    deadline = time.monotonic() + TIMEOUT
+    while not when(out / "checkpoints") and process.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.002)
+    process.kill()
+    _, stderr = process.communicate(timeout=TIMEOUT)
+    assert process.returncode == -signal.SIGKILL, f"ended before the kill: {stderr[-3000:]}"
+
+
+def mid_checkpoint(checkpoints):
+    """A checkpoint folder being written (its temporary name) after the first one."""
+    return checkpoints.is_dir() and (checkpoints / "latest").exists() and any(checkpoints.glob(".model_*.tmp"))
+
+
+def after(seconds):
+    """Some time into training (past its first checkpoint, with a round probably in progress)."""
+    first: list[float] = []
+
+    def when(checkpoints):
+        if not first and (checkpoints / "latest").exists():
+            first.append(time.monotonic())
+        return bool(first) and time.monotonic() > first[0] + seconds
+
+    return when
+
+
+@pytest.mark.parametrize("kills", [["checkpoint"], ["random"], ["random", "checkpoint"]], ids="-then-".join)
+def test_a_run_killed_at_any_point_resumes_to_the_end_a_straight_run_reaches(finished, tmp_path, kills):
+    out = tmp_path / "run"
+    delays = random.Random("-".join(kills))
+    for index, kill in enumerate(kills):
+        flags = [*TINY, "--total-episodes", "24"] if index == 0 else ["--resume"]
+        run_until_killed(out, flags, mid_checkpoint if kill == "checkpoint" else after(delays.uniform(0.0, 2.0)))
+    resumed = train(out, "--resume")
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    assert_same_model(finished / "model.zip", out / "model.zip")
+    assert json.loads((out / "final.json").read_text())["sr"] == json.loads((finished / "final.json").read_text())["sr"]
+    rows, straight_rows = monitor_rows(out), monitor_rows(finished)
+    assert {name: len(r) for name, r in rows.items()} == {name: len(r) for name, r in straight_rows.items()}
+    for name, env_rows in rows.items():
+        assert [row[:2] for row in env_rows] == [row[:2] for row in straight_rows[name]], name  # same episodes
+        times = [row[2] for row in env_rows]
+        assert times == sorted(times), f"{name}: time goes backwards"
+    assert sorted(p.name for p in (out / "checkpoints").iterdir()) == sorted(
+        p.name for p in (finished / "checkpoints").iterdir()
+    )
+    assert not (out / LOCK_FILE).exists()
+
+
+# ---------------------------------------------------------------------------------------------------
+# Corrupt checkpoints
+# ---------------------------------------------------------------------------------------------------
+def truncate(path):
+    path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+
+
+@pytest.mark.parametrize("file", ["model.zip", "replay_buffer.pkl", "state.pkl"])
+def test_a_checkpoint_that_does_not_load_is_named_and_an_older_one_resumes(finished, tmp_path, file):
+    out = copy_of(finished, tmp_path)
+    truncate(out / "checkpoints" / "model_24_episodes" / file)
+    strict = train(out, "--resume", "--strict-resume")
+    assert strict.returncode != 0 and "Traceback" not in strict.stderr
+    assert (
+        f"checkpoint model_24_episodes does not load: {out}/checkpoints/model_24_episodes/{file} does not load ("
+        in strict.stderr
+    )
+    assert (out / "checkpoints" / "model_24_episodes").is_dir() and (out / "final.json").exists()  # left as it was
+    resumed = train(out, "--resume")
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    assert f"model_24_episodes/{file} does not load" in resumed.stderr and "moved aside to model_24_episodes.unloadable-1" in (
+        resumed.stderr
+    )
+    assert "resuming from" in resumed.stdout and "model_20_episodes (20 episodes" in resumed.stdout
+    assert_same_model(finished / "model.zip", out / "model.zip")  # the 4 episodes after the older one trained again
+    assert (out / "checkpoints" / "model_24_episodes.unloadable-1" / file).exists()
+
+
+def test_lost_settings_and_a_lost_latest_pointer_still_resume(finished, tmp_path):
+    out = copy_of(finished, tmp_path)
+    (out / "args.json").write_text('{"total_episodes": 24, "n_en')  # torn
+    (out / "checkpoints" / "latest").unlink()
+    resumed = train(out, "--resume")
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    assert f"{out}/args.json is torn or garbled" in resumed.stderr and "settings.json" in resumed.stderr
+    assert "model_24_episodes (24 episodes" in resumed.stdout
+    settings, original = json.loads((out / "args.json").read_text()), json.loads((finished / "args.json").read_text())
+    assert settings == {**original, "resume": True}
+    assert_same_model(finished / "model.zip", out / "model.zip")
+
+
+def test_with_no_checkpoint_that_loads_the_message_names_each_and_deletes_nothing(finished, tmp_path):
+    out = copy_of(finished, tmp_path)
+    for episodes in (20, 24):
+        truncate(out / "checkpoints" / f"model_{episodes}_episodes" / "state.pkl")
+    (out / "checkpoints" / "latest").unlink()
+    refused = train(out, "--resume")
+    assert refused.returncode != 0 and "Traceback" not in refused.stderr
+    assert "model_24_episodes/state.pkl does not load" in refused.stderr and "model_20_episodes/state.pkl" in refused.stderr
+    assert "4 older ones keep model.zip only" in refused.stderr
+    assert sorted(p.name for p in (out / "checkpoints").iterdir()) == [f"model_{n}_episodes" for n in (12, 16, 20, 24, 4, 8)]
+
+
+# ---------------------------------------------------------------------------------------------------
+# Resuming with flags
+# ---------------------------------------------------------------------------------------------------
+def test_fields_on_the_command_line_are_what_was_typed_whatever_the_value():
+    names = ["seed", "n_envs", "progress_bar", "device"]
+    argv = ["--seed", "0", "--n_envs=6", "--no-progress-bar", "--output-dir", "--device"]
+    assert fields_on_command_line(argv, names) == {"seed", "n_envs", "progress_bar", "device"}
+    assert fields_on_command_line(["--resume", "0", "seed"], names) == set()
+
+
+def test_resume_compares_every_flag_typed_and_applies_allowed_ones_at_their_default(finished, tmp_path):
+    out = copy_of(finished, tmp_path)
+    refused = train(out, "--resume", "--seed", "0", "--batch-size", "1536", "--n-envs", "6")
+    assert refused.returncode != 0
+    assert "--n-envs 6 (the run's: 2), --seed 0 (the run's: 1), --batch-size 1536 (the run's: 32)" in refused.stderr
+    same = train(out, "--resume", "--seed", "1", "--progress-bar", "--device", "auto")  # the run's seed: accepted
+    assert same.returncode == 0, same.stderr[-3000:]
+    settings = json.loads((out / "args.json").read_text())
+    assert (settings["progress_bar"], settings["device"], settings["seed"]) == (True, "auto", 1)
+
+
+# ---------------------------------------------------------------------------------------------------
+# Torn files and a full disk
+# ---------------------------------------------------------------------------------------------------
+def test_a_full_disk_leaves_the_old_file_whole_and_nothing_else(tmp_path, monkeypatch):
+    path = tmp_path / "final.json"
+    write_json(path, {"sr": {"train": 0.5}})
+
+    def full(descriptor):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(os, "fsync", full)
+    with pytest.raises(OSError, match="No space left"):
+        write_json(path, {"sr": {"train": 0.75}})
+    assert read_final(tmp_path) == {"sr": {"train": 0.5}} and os.listdir(tmp_path) == ["final.json"]
+
+
+@pytest.mark.parametrize("text", ["", '{"sr": {"train": 0.', "[1, 2]"], ids=["empty", "torn", "not-an-object"])
+def test_a_torn_result_file_is_named_not_taken_for_a_finished_run(tmp_path, text):
+    (tmp_path / "final.json").write_text(text)
+    with pytest.raises(RunFileError, match=rf"{tmp_path}/final.json is (torn|garbled)"):
+        read_final(tmp_path)
+    assert read_final(tmp_path / "elsewhere") is None
+
+
+# os.fsync raises ENOSPC for final.json's temporary file: the disk fills up as the results are written.
+FULL_DISK_AT_FINAL_JSON = """
+import os, runpy, sys
+fsync = os.fsync
+def full_at_final_json(descriptor):
+    if ".final.json." in os.readlink(f"/proc/self/fd/{descriptor}"):
+        raise OSError(28, "No space left on device")
+    fsync(descriptor)
+os.fsync = full_at_final_json
+sys.argv = sys.argv[1:]
+runpy.run_path(sys.argv[0], run_name="__main__")
+"""
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc/self/fd"), reason="finds the file being written through /proc")
+def test_a_full_disk_at_the_results_fails_clearly_and_resume_writes_them(finished, tmp_path, import_script):
+    out = copy_of(finished, tmp_path)
+    command = [sys.executable, "-c", FULL_DISK_AT_FINAL_JSON, str(SCRIPT), "--resume", "--output-dir", str(out)]
+    full = subprocess.run(command, capture_output=True, text=True, timeout=TIMEOUT)
+    assert full.returncode != 0 and "Traceback" not in full.stderr
+    assert "No space left on device" in full.stderr and f"--output-dir {out} --resume" in full.stderr
+    assert not (out / "final.json").exists() and not list(out.glob(".final.json*"))
+    runner = import_script("run_experiments")
+    assert not runner.Run("onset", "never", 1, out, []).done
+    resumed = train(out, "--resume")
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    assert read_final(out)["sr"] == read_final(finished)["sr"]
+
+
+# ---------------------------------------------------------------------------------------------------
+# progress.csv
+# ---------------------------------------------------------------------------------------------------
+def test_the_csv_log_continues_from_the_checkpoint_without_a_torn_row(tmp_path):
+    log = tmp_path / "progress.csv"
+    # A row past the checkpoint, then a row cut short by a kill.
+    log.write_text("time/total_timesteps,train/loss\n100,0.5\n200,0.4\n300,0.3\n400,0")
+    output = RunCSVOutputFormat(log, max_timesteps=300)
+    assert log.read_text() == "time/total_timesteps,train/loss\n100,0.5\n200,0.4\n300,0.3\n"
+    output = RunCSVOutputFormat(log, max_timesteps=200)
+    output.write({"time/total_timesteps": 300, "train/loss": 0.25, "imagine/n_known": 7}, {})  # a new column
+    output.close()
+    with log.open() as file:
+        rows = list(csv.reader(file))
+    assert rows == [
+        ["time/total_timesteps", "train/loss", "imagine/n_known"],
+        ["100", "0.5", ""],
+        ["200", "0.4", ""],
+        ["300", "0.25", "7"],
+    ]
+
+
+def test_a_new_column_rewrites_the_log_whole_or_not_at_all(tmp_path, monkeypatch):
+    log = tmp_path / "progress.csv"
+    output = RunCSVOutputFormat(log)
+    output.write({"time/total_timesteps": 100, "train/loss": 0.5}, {})
+    before = log.read_text()
+
+    def full(descriptor):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(os, "fsync", full)
+    with pytest.raises(OSError, match="No space left"):
+        output.write({"time/total_timesteps": 200, "train/loss": 0.4, "eval/sr_train": 0.1}, {})
+    assert log.read_text() == before
