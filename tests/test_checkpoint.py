@@ -9,6 +9,7 @@ import zipfile
 import numpy as np
 import pytest
 import torch as th
+from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import StopTrainingOnMaxEpisodes
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv
@@ -250,7 +251,7 @@ def test_a_failed_save_leaves_nothing_behind(tmp_path, monkeypatch):
     assert list(tmp_path.iterdir()) == []
 
 
-def test_misuse_is_refused_clearly(tmp_path):
+def test_misuse_is_refused_clearly(tmp_path, monkeypatch):
     model = new_model()
     with pytest.raises(ValueError, match=r"train_freq .* must be a multiple of the episode length"):
         ImagineDDPG("ImaginePolicy", make_env(), train_freq=30, **SMALL).learn(
@@ -269,7 +270,17 @@ def test_misuse_is_refused_clearly(tmp_path):
         load_checkpoint(checkpoint, make_env(), [LearnedRewardCallback(), *make_callbacks(tmp_path / "other")[1:]])
     with pytest.raises(ValueError, match=r"callbacks \['StopTrainingOnMaxEpisodes'\] have no state_dict"):
         save_checkpoint(model, tmp_path / "x", [StopTrainingOnMaxEpisodes(10)])
-    (checkpoint / "replay_buffer.pkl").unlink()
+    sb3_load = BaseAlgorithm.load.__func__
+
+    def load_then_prune(cls, *args, **kwargs):
+        model = sb3_load(cls, *args, **kwargs)
+        (checkpoint / "replay_buffer.pkl").unlink()  # the file gone between the check and its read
+        return model
+
+    monkeypatch.setattr(BaseAlgorithm, "load", classmethod(load_then_prune))
+    with pytest.raises(FileNotFoundError) as missing:
+        load_checkpoint(checkpoint, make_env(), make_callbacks(tmp_path / "other"))
+    assert str(checkpoint / "replay_buffer.pkl") in str(missing.value) and ".pkl.pkl" not in str(missing.value)
     with pytest.raises(FileNotFoundError, match="not a complete checkpoint"):
         latest_checkpoint(tmp_path / "checkpoints")
 

@@ -99,6 +99,15 @@ def test_runs_are_found_and_read(report, runs):
     np.testing.assert_allclose(values, [0.25, 0.5, 0.75])
 
 
+@pytest.mark.parametrize("text", ["", '{"sr": {"train": 0.'], ids=["empty", "torn"])
+def test_a_torn_final_json_is_named_and_its_run_listed_as_unfinished(report, runs, text):
+    torn = runs / "onset" / "never" / "seed_1"
+    (torn / "final.json").write_text(text)  # a full disk or a crash as it was written
+    with pytest.warns(UserWarning, match=rf"{torn}/final.json is torn or garbled .*listed as unfinished"):
+        onset = report.find_runs(runs)["onset"]
+    assert [run.seed for run in onset.conditions["never"]] == [0, 2] and torn in onset.unfinished
+
+
 def test_tables_and_welch_tests(report, runs, tmp_path):
     markdown = report.main(report.Args(runs_dir=runs, output_dir=tmp_path / "out"))
     assert (tmp_path / "out" / "report.md").read_text() == markdown

@@ -238,6 +238,20 @@ def test_a_stopped_run_with_a_checkpoint_is_resumed_in_its_folder(runner, fake, 
     assert sum(line.endswith("--resume") for line in lines) == 1
 
 
+def test_a_torn_final_json_is_named_and_its_run_resumed_not_counted_as_done(runner, fake, tmp_path, capsys):
+    script, calls = fake
+    run_dir = tmp_path / "runs" / "onset" / "never" / "seed_0"
+    (run_dir / "checkpoints" / "model_24_episodes").mkdir(parents=True)
+    for name in CHECKPOINT_FILES:
+        (run_dir / "checkpoints" / "model_24_episodes" / name).touch()
+    (run_dir / "final.json").write_text("")  # the disk filled up as it was written
+    args = runner.Args(runs_dir=tmp_path / "runs", conditions=("never",), seeds=(0,), train_script=script)
+    plan = runner.main(args)
+    assert plan.runs[0].status == "resume"
+    assert f"{run_dir}/final.json is torn or garbled (empty): the run is not counted as done" in capsys.readouterr().err
+    assert calls.read_text().strip().endswith("--resume") and plan.runs[0].done  # the resumed run wrote it again
+
+
 def test_the_ray_backend_without_ray_says_how_to_install_it(runner, tmp_path, monkeypatch):
     monkeypatch.setitem(sys.modules, "ray", None)  # makes `import ray` fail even where Ray is installed
     with pytest.raises(SystemExit, match=r"pip install \"sb3-imagine\[ray\]\""):

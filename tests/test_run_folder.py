@@ -165,14 +165,17 @@ def mid_checkpoint(checkpoints):
     return checkpoints.is_dir() and (checkpoints / "latest").exists() and any(checkpoints.glob(".model_*.tmp"))
 
 
-def after(seconds):
-    """Some time into training (past its first checkpoint, with a round probably in progress)."""
-    first: list[float] = []
+def after(n_episodes, seconds):
+    """``seconds`` after the run's ``n_episodes``-th episode ended (a round of updates is then probably going on)."""
+    reached: list[float] = []
 
     def when(checkpoints):
-        if not first and (checkpoints / "latest").exists():
-            first.append(time.monotonic())
-        return bool(first) and time.monotonic() > first[0] + seconds
+        if (
+            not reached
+            and sum(max(len(p.read_text().splitlines()) - 2, 0) for p in checkpoints.parent.glob("monitor/*")) >= n_episodes
+        ):
+            reached.append(time.monotonic())
+        return bool(reached) and time.monotonic() > reached[0] + seconds
 
     return when
 
@@ -180,10 +183,14 @@ def after(seconds):
 @pytest.mark.parametrize("kills", [["checkpoint"], ["random"], ["random", "checkpoint"]], ids="-then-".join)
 def test_a_run_killed_at_any_point_resumes_to_the_end_a_straight_run_reaches(finished, tmp_path, kills):
     out = tmp_path / "run"
-    delays = random.Random("-".join(kills))
+    draws = random.Random("-".join(kills))
     for index, kill in enumerate(kills):
         flags = [*TINY, "--total-episodes", "24"] if index == 0 else ["--resume"]
-        run_until_killed(out, flags, mid_checkpoint if kill == "checkpoint" else after(delays.uniform(0.0, 2.0)))
+        # The random kill comes within the first 16 episodes, so that a checkpoint is still to come after it.
+        when = mid_checkpoint if kill == "checkpoint" else after(draws.randint(5, 16), draws.uniform(0.0, 0.3))
+        run_until_killed(out, flags, when)
+        if kill == "checkpoint":
+            assert list((out / "checkpoints").glob(".model_*.tmp")), "the kill came after the checkpoint was written"
     resumed = train(out, "--resume")
     assert resumed.returncode == 0, resumed.stderr[-3000:]
     assert_same_model(finished / "model.zip", out / "model.zip")
@@ -237,7 +244,7 @@ def test_lost_settings_and_a_lost_latest_pointer_still_resume(finished, tmp_path
     assert f"{out}/args.json is torn or garbled" in resumed.stderr and "settings.json" in resumed.stderr
     assert "model_24_episodes (24 episodes" in resumed.stdout
     settings, original = json.loads((out / "args.json").read_text()), json.loads((finished / "args.json").read_text())
-    assert settings == {**original, "resume": True}
+    assert settings == {**original, "resume": True, "output_dir": str(out)}
     assert_same_model(finished / "model.zip", out / "model.zip")
 
 
