@@ -339,20 +339,21 @@ def test_a_full_disk_at_the_results_fails_clearly_and_resume_writes_them(finishe
 # ---------------------------------------------------------------------------------------------------
 def test_the_csv_log_continues_from_the_checkpoint_without_a_torn_row(tmp_path):
     log = tmp_path / "progress.csv"
-    # A row past the checkpoint, then a row cut short by a kill.
-    log.write_text("time/total_timesteps,train/loss\n100,0.5\n200,0.4\n300,0.3\n400,0")
+    # A row past the checkpoint, then one a kill cut short: "0.2,3" of "0.2,400" (the timestep column last, as it can be).
+    log.write_text("train/loss,time/total_timesteps\n0.5,100\n0.4,200\n0.3,300\n0.2,3")
     output = RunCSVOutputFormat(log, max_timesteps=300)
-    assert log.read_text() == "time/total_timesteps,train/loss\n100,0.5\n200,0.4\n300,0.3\n"
+    assert log.read_text() == "train/loss,time/total_timesteps\n0.5,100\n0.4,200\n0.3,300\n"
+    output.close()
     output = RunCSVOutputFormat(log, max_timesteps=200)
     output.write({"time/total_timesteps": 300, "train/loss": 0.25, "imagine/n_known": 7}, {})  # a new column
     output.close()
     with log.open() as file:
         rows = list(csv.reader(file))
     assert rows == [
-        ["time/total_timesteps", "train/loss", "imagine/n_known"],
-        ["100", "0.5", ""],
-        ["200", "0.4", ""],
-        ["300", "0.25", "7"],
+        ["train/loss", "time/total_timesteps", "imagine/n_known"],
+        ["0.5", "100", ""],
+        ["0.4", "200", ""],
+        ["0.25", "300", "7"],
     ]
 
 
