@@ -3,9 +3,8 @@
 ``examples/train_imagine.py`` writes the files of :data:`RUN_FILES` into its ``--output-dir``;
 ``scripts/run_experiments.py`` and ``scripts/report.py`` read them. They meet here:
 
-- :class:`RunLock`: one live process owns a run folder (``run.lock``, with its pid and host); a second run, a
-  resume or an overwrite of a live run is refused; a lock left by a crash is taken over. :func:`lock_owner` says
-  who owns a folder;
+- :class:`RunLock` and :func:`lock_owner`: one live process owns a run folder (``run.lock``, with its pid and
+  host); a second run, a resume or an overwrite of a live run is refused; a lock left by a crash is taken over;
 - :func:`prepare`: a fresh run's folder, refusing one that holds a run;
 - :func:`read_json` and :func:`read_final`: ``args.json`` and ``final.json``, a torn file told from a missing one
   (:class:`RunFileError`);
@@ -25,6 +24,7 @@ import csv
 import fcntl
 import io
 import json
+import math
 import os
 import shutil
 import socket
@@ -137,7 +137,7 @@ class RunLock:
         )
 
     def release(self) -> None:
-        """Give the folder up (its lock file is removed)."""
+        """Give the folder up; the lock file is removed."""
         if self._descriptor is None:
             return
         try:
@@ -241,10 +241,8 @@ def read_final(folder: Path) -> dict[str, Any] | None:
 # Resuming
 # ---------------------------------------------------------------------------------------------------
 def fields_on_command_line(argv: Sequence[str], names: Collection[str]) -> set[str]:
-    """The fields among ``names`` that a tyro command line sets: ``--n-envs 2``, ``--n_envs=2``, ``--no-progress-bar``.
-
-    What a user typed, whatever its value: a flag given its default value is given all the same.
-    """
+    """The fields among ``names`` that a tyro command line sets (``--n-envs 2``, ``--n_envs=2``,
+    ``--no-progress-bar``), whatever their values: a flag typed with its default value is given all the same."""
     given = set()
     for word in argv:
         if not word.startswith("--"):
@@ -402,9 +400,7 @@ def forget_after(folder: Path, checkpoints: EpisodeCheckpointCallback, env: VecE
 
 def _cut_monitor(path: Path, n_episodes: int) -> float:
     """Cut a ``Monitor`` file back to its first ``n_episodes`` rows, in place (the env appends to it); its t_start.
-
-    A file without its header (lost) gets one, starting now.
-    """
+    A file without its header (lost) gets one, starting now."""
     data = path.read_bytes() if path.exists() else b""
     lines = data.splitlines(keepends=True)
     if len(lines) < 2 or not lines[0].startswith(b"#") or not lines[1].endswith(b"\n"):
@@ -486,7 +482,7 @@ def _number(value: str) -> float:
     try:
         return float(value)
     except ValueError:
-        return float("inf")  # unreadable: not kept
+        return math.inf  # unreadable: not kept
 
 
 def make_logger(folder: Path, tensorboard_log: Path | None = None, continue_from: int | None = None) -> Logger:
