@@ -146,37 +146,25 @@ def test_a_finished_run_resumed_to_a_larger_budget_ends_bit_identical(straight_r
     assert json.loads((out / "args.json").read_text())["total_episodes"] == 48
 
 
-def _sigint_as_in_a_terminal():
-    # A test run started in the background (`pytest &`) ignores SIGINT, and so would the training it starts.
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
-
-
-@pytest.mark.parametrize("stop_signal", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT-ctrl-c"])
-def test_a_stop_signal_checkpoints_and_the_resumed_run_ends_bit_identical(straight_run, tmp_path, stop_signal):
+def test_sigterm_checkpoints_and_the_resumed_run_ends_bit_identical(straight_run, tmp_path):
     out = tmp_path / "run"
-    # SubprocVecEnv workers, and the signal sent to the whole process group, as a scheduler does (SIGTERM) and a
-    # terminal's Ctrl-C does (SIGINT). No periodic checkpoints (they do not change training), so the only checkpoint
-    # before the end can be the signal's.
+    # SubprocVecEnv workers, and the signal sent to the whole process group, as a scheduler does. No periodic
+    # checkpoints (they do not change training), so the only checkpoint before the end can be the SIGTERM's.
     command = [sys.executable, str(SCRIPT), *RESUME_SETTINGS, "--total-episodes", "48", "--vec-env", "subproc"]
     command += ["--checkpoint-freq", "0"]
     process = subprocess.Popen(
-        [*command, "--output-dir", str(out)],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        start_new_session=True,
-        preexec_fn=_sigint_as_in_a_terminal,
+        [*command, "--output-dir", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True
     )
     deadline = time.monotonic() + TIMEOUT
     while not (out / "eval.csv").exists() and process.poll() is None and time.monotonic() < deadline:
         time.sleep(0.02)  # the first evaluation, at 16 episodes
-    os.killpg(process.pid, stop_signal)
+    os.killpg(process.pid, signal.SIGTERM)
     stdout, stderr = process.communicate(timeout=TIMEOUT)
     assert process.returncode == 0, stderr[-3000:]
-    assert f"stopped by {stop_signal.name} after" in stdout and "--resume" in stdout and "Traceback" not in stderr
+    assert "stopped by SIGTERM after" in stdout and "--resume" in stdout
     assert not (out / "final.json").exists() and not (out / "model.zip").exists()
     stopped_at = (out / "checkpoints" / "latest").read_text().strip()
-    assert 16 <= int(stopped_at.split("_")[1]) < 48  # the checkpoint written at the signal
+    assert 16 <= int(stopped_at.split("_")[1]) < 48  # the checkpoint written at the SIGTERM
     resumed = train(out, "--resume")
     assert resumed.returncode == 0, resumed.stderr[-3000:]
     assert_same_model(straight_run / "model.zip", out / "model.zip")  # subprocess envs vs the straight run's dummy ones

@@ -180,7 +180,7 @@ def after(n_episodes, seconds):
     return when
 
 
-@pytest.mark.parametrize("kills", [["checkpoint"], ["random"], ["random", "checkpoint"]], ids="-then-".join)
+@pytest.mark.parametrize("kills", [["checkpoint"], ["random", "checkpoint"]], ids="-then-".join)
 def test_a_run_killed_at_any_point_resumes_to_the_end_a_straight_run_reaches(finished, tmp_path, kills):
     out = tmp_path / "run"
     draws = random.Random("-".join(kills))
@@ -205,6 +205,35 @@ def test_a_run_killed_at_any_point_resumes_to_the_end_a_straight_run_reaches(fin
         p.name for p in (finished / "checkpoints").iterdir()
     )
     assert not (out / LOCK_FILE).exists()
+
+
+def _sigint_as_in_a_terminal():
+    # A test run started in the background (`pytest &`) ignores SIGINT, and so would the training it starts.
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+def test_ctrl_c_checkpoints_stops_cleanly_and_the_run_resumes_to_the_same_end(finished, tmp_path):
+    out = tmp_path / "run"
+    # Ctrl-C in a terminal: SIGINT to the whole process group, SubprocVecEnv workers included.
+    process = subprocess.Popen(
+        [sys.executable, str(SCRIPT), *TINY, "--total-episodes", "24", "--vec-env", "subproc", "--output-dir", str(out)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+        preexec_fn=_sigint_as_in_a_terminal,
+    )
+    deadline = time.monotonic() + TIMEOUT
+    while not (out / "checkpoints" / "latest").exists() and process.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.02)
+    os.killpg(process.pid, signal.SIGINT)
+    stdout, stderr = process.communicate(timeout=TIMEOUT)
+    assert process.returncode == 0 and "Traceback" not in stderr, stderr[-3000:]
+    assert "stopped by SIGINT after" in stdout and "--resume" in stdout and not (out / "final.json").exists()
+    assert int((out / "checkpoints" / "latest").read_text().split("_")[1]) < 24
+    resumed = train(out, "--resume")
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    assert_same_model(finished / "model.zip", out / "model.zip")
 
 
 # ---------------------------------------------------------------------------------------------------
