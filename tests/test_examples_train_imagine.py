@@ -1,25 +1,17 @@
 import csv
-import io
 import json
 import os
 import signal
 import subprocess
 import sys
 import time
-import zipfile
-from pathlib import Path
 
 import numpy as np
 import pytest
-import torch as th
+from runs import SCRIPT, TIMEOUT, assert_same_model, eval_rows, train
 
 from playground_env import PlaygroundEnv
 from sb3_imagine import ImagineDDPG
-
-SCRIPT = Path(__file__).parent.parent / "examples" / "train_imagine.py"
-# Catches a hang, not a slow run: alone each run takes under a minute, on a loaded 2-core machine (CI beside training
-# runs) one took over 300 s.
-TIMEOUT = 900
 
 
 def test_train_imagine_runs_end_to_end(tmp_path):
@@ -122,28 +114,6 @@ def test_tensorboard_gets_every_logged_value_and_monitor_every_episode(tmp_path)
 RESUME_SETTINGS = ["--n-envs", "2", "--eval-freq", "16", "--eval-episodes", "1", "--final-eval-episodes", "1"]
 RESUME_SETTINGS += ["--checkpoint-freq", "8", "--no-progress-bar", "--batch-size", "32", "--gradient-steps", "2"]
 RESUME_SETTINGS += ["--imagination-onset", "4", "--torch-threads", "1"]
-
-
-def train(out, *flags):
-    command = [sys.executable, str(SCRIPT), *flags, "--output-dir", str(out)]
-    return subprocess.run(command, capture_output=True, text=True, timeout=TIMEOUT)
-
-
-def policy_tensors(path):
-    with zipfile.ZipFile(path) as archive:
-        return th.load(io.BytesIO(archive.read("policy.pth")), weights_only=True)
-
-
-def assert_same_model(path, other):
-    tensors, other_tensors = policy_tensors(path), policy_tensors(other)
-    assert tensors.keys() == other_tensors.keys()
-    differing = [name for name, value in tensors.items() if not th.equal(value, other_tensors[name])]
-    assert not differing, f"{len(differing)} of {len(tensors)} tensors differ: {differing[:5]}"
-
-
-def eval_rows(out):
-    with (out / "eval.csv").open() as file:
-        return [{k: v for k, v in row.items() if k not in ("seconds", "cpu_seconds")} for row in csv.DictReader(file)]
 
 
 @pytest.fixture(scope="module")
