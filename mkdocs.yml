@@ -16,6 +16,7 @@ nav:
   - The Playground: environment.md
   - Departures from the paper: departures.md
   - How the defaults were chosen: defaults.md
+  - Benchmarks: benchmarks.md
   - API:
       - playground_env: api/env.md
       - sb3_imagine: api/agent.md

@@ -8,7 +8,8 @@ package's first release, so it also measures an older checkout of the package:
     python benchmarks/update_throughput.py                              # this checkout
     python benchmarks/update_throughput.py --package-root /tmp/old      # e.g. a git worktree of 88638b6
 
-The README's "before" column and its busy-neighbour figures come from this script.
+The "before" column of docs/benchmarks.md ("The learner's speed") and its busy-neighbour figures come from this
+script.
 """
 
 from __future__ import annotations

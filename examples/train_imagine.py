@@ -73,12 +73,12 @@ class Args:
     goal_encoder: Literal["reward", "own"] = "reward"
     """the actor and critic read the reward's language encoder (the paper), or train their own"""
     normalize_goals: bool = False
-    """standardise R's goal embeddings before the actor and critic read them (README, "Goal embeddings that stay
-    put": it wins the go-goal check and lost full IMAGINE); off, the paper's raw embeddings; with --goal-encoder own
-    there is nothing to standardise"""
+    """standardise R's goal embeddings before the actor and critic read them (docs/defaults.md, "Goal embeddings
+    that stay put": it wins the go-goal check and lost full IMAGINE); off, the paper's raw embeddings; with
+    --goal-encoder own there is nothing to standardise"""
     critic_layer_norm: bool = True
-    """a layer norm after every hidden layer of the critic, before its ReLU (not in the paper; README, "Other
-    sample-efficiency levers"); --no-critic-layer-norm is the paper's critic"""
+    """a layer norm after every hidden layer of the critic, before its ReLU (not in the paper; docs/defaults.md,
+    "Other sample-efficiency levers"); --no-critic-layer-norm is the paper's critic"""
     reward_source: Literal["learned", "oracle"] = "learned"
     """hindsight rewards from the learned R, or from the env's oracle (a baseline)"""
     positive_choice: Literal["uniform", "rarest"] = "uniform"
@@ -151,7 +151,8 @@ class Args:
     """torch device: auto (a GPU if there is one), cpu or cuda"""
     torch_threads: int = 1
     """torch threads (0: torch's default, one per core); one is the default because 2 threads gain only ~15% on
-    2 cores and slow several-fold when another busy process shares them (README, "The learner's speed")"""
+    2 cores and slow several-fold when another busy process shares them (docs/benchmarks.md, "Threads and a busy
+    neighbour")"""
 
 
 DEFAULT_TOTAL_EPISODES = 100_200

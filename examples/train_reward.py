@@ -12,14 +12,14 @@ expert pursues it, with random actions mixed in (and some episodes acted entirel
 that the final states also show near-misses and accidents. The SP describes each final state in
 train sentences only; the reward memory stores it as the agent's does (positives: what was said;
 negatives: every other goal heard, inferred from the exhaustive SP's silence) and the reward
-function is fitted on it (the paper, Supp. Section 11.2), with three departures from the reference's fit that the README
+function is fitted on it (the paper, Supp. Section 11.2), with three departures from the reference's fit that docs/defaults.md
 measures: AdamW weight decay, a tenfold learning-rate drop at the first held-out plateau, and 1,000 held-out states.
 
 The score is the macro F1 over goals against the oracle on fresh episodes collected the same way
 (another seed), plus episodes whose scenes the SP organised for each test goal, so that test
 positives exist: (a) train goals, (b) test goals without ``flower``, which the reward function has
 never heard (zero-shot), (c) the 8 ``flower`` goals, whose word it has never even read. The 2020
-reference checkpoint measures 0.996 and 0.95 on (a) and (b) (README, "Learning the reward function").
+reference checkpoint measures 0.996 and 0.95 on (a) and (b) (docs/defaults.md, "Learning the reward function").
 """
 
 from __future__ import annotations

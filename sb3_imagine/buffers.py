@@ -1,7 +1,7 @@
 """IMAGINE's replay buffer: whole episodes, goal-balanced sampling, and hindsight goals scored by the learned reward.
 
 The paper, Section 3.2 (Hindsight Replay, modular batch generator) and Supp. Section 11.2; the
-layout and the decision cache are described in the README ("The learner's speed").
+layout and the decision cache are measured in docs/benchmarks.md ("Replay buffer memory", "The learner's speed").
 """
 
 from __future__ import annotations

@@ -19,7 +19,7 @@ from sb3_imagine.policies import ImaginePolicy
 from sb3_imagine.reward_memory import RewardMemory
 from sb3_imagine.reward_trainer import RewardMetrics, RewardTrainer
 
-# The agent's reward fit (README, "Learning the reward function"): AdamW with decoupled weight decay 0.5 and
+# The agent's reward fit (docs/defaults.md, "Learning the reward function"): AdamW with decoupled weight decay 0.5 and
 # one tenfold learning-rate drop, from 3e-3, on the 2020 release's schedule (epochs of 200 batches, patience 15).
 # RewardTrainer's own defaults are the release's (Adam 1e-3).
 GOAL_SELECTIONS = ("uniform", "learning_progress")

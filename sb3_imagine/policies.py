@@ -72,8 +72,8 @@ class GoalEmbedder:
 
     :param reward_network: the reward network whose encoder embeds the goals
     :param normalize: standardise each embedding (a layer norm without weights), so that the policy
-        sees goal embeddings of one scale before and after reward fits (README, "Goal embeddings that
-        stay put")
+        sees goal embeddings of one scale before and after reward fits (docs/defaults.md, "Goal
+        embeddings that stay put")
     """
 
     def __init__(self, reward_network: RewardNetwork, normalize: bool = False) -> None:
@@ -103,7 +103,7 @@ class GoalEmbedder:
 class OwnGoalEncoder(nn.Module):
     """A language encoder of the actor's or the critic's own, trained by that network's loss.
 
-    A departure from the paper (README, "Where this implementation departs"): the policy reads its
+    A departure from the paper (docs/departures.md): the policy reads its
     own encoder instead of the reward network's, so reward fits do not move the goal embeddings
     under it. Same architecture and initialisation as the reward's encoder (:class:`LanguageEncoder`).
 
@@ -303,14 +303,15 @@ class ImaginePolicy(TD3Policy):
     :param n_critics: number of critics (DDPG sets 1)
     :param goal_encoder: where the actor and critic get goal embeddings: ``"reward"``, the reward
         network's encoder without gradient (the paper, the default), or ``"own"``, an encoder in each
-        of them trained by its loss, which reward fits leave alone (README, "Goal embeddings that stay
-        put": better on the go goals, not yet on full IMAGINE)
+        of them trained by its loss, which reward fits leave alone (docs/defaults.md, "Goal embeddings
+        that stay put": better on the go goals, not yet on full IMAGINE)
     :param normalize_goals: with ``goal_encoder="reward"``, standardise the reward encoder's embeddings
         before the actor and critic read them (a layer norm without weights): reward fits grow their
-        norm a hundredfold, which saturates gates learnt on the initial scale (README, "Goal embeddings that
-        stay put": it wins the go-goal check and lost full IMAGINE, so it is off by default)
+        norm a hundredfold, which saturates gates learnt on the initial scale (docs/defaults.md, "Goal
+        embeddings that stay put": it wins the go-goal check and lost full IMAGINE, so it is off by default)
     :param critic_layer_norm: a layer norm after every hidden linear layer of the critics, before its ReLU (not in
-        the paper; a sample-efficiency lever at high update-to-data ratios, README "Other sample-efficiency levers")
+        the paper; a sample-efficiency lever at high update-to-data ratios: docs/defaults.md, "Other
+        sample-efficiency levers")
     """
 
     actor: ImagineActor  # type: ignore[assignment]

@@ -60,7 +60,7 @@ class RewardTrainer:
     saturated sigmoid where they stop learning; ``lr_drops`` turns the first plateaus into
     learning-rate drops: when ``patience`` runs out, training goes on from the best weights at a
     tenth of the learning rate, and stops at the plateau after the last drop. Each fit starts at
-    ``learning_rate``. ``examples/train_reward.py`` uses both (README, "Learning the reward function").
+    ``learning_rate``. ``examples/train_reward.py`` uses both (docs/defaults.md, "Learning the reward function").
     Why not torch's ``ReduceLROnPlateau``: it would time the drops the same (``mode="max"``, ``threshold=0``,
     ``patience - 1``), but a plateau here does two more things, going back to the best weights and ending the fit
     after the last drop, which it does not do; and it multiplies by 0.1 where this divides by 10, which differs in the

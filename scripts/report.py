@@ -293,7 +293,7 @@ def runs_table(data: ExperimentData) -> str:
 
 
 def updates_per_transition(run: RunData) -> float | None:
-    """Sample-gradients per environment transition: gradient steps x batch size / env steps (issue 11's ratio)."""
+    """Sample-gradients per environment transition: gradient steps x batch size / env steps (the update-to-data ratio)."""
     batch, steps, transitions = run.args.get("batch_size"), run.facts.get("gradient_steps"), run.facts.get("env_steps")
     if not (isinstance(batch, int) and steps and transitions):
         return None
@@ -315,7 +315,7 @@ def value_at_cpu(run: RunData, minutes: float, key: str = "sr_train") -> float |
 
 
 def budget_table(data: ExperimentData, budgets: Sequence[float] = CPU_BUDGETS) -> str | None:
-    """SR on G_train at equal CPU-minutes, one row per run, with its batch and updates per transition (issue 11)."""
+    """SR on G_train at equal CPU-minutes, one row per run, with its batch and updates per transition."""
     runs = [(condition, run) for condition, runs in data.conditions.items() for run in runs if len(cpu_curve(run)[0])]
     if not runs:
         return None

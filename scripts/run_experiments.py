@@ -343,7 +343,7 @@ def plan_runs(args: Args) -> Plan:
             elif _running_elsewhere(run_dir):
                 run.status = "running"
             elif (run_dir / "checkpoints" / "latest").is_file():
-                # Stopped (a session's end, SIGTERM, a crash) after a checkpoint: train_imagine.py continues it exactly.
+                # Stopped (SIGTERM, a killed process, a crash) after a checkpoint: train_imagine.py continues it exactly.
                 run.status, run.command = "resume", [*run.command, "--resume"]
             elif run_dir.exists() or run_dir.is_symlink():
                 run.status = "rerun"

@@ -1,5 +1,6 @@
 """One command-line vocabulary across examples/, scripts/ and benchmarks/: help on every flag, the same names everywhere,
-and no README or Makefile command with a flag its script does not have."""
+and no command of the README, RESULTS.md, the docs' benchmark and defaults pages or the Makefile with a flag its script
+does not have."""
 
 import ast
 import re
@@ -10,7 +11,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPTS = sorted([*ROOT.glob("examples/*.py"), *ROOT.glob("scripts/*.py"), *ROOT.glob("benchmarks/*.py")])
-# One name per idea (issue 14): the left-hand names are gone.
+# One name per idea: the left-hand names were renamed to the right-hand ones and must not come back.
 RENAMED = {"--threads": "--torch-threads", "--output": "--output-dir", "--n-episodes": "--total-episodes"}
 RENAMED["--n-eval-episodes"] = "--eval-episodes"
 RENAMED["--repeats"] = "--n-repeats"
@@ -76,7 +77,9 @@ def commands(text: str) -> list[list[str]]:
     return found
 
 
-@pytest.mark.parametrize("document", ["README.md", "RESULTS.md", "Makefile", "benchmarks/gpu.sh"])
+@pytest.mark.parametrize(
+    "document", ["README.md", "RESULTS.md", "docs/benchmarks.md", "docs/defaults.md", "Makefile", "benchmarks/gpu.sh"]
+)
 def test_documented_commands_use_flags_their_script_has(document):
     found = commands((ROOT / document).read_text())
     assert found

@@ -217,7 +217,7 @@ def test_a_stopped_run_with_a_checkpoint_is_resumed_in_its_folder(runner, fake, 
     run_dir = tmp_path / "runs" / "onset" / "never" / "seed_0"
     (run_dir / "checkpoints").mkdir(parents=True)
     (run_dir / "checkpoints" / "latest").write_text("model_24_episodes\n")
-    (run_dir / "train.log").write_text("the first sitting\n")
+    (run_dir / "train.log").write_text("the run before the stop\n")
     args = runner.Args(runs_dir=tmp_path / "runs", conditions=("never", "early"), seeds=(0,), train_script=script)
     plan = runner.plan_runs(args)
     never, early = (next(r for r in plan.runs if r.condition == name) for name in ("never", "early"))
@@ -225,7 +225,7 @@ def test_a_stopped_run_with_a_checkpoint_is_resumed_in_its_folder(runner, fake, 
     assert early.status == "run" and "--resume" not in early.command
     runner.main(args)
     assert never.run_dir.is_dir() and not list(never.run_dir.parent.glob("seed_0.failed-*"))  # not moved aside
-    assert (run_dir / "train.log").read_text().startswith("the first sitting\ntraining in")
+    assert (run_dir / "train.log").read_text().startswith("the run before the stop\ntraining in")
     assert (run_dir / "final.json").exists()
     lines = calls.read_text().splitlines()
     assert sum(line.endswith("--resume") for line in lines) == 1
