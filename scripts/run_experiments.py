@@ -349,7 +349,7 @@ def plan_runs(args: Args) -> Plan:
             elif lock_owner(run_dir) is not None:
                 run.status = "running"
             elif any(is_complete(path) for _, path in list_checkpoints(run_dir / "checkpoints")):
-                # Stopped (a session's end, SIGTERM, a crash) after a checkpoint: train_imagine.py continues it exactly.
+                # Stopped (SIGTERM, a killed process, a crash) after a checkpoint: train_imagine.py continues it exactly.
                 run.status, run.command = "resume", [*run.command, "--resume"]
             elif run_dir.exists() or run_dir.is_symlink():
                 run.status = "rerun"
