@@ -54,11 +54,11 @@ def explore(model: ImagineDDPG, goals: list[str], gripper_prob: float | None, se
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--model", default="pretrained/imagine.zip")
-    parser.add_argument("--episodes", type=int, default=1000)
+    parser.add_argument("--model", default="pretrained/imagine.zip", help="the trained agent (a model.zip)")
+    parser.add_argument("--episodes", type=int, default=1000, help="exploring episodes per rule, on grow train goals")
     parser.add_argument("--rules", type=float, nargs="+", default=[1.0, 0.0, 0.1], help="random_gripper_prob values")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--torch-threads", type=int, default=1)
+    parser.add_argument("--seed", type=int, default=0, help="seed of the goals, the scenes and the exploration")
+    parser.add_argument("--torch-threads", type=int, default=1, help="torch threads")
     args = parser.parse_args()
     th.set_num_threads(args.torch_threads)
     env = DummyVecEnv([PlaygroundEnv for _ in range(N_ENVS)])

@@ -11,6 +11,7 @@ the relabelling inside a gradient step's sampling).
 
 from __future__ import annotations
 
+import argparse
 import platform
 import sys
 import tempfile
@@ -54,7 +55,11 @@ def time_method(totals: dict[str, list[float]], owner: type, name: str, label: s
 
 
 def main() -> None:
-    flags = sys.argv[sys.argv.index("--") + 1 :] if "--" in sys.argv else []
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "train_flags", nargs=argparse.REMAINDER, help="examples/train_imagine.py's flags, after --, over the defaults"
+    )
+    flags = [flag for flag in parser.parse_args().train_flags if flag != "--"]
     with tempfile.TemporaryDirectory() as folder:
         args = tyro.cli(train_imagine.Args, args=[*DEFAULT_FLAGS, *flags, "--output-dir", folder, "--overwrite"])
         totals: dict[str, list[float]] = defaultdict(lambda: [0.0, 0.0])
