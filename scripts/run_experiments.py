@@ -182,8 +182,9 @@ class Args:
     files are committed, so committed runs count as done (a finished run with other settings stops the runner)"""
     max_parallel: int = os.cpu_count() or 1
     """runs at once (local backend)"""
-    torch_threads: int = 0
-    """torch threads per run (0: cores // max-parallel, at least 1)"""
+    torch_threads: int = 1
+    """torch threads per run (0: cores // max-parallel, at least 1). One by default: two threads on a core another
+    process keeps busy wait on each other and run slower than one (docs/benchmarks.md)"""
     backend: Literal["local", "ray"] = "local"
     """run locally in subprocesses, or as Ray tasks (needs pip install "sb3-imagine[ray]")"""
     ray_address: str | None = None

@@ -111,8 +111,9 @@ def test_every_command_is_accepted_by_train_imagine(runner, tmp_path):
 
 def test_threads_share_the_cores(runner):
     cores = os.cpu_count() or 1
-    assert runner.threads_per_run(runner.Args(max_parallel=1)) == cores
-    assert runner.threads_per_run(runner.Args(max_parallel=cores * 4)) == 1
+    assert runner.threads_per_run(runner.Args(max_parallel=1)) == 1  # safe beside a busy process
+    assert runner.threads_per_run(runner.Args(max_parallel=1, torch_threads=0)) == cores
+    assert runner.threads_per_run(runner.Args(max_parallel=cores * 4, torch_threads=0)) == 1
     assert runner.threads_per_run(runner.Args(max_parallel=1, torch_threads=3)) == 3
 
 
