@@ -18,6 +18,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import tyro
+from gymnasium.error import DependencyNotInstalled
 from PIL import Image
 
 import playground_env  # registers Playground-v1
@@ -61,7 +62,10 @@ def main(args: Args) -> list[bool]:
         Vocabulary(playground_env.VOCABULARY).encode(goal)
     except ValueError as error:
         raise SystemExit(str(error)) from None
-    env = gym.make("Playground-v1", render_mode="human" if args.human else "rgb_array")
+    try:  # made before the model loads, so that a missing pygame is said at once
+        env = gym.make("Playground-v1", render_mode="human" if args.human else "rgb_array")
+    except DependencyNotInstalled as error:
+        raise SystemExit(str(error)) from None
     # Watching needs no env in the model and no replay memory: the smallest buffer instead of the saved capacity.
     model = ImagineDDPG.load(args.model, device="cpu", buffer_size=1)
     frames: list[np.ndarray] = []
@@ -69,7 +73,8 @@ def main(args: Args) -> list[bool]:
     for index in range(args.episodes):
         episode = play(model, env, goal, seed=args.seed + index)
         successes.append(episode.success)
-        frames += episode.frames + [episode.frames[-1]] * args.fps  # hold the last frame for a second
+        if not args.human:  # a window keeps no frames
+            frames += episode.frames + [episode.frames[-1]] * args.fps  # hold the last frame for a second
         said = ", ".join(episode.descriptions) or "nothing"
         print(f"episode {index + 1}: {'success' if episode.success else 'failure'}; the social partner said: {said}")
     env.close()

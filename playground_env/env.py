@@ -132,6 +132,10 @@ class PlaygroundEnv(gym.Env):
             raise ValueError(f"unknown sp_mode {sp_mode!r}; choose one of {SP_MODES}")
         if not 0.0 <= held_supply_prob <= 1.0:
             raise ValueError(f"held_supply_prob must be a probability, got {held_supply_prob}")
+        if render_mode is not None:
+            from playground_env.render import require_pygame
+
+            require_pygame()  # now, not at the first frame, after a model may have taken a minute to load
         self.render_mode = render_mode
         self.held_supply_prob = held_supply_prob
         self.social_partner = SocialPartner(presence=sp_presence, mode=sp_mode, shuffle_objects=shuffle_objects)

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import functools
 import os
+import warnings
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
@@ -36,7 +37,18 @@ INK: Colour = (25, 25, 25)
 PAPER: Colour = (255, 255, 255)
 SP_INK: Colour = (20, 60, 150)
 MIN_SIZE = 64
+# SDL's video drivers that show nothing: the one SDL falls back to on a machine without a display, and the one asked
+# for with SDL_VIDEODRIVER=dummy (tests, CI).
+HEADLESS_DRIVERS = ("offscreen", "dummy")
 SP_LINES = 6  # lines reserved for the social partner's words; longer feedback ends in "... (+n more)"
+
+
+def require_pygame() -> None:
+    """Raise :class:`gymnasium.error.DependencyNotInstalled`, saying how to install pygame, unless it imports.
+
+    The env calls it when it is made with a render mode, so the error comes before anything else is loaded.
+    """
+    _import_pygame()
 
 
 def _import_pygame() -> Any:
@@ -301,7 +313,9 @@ def draw_scene(
 class Renderer:
     """A pygame window that shows Playground frames at a limited rate (``render_mode="human"``).
 
-    The window opens on the first :meth:`show`, so creating a renderer needs neither pygame nor a display.
+    The window opens on the first :meth:`show`, so creating a renderer needs neither pygame nor a display. Without
+    a display (SDL's ``offscreen`` or ``dummy`` video driver) nothing is seen, so frames are not held back to the
+    frame rate, and a warning says so once: an episode takes the time to draw it, not 5 seconds.
 
     :param fps: the most frames per second to show (the env's ``metadata["render_fps"]``)
     :param caption: the window title
@@ -314,6 +328,7 @@ class Renderer:
         self.caption = caption
         self._window: pygame.Surface | None = None
         self._clock: pygame.time.Clock | None = None
+        self._headless = False
 
     def show(self, frame: np.ndarray) -> None:
         """Show a frame from :func:`draw_scene`, then wait as long as the frame rate asks.
@@ -327,12 +342,21 @@ class Renderer:
             pygame.display.set_caption(self.caption)
             self._window = pygame.display.set_mode((width, height))
             self._clock = pygame.time.Clock()
+            self._headless = pygame.display.get_driver() in HEADLESS_DRIVERS
+            if self._headless:
+                warnings.warn(
+                    f"no display: pygame's {pygame.display.get_driver()!r} video driver shows no window, so frames are "
+                    "not held to the frame rate; render_mode='rgb_array' keeps them (rl_zoo3's enjoy: --no-render)",
+                    UserWarning,
+                    stacklevel=3,
+                )
         # (height, width, 3) -> (width, height, 3), the order surfarray indexes in.
         pygame.surfarray.blit_array(self._window, frame.transpose(1, 0, 2))
         # Without pumping events the OS deems the window frozen.
         pygame.event.pump()
         pygame.display.flip()
-        self._clock.tick(self.fps)
+        if not self._headless:
+            self._clock.tick(self.fps)
 
     def close(self) -> None:
         """Close the window, if one is open; a later :meth:`show` opens a new one."""

@@ -9,6 +9,8 @@ actions, and noise-free rounds).
 
 from __future__ import annotations
 
+import io
+import pathlib
 from typing import Any, ClassVar, TypeVar
 
 import numpy as np
@@ -334,3 +336,28 @@ class ImagineDDPG(DDPG):
         progress_bar: bool = False,
     ) -> SelfImagineDDPG:
         return super().learn(total_timesteps, callback, log_interval, tb_log_name, reset_num_timesteps, progress_bar)
+
+    @classmethod
+    def load(
+        cls: type[SelfImagineDDPG],
+        path: str | pathlib.Path | io.BufferedIOBase,
+        env: GymEnv | None = None,
+        device: th.device | str = "auto",
+        custom_objects: dict[str, Any] | None = None,
+        print_system_info: bool = False,
+        force_reset: bool = True,
+        **kwargs: Any,
+    ) -> SelfImagineDDPG:
+        """SB3's ``load``, refusing a path that holds no model with an error naming the path as given (SB3's own error
+        names it with ``.zip`` added, the second name it tries)."""
+        if isinstance(path, (str, pathlib.Path)):
+            given = pathlib.Path(path)
+            if given.is_dir():
+                inside = " (it holds a model.zip: pass that)" if (given / "model.zip").is_file() else ""
+                raise IsADirectoryError(f"{str(path)!r} is a folder, not a saved model{inside}")
+            if not given.is_file() and not pathlib.Path(f"{path}.zip").is_file():
+                raise FileNotFoundError(
+                    f"no saved model at {str(path)!r}: give the zip file that model.save() or examples/train_imagine.py "
+                    "wrote (e.g. runs/imagine/model.zip)"
+                )
+        return super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)

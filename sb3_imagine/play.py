@@ -44,7 +44,7 @@ def play(model: BaseAlgorithm, env: gym.Env, goal: str, seed: int | None = None,
     With ``env`` created with ``render_mode="rgb_array"`` the frames are kept (one per step, the
     reset included), ready for ``imageio`` or ``matplotlib``; with ``"human"`` the env draws itself.
 
-    :param model: a trained model (e.g. ``DDPG.load("imagine.zip")``)
+    :param model: a trained model (e.g. ``ImagineDDPG.load("imagine.zip")``)
     :param env: a single (non-vectorised) env taking ``options={"goal": ...}``
     :param goal: the sentence, e.g. ``"grasp red cat"``
     :param seed: seed of the reset

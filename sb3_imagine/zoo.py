@@ -28,6 +28,11 @@ from sb3_imagine.ddpg import ImagineDDPG
 ALGO = "imagine_ddpg"
 HYPERPARAMS = Path(__file__).resolve().parent / "hyperparams" / f"{ALGO}.yml"
 COMMANDS = ("train", "enjoy")
+USAGE = (
+    f"usage: python -m sb3_imagine.zoo {{{','.join(COMMANDS)}}} [rl_zoo3 arguments], e.g. "
+    f"python -m sb3_imagine.zoo train --algo {ALGO} --env Playground-v1 --gym-packages playground_env "
+    "(rl_zoo3's arguments: python -m sb3_imagine.zoo train --help, or enjoy --help)"
+)
 
 
 def register() -> None:
@@ -55,12 +60,11 @@ def zoo_arguments(command: str, arguments: Sequence[str]) -> list[str]:
 def main(argv: Sequence[str] | None = None) -> None:
     """``python -m sb3_imagine.zoo {train,enjoy} [rl_zoo3 arguments]``."""
     argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] in (["-h"], ["--help"]):
+        print(USAGE)
+        return
     if not argv or argv[0] not in COMMANDS:
-        raise SystemExit(
-            f"usage: python -m sb3_imagine.zoo {{{','.join(COMMANDS)}}} [rl_zoo3 arguments], e.g. "
-            f"python -m sb3_imagine.zoo train --algo {ALGO} --env Playground-v1 --gym-packages playground_env "
-            "(rl_zoo3's arguments: python -m rl_zoo3.train --help)"
-        )
+        raise SystemExit(USAGE)
     command, arguments = argv[0], zoo_arguments(argv[0], argv[1:])
     register()
     sys.argv = [f"rl_zoo3.{command}", *arguments]

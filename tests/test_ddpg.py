@@ -1,3 +1,6 @@
+import re
+from pathlib import Path
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -202,6 +205,27 @@ def test_a_model_loads_without_an_env_to_act_and_takes_one_later(tmp_path):
     assert loaded.get_env() is None and loaded.replay_buffer.env is None
     loaded.set_env(make_vec_env("playground_env:Playground-v1", n_envs=2, seed=0))
     assert loaded.replay_buffer.env is loaded.get_env()  # the oracle reward source reads it
+
+
+@pytest.mark.parametrize("given", ["nope.zip", "nope"], ids=["with-suffix", "without-suffix"])
+def test_loading_a_missing_model_names_the_path_as_given(tmp_path, given):
+    with pytest.raises(FileNotFoundError, match=re.escape(f"no saved model at '{tmp_path / given}'")) as error:
+        ImagineDDPG.load(tmp_path / given)
+    assert ".zip.zip" not in str(error.value)
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / "model.zip").touch()
+    with pytest.raises(IsADirectoryError, match=re.escape("is a folder, not a saved model (it holds a model.zip: pass that)")):
+        ImagineDDPG.load(tmp_path / "run")
+
+
+def test_plain_ddpg_load_needs_an_env_and_the_readme_says_what_to_call(tmp_path):
+    model, _ = small_run(n_episodes=8, imagination=None)
+    path = save_atomically(model, tmp_path / "imagine")
+    with pytest.raises(AssertionError, match="You must pass an environment when using `HerReplayBuffer`"):
+        DDPG.load(path)
+    assert isinstance(ImagineDDPG.load(path), ImagineDDPG)
+    readme = " ".join((Path(__file__).resolve().parents[1] / "README.md").read_text().split())
+    assert "`You must pass an environment when using HerReplayBuffer`: load it with `ImagineDDPG.load`" in readme
 
 
 def test_oracle_reward_source_trains_without_a_reward_fit():

@@ -1,10 +1,12 @@
 import pickle
 import subprocess
 import sys
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 import pytest
+from gymnasium.error import DependencyNotInstalled
 from gymnasium.utils.env_checker import check_env as gymnasium_check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 from stable_baselines3.common.env_util import make_vec_env
@@ -43,7 +45,17 @@ def assert_same_trace(a, b):
 
 def test_gymnasium_and_sb3_checks_pass():
     gymnasium_check_env(gym.make("Playground-v1").unwrapped)
+    gymnasium_check_env(gym.make("Playground-v1"))
     sb3_check_env(PlaygroundEnv(), warn=False)
+
+
+def test_sb3_check_env_takes_the_unwrapped_env_as_the_readme_says():
+    # SB3's goal-env check calls env.compute_reward, which gymnasium 1's wrappers (TimeLimit, ...) do not pass on.
+    with pytest.raises(AttributeError, match="compute_reward"):
+        sb3_check_env(gym.make("Playground-v1"), warn=False)
+    sb3_check_env(gym.make("Playground-v1").unwrapped, warn=False)
+    readme = " ".join((Path(__file__).resolve().parents[1] / "README.md").read_text().split())
+    assert "SB3's `check_env` takes `env.unwrapped`" in readme
 
 
 def test_registered_id_works_in_a_fresh_interpreter():
@@ -275,6 +287,14 @@ def test_human_render_with_a_dummy_display(monkeypatch):
     env.reset(seed=0)
     assert env.step(np.zeros(3))[0]["observation"].shape == (STATE_FEATURES,)
     env.close()
+
+
+@pytest.mark.parametrize("render_mode", ["rgb_array", "human"])
+def test_a_render_mode_without_pygame_is_refused_when_the_env_is_made(monkeypatch, render_mode):
+    monkeypatch.setitem(sys.modules, "pygame", None)  # makes `import pygame` raise ImportError
+    with pytest.raises(DependencyNotInstalled, match=r"sb3-imagine\[render\]"):
+        PlaygroundEnv(render_mode=render_mode)
+    PlaygroundEnv().reset(seed=0)  # without a render mode the env needs no pygame
 
 
 def test_package_exports_the_language():

@@ -1,3 +1,4 @@
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -45,3 +46,34 @@ def test_watch_writes_a_gif_of_the_episode_and_refuses_unknown_words(tmp_path):
     assert not (tmp_path / "no").exists()
     result = watch("go left", "--model", str(tmp_path / "missing.zip"))
     assert result.returncode != 0 and "no model at" in result.stderr
+
+
+def test_watch_in_a_window_plays_without_a_display_and_writes_no_gif(tmp_path):
+    model = tiny_model(tmp_path / "agent")
+    result = subprocess.run(
+        [sys.executable, str(SCRIPT), "go left", "--model", str(model), "--human", "--episodes", "2"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=tmp_path,
+        env={**os.environ, "SDL_VIDEODRIVER": "dummy"},
+    )
+    assert result.returncode == 0, result.stderr
+    assert "episode 1:" in result.stdout and "episode 2:" in result.stdout
+    assert not list(tmp_path.glob("*.gif"))
+
+
+def test_watch_without_pygame_says_how_to_install_before_loading_the_model(tmp_path):
+    broken = tmp_path / "broken.zip"
+    broken.write_bytes(b"not a zip file")  # loading it first would fail otherwise
+    block_pygame = "import sys, runpy; sys.modules['pygame'] = None; sys.argv = sys.argv[1:]; "
+    block_pygame += "runpy.run_path(sys.argv[0], run_name='__main__')"
+    result = subprocess.run(
+        [sys.executable, "-c", block_pygame, str(SCRIPT), "go left", "--model", str(broken)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=tmp_path,
+    )
+    assert result.returncode != 0
+    assert 'pip install "sb3-imagine[render]"' in result.stderr and "Traceback" not in result.stderr

@@ -6,6 +6,7 @@ os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
 import pickle
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pygame
@@ -165,6 +166,18 @@ def test_human_renderer_shows_frames_and_closes():
     renderer.close()  # closing twice is harmless
     renderer.show(image)  # and a closed renderer reopens
     assert pygame.display.get_init()
+    renderer.close()
+
+
+def test_human_renderer_without_a_display_warns_once_and_does_not_wait():
+    renderer = Renderer(fps=2)  # 4 frames held to 2 per second would take 1.5 s
+    image = frame()
+    start = time.perf_counter()
+    with pytest.warns(UserWarning, match="no display") as warned:
+        for _ in range(4):
+            renderer.show(image)
+    assert time.perf_counter() - start < 1.0
+    assert len([w for w in warned if "no display" in str(w.message)]) == 1
     renderer.close()
 
 

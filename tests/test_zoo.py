@@ -41,6 +41,12 @@ def test_usage_without_a_command():
     assert result.returncode != 0 and "usage: python -m sb3_imagine.zoo {train,enjoy}" in result.stderr
 
 
+@pytest.mark.parametrize("flag", ["--help", "-h"])
+def test_help_prints_the_usage_and_succeeds(flag):
+    result = subprocess.run([sys.executable, "-m", "sb3_imagine.zoo", flag], capture_output=True, text=True, timeout=60)
+    assert result.returncode == 0 and "usage: python -m sb3_imagine.zoo {train,enjoy}" in result.stdout
+
+
 def test_zoo_trains_then_enjoys_imagine(tmp_path: Path):
     pytest.importorskip("rl_zoo3")
     zoo = [sys.executable, "-m", "sb3_imagine.zoo"]
