@@ -42,15 +42,20 @@ docs: setup
 check: lint type test docs
 
 # A small IMAGINE run: the defaults, the onset grid's imagination onset and batch (512, so that it learns in about
-# 10 minutes on a CPU without AMX too) and a short budget; prints what the agent learned.
+# 10 minutes on a CPU without AMX too), a short budget and cheap evaluations every 300 episodes (2 episodes per goal,
+# a few seconds each); one torch thread, as a second one slows it several-fold beside another busy process. Then a
+# learning curve and a GIF of the agent beside the shipped one (scripts/demo_report.py).
 demo: setup
 	$(BIN)/python examples/train_imagine.py --total-episodes 1500 --imagination-onset 431 --batch-size 512 \
-		--eval-freq 0 --checkpoint-freq 0 --final-eval-episodes 10 --torch-threads 2 --output-dir runs/demo --overwrite
+		--eval-freq 300 --eval-episodes 2 --checkpoint-freq 0 --final-eval-episodes 10 --torch-threads 1 \
+		--output-dir runs/demo --overwrite
+	$(BIN)/python scripts/demo_report.py --run-dir runs/demo
 	@echo
-	@echo "Watch the shipped agent (pretrained/imagine.zip) pursue a sentence, as a GIF or in a window:"
-	@echo "  $(BIN)/python examples/watch.py \"go left\"                  # -> go_left.gif"
-	@echo "  $(BIN)/python examples/watch.py \"grasp any animal\" --human  # a pygame window (pip install \".[render]\")"
-	@echo "  $(BIN)/python examples/watch.py \"grasp blue cat\" --model runs/demo/model.zip   # the agent you just trained"
+	@echo "Evaluate an agent (success rates per goal set and family, R against the oracle):"
+	@echo "  $(BIN)/python examples/evaluate.py runs/demo/model.zip"
+	@echo "Watch an agent pursue any sentence of its words, as a GIF or in a window:"
+	@echo "  $(BIN)/python examples/watch.py \"grasp blue cat\" --model runs/demo/model.zip   # -> grasp_blue_cat.gif"
+	@echo "  $(BIN)/python examples/watch.py \"grasp any animal\" --human   # the shipped agent, in a window"
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache *.egg-info site

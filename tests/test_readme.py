@@ -1,9 +1,12 @@
-"""The README's Python snippets run, with small budgets, on the install each one names."""
+"""The README's Python snippets and its commands of the zoo, watch.py and evaluate.py run as written, with small
+budgets, on the install each one names, on a machine without a display."""
 
 import os
 import re
+import shlex
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -64,3 +67,80 @@ def test_importing_the_env_imports_no_torch():
     )
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert result.returncode == 0, result.stderr
+
+
+# The README's commands that run here as written (from a folder that looks like the clone), budgets shrunk.
+COMMANDS = ("python -m sb3_imagine.zoo", "python examples/watch.py", "python examples/evaluate.py")
+COMMAND_BUDGETS = [
+    ("-n 150000", "-n 600 -params n_envs:2 batch_size:32 gradient_steps:2 buffer_size:5000"),  # one round of updates
+    ("-n 1000", "-n 300"),  # 6 episodes
+    ("--episodes 30", "--episodes 1"),
+    ("evaluate.py runs/demo/model.zip", "evaluate.py runs/demo/model.zip --episodes 1"),
+]
+
+
+def readme_commands() -> list[str]:
+    """Every command line of a ```bash block that starts with one of COMMANDS, continuation lines joined."""
+    lines = []
+    for block in re.findall(r"```bash\n(.*?)```", README, re.S):
+        lines += [line.split(" #")[0].strip() for line in block.replace("\\\n", " ").splitlines()]
+    return [line for line in lines if line.startswith(COMMANDS)]
+
+
+def run_command(line: str, cwd: Path, timeout: int = 600) -> subprocess.CompletedProcess:
+    for text, small in COMMAND_BUDGETS:
+        line = line.replace(text, small)
+    # No display: SDL's offscreen driver, the one it picks on a machine without one.
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "SDL_VIDEODRIVER": "offscreen"}
+    arguments = [sys.executable, *shlex.split(line)[1:]]
+    return subprocess.run(arguments, capture_output=True, text=True, timeout=timeout, cwd=cwd, env=env)
+
+
+@pytest.fixture
+def clone(tmp_path: Path) -> Path:
+    """A folder laid out as the clone: examples/, scripts/ and pretrained/, and runs/demo/model.zip (the shipped agent
+    standing in for the one `make demo` trains)."""
+    for name in ("examples", "scripts", "pretrained"):
+        (tmp_path / name).symlink_to(ROOT / name)
+    (tmp_path / "runs" / "demo").mkdir(parents=True)
+    (tmp_path / "runs" / "demo" / "model.zip").symlink_to(ROOT / "pretrained" / "imagine.zip")
+    return tmp_path
+
+
+def test_the_readme_has_the_commands_that_run_here():
+    found = readme_commands()
+    for expected in ("sb3_imagine.zoo train", "sb3_imagine.zoo enjoy", "watch.py", "watch.py .* --human", "evaluate.py"):
+        assert any(re.search(expected, line) for line in found), expected
+    assert all(any(text in line for line in found) for text, _ in COMMAND_BUDGETS)
+
+
+def test_readme_zoo_commands_train_then_enjoy_without_a_display(clone):
+    pytest.importorskip("rl_zoo3")
+    train, enjoy = [line for line in readme_commands() if "sb3_imagine.zoo" in line]
+    result = run_command(train, clone)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert (clone / "logs" / "imagine_ddpg" / "Playground-v1_1" / "Playground-v1.zip").exists()
+    start = time.perf_counter()
+    result = run_command(enjoy, clone)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert result.stdout.count("Episode Length 50") == 6 and "Success rate:" in result.stdout
+    # Held to the env's 10 frames per second, two per step (the env's and enjoy's own render call), 300 steps would
+    # take 60 s; without a display nothing is held back.
+    assert time.perf_counter() - start < 45 and "no display" in result.stderr
+
+
+@pytest.mark.parametrize(
+    "index",
+    [i for i, line in enumerate(readme_commands()) if "sb3_imagine.zoo" not in line],
+    ids=lambda i: " ".join(readme_commands()[i].split()[1:4]),
+)
+def test_readme_command_runs(clone, index):
+    line = readme_commands()[index]
+    result = run_command(line, clone)
+    assert result.returncode == 0, result.stderr[-3000:]
+    if "watch.py" in line:
+        assert "episode 1:" in result.stdout
+        assert list(clone.glob("*.gif")) == ([] if "--human" in line else [clone / "grasp_red_tree.gif"])
+    else:
+        assert re.search(r"^train +191 +\d\.\d\d$", result.stdout, re.M) and "T5" in result.stdout
+        assert re.search(r"^test +\d\.\d\d +\d\.\d\d +\d\.\d\d$", result.stdout, re.M)  # R's F1, precision, recall
