@@ -51,8 +51,8 @@ demo: setup
 		--output-dir runs/demo --overwrite
 	$(BIN)/python scripts/demo_report.py --run-dir runs/demo
 	@echo
-	@echo "Evaluate an agent (success rates per goal set and family, R against the oracle):"
-	@echo "  $(BIN)/python examples/evaluate.py runs/demo/model.zip"
+	@echo "Evaluate an agent:"
+	@echo "  $(BIN)/python examples/evaluate.py runs/demo/model.zip   # SR per goal set and family, R against the oracle"
 	@echo "Watch an agent pursue any sentence of its words, as a GIF or in a window:"
 	@echo "  $(BIN)/python examples/watch.py \"grasp blue cat\" --model runs/demo/model.zip   # -> grasp_blue_cat.gif"
 	@echo "  $(BIN)/python examples/watch.py \"grasp any animal\" --human   # the shipped agent, in a window"
