@@ -5,6 +5,8 @@ does not have."""
 import ast
 import re
 import shlex
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -87,3 +89,10 @@ def test_documented_commands_use_flags_their_script_has(document):
         known = accepted(ROOT / script)
         unknown = [a.split("=")[0] for a in arguments if a.startswith("-") and a.split("=")[0] not in known]
         assert not unknown, f"{document}: {script} has no {unknown}"
+
+
+@pytest.mark.parametrize("path", SCRIPTS, ids=lambda path: f"{path.parent.name}/{path.name}")
+def test_help_exits_zero(path):
+    result = subprocess.run([sys.executable, str(path), "--help"], capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert "usage:" in result.stdout
