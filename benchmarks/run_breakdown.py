@@ -17,7 +17,6 @@ import sys
 import tempfile
 import time
 from collections import defaultdict
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -39,8 +38,9 @@ DEFAULT_FLAGS = [
 CPU, WALL = 0, 1
 
 
-def time_method(totals: dict[str, list[float]], owner: type, name: str, label: str) -> None:
-    """Wrap ``owner.name`` so that each call adds its CPU and wall-clock seconds to ``totals[label]``."""
+def time_method(totals: dict[str, list[float]], owner: object, name: str, label: str) -> None:
+    """Wrap ``owner.name`` (a class's method or a module's function) so that each call adds its CPU and wall-clock
+    seconds to ``totals[label]``."""
     function = getattr(owner, name)
 
     def wrapper(*args: Any, **kwargs: Any) -> Any:
@@ -63,27 +63,17 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as folder:
         args = tyro.cli(train_imagine.Args, args=[*DEFAULT_FLAGS, *flags, "--output-dir", folder, "--overwrite"])
         totals: dict[str, list[float]] = defaultdict(lambda: [0.0, 0.0])
-        pieces: list[tuple[type | Any, str, str]] = [
+        pieces: list[tuple[object, str, str]] = [
             (ImagineDDPG, "collect_rollouts", "rollouts"),
             (ImagineDDPG, "train", "train"),
             (ImagineReplayBuffer, "sample", "sample"),
             (ImagineReplayBuffer, "_refresh_decisions", "rescoring"),
             (RewardTrainer, "fit", "reward fits"),
             (evaluation.GoalEvalCallback, "evaluate", "periodic evaluations"),
+            (train_imagine, "evaluate_agent", "final evaluation"),  # the name train_imagine calls
         ]
         for owner, name, label in pieces:
             time_method(totals, owner, name, label)
-        final: Callable[..., Any] = train_imagine.evaluate_agent
-
-        def timed_final(*a: Any, **k: Any) -> Any:
-            cpu, wall = time.process_time(), time.perf_counter()
-            try:
-                return final(*a, **k)
-            finally:
-                totals["final evaluation"][CPU] += time.process_time() - cpu
-                totals["final evaluation"][WALL] += time.perf_counter() - wall
-
-        train_imagine.evaluate_agent = timed_final
         cpu_start, wall_start = time.process_time(), time.perf_counter()
         train_imagine.main(args)
         cpu_total, wall_total = time.process_time() - cpu_start, time.perf_counter() - wall_start

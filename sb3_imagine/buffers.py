@@ -617,8 +617,7 @@ class ImagineReplayBuffer(HerReplayBuffer):
         self._refresh_decisions(slots)
         columns = th.as_tensor(self._candidate_columns[candidates], device=self.device)
         # (batch, n_bytes) -> (batch, n_candidates): the bits of the candidates' columns
-        packed = self._decisions[slot_tensor, steps]
-        positive = ((packed[:, columns // 8] >> (columns % 8).to(th.uint8)) & 1).bool()
+        positive = _column_bits(self._decisions[slot_tensor, steps], columns)
         n_future = round(self.future_fraction * len(slots))
         # The first n_future transitions (a random subset: they are drawn independently) may take a future goal.
         future = self._achieved_later(slots[:n_future], slot_tensor[:n_future], steps[:n_future], columns)
@@ -631,13 +630,12 @@ class ImagineReplayBuffer(HerReplayBuffer):
         """Whether each candidate (cache ``columns``) holds at some step of the episode after ``steps``: (n, n_candidates)."""
         if len(slots) == 0:
             return th.zeros((0, len(columns)), dtype=th.bool, device=self.device)
-        n_rows = self.max_episode_steps + 1
         # (n, T + 1, n_candidates): every step's bits of the candidates' columns
-        bits = (self._decisions[slot_tensor][:, :, columns // 8] >> (columns % 8).to(th.uint8)) & 1
-        step_index = th.arange(n_rows, device=self.device)
+        bits = _column_bits(self._decisions[slot_tensor], columns)
+        step_index = th.arange(self.max_episode_steps + 1, device=self.device)
         lengths = th.as_tensor(self.lengths[slots], device=self.device)
         later = (step_index > steps[:, None]) & (step_index <= lengths[:, None])  # (n, T + 1)
-        return (bits.bool() & later[:, :, None]).any(dim=1)
+        return (bits & later[:, :, None]).any(dim=1)
 
     def _assign(self, positive: th.Tensor, future: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
         """For each transition a candidate index, positive for up to ``positive_fraction`` of the batch.
@@ -706,6 +704,11 @@ def _episode_constant_features(env: VecEnv | None, state_dim: int) -> np.ndarray
     if len(features) and (features.min() < 0 or features.max() >= state_dim):
         raise ValueError(f"the env's episode_constant_features must be indices of the {state_dim}-value state")
     return features
+
+
+def _column_bits(packed: th.Tensor, columns: th.Tensor) -> th.Tensor:
+    """(..., n_bytes) uint8 packed by :func:`_pack_bits` -> (..., len(columns)) bool: the bits of these columns."""
+    return ((packed[..., columns // 8] >> (columns % 8).to(th.uint8)) & 1).bool()
 
 
 def _pack_bits(bits: th.Tensor) -> th.Tensor:

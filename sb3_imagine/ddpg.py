@@ -160,8 +160,8 @@ class ImagineDDPG(DDPG):
             # SB3's load() builds the model with no policy_kwargs, then sets the saved ones: this default reaches
             # only models made here.
             policy_kwargs = {"critic_layer_norm": True, **(policy_kwargs or {})}
-        buffer_class = ImagineReplayBuffer if replay_buffer_class is None else replay_buffer_class
-        if issubclass(buffer_class, ImagineReplayBuffer) and (replay_buffer_kwargs or {}).get("n_steps", 1) > 1:
+        takes_gamma = replay_buffer_class is not None and issubclass(replay_buffer_class, ImagineReplayBuffer)
+        if takes_gamma and (replay_buffer_kwargs or {}).get("n_steps", 1) > 1:
             # The multi-step return discounts with the algorithm's gamma.
             replay_buffer_kwargs = {"gamma": gamma, **(replay_buffer_kwargs or {})}
         super().__init__(

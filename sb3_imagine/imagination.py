@@ -369,16 +369,14 @@ class GoalRepertoire:
         """
         if not self.known_goals:
             return [], None
-        if progress is None:
-            if not self.imagined_goals:
-                return list(self.known_goals), None
-            weights = [0.5 / len(self.known_goals)] * len(self.known_goals)
-            weights += [0.5 / len(self.imagined_goals)] * len(self.imagined_goals)
-            return self.known_goals + self.imagined_goals, weights
-        share = 0.5 if self.imagined_goals else 1.0
-        weights = [share * w for w in progress.goal_weights(self.known_goals)]
-        if self.imagined_goals:
-            weights += [share * w for w in progress.goal_weights(self.imagined_goals)]
+        if progress is None and not self.imagined_goals:
+            return list(self.known_goals), None
+        halves = [self.known_goals, self.imagined_goals] if self.imagined_goals else [self.known_goals]
+        weights = [
+            weight / len(halves)
+            for goals in halves
+            for weight in (progress.goal_weights(goals) if progress is not None else [1.0 / len(goals)] * len(goals))
+        ]
         return self.known_goals + self.imagined_goals, weights
 
     def to_dict(self) -> dict[str, Any]:
