@@ -20,6 +20,13 @@ def train(out, *flags):
     return subprocess.run(command, capture_output=True, text=True, timeout=TIMEOUT)
 
 
+def trained(out, *flags):
+    """:func:`train`, which must succeed (its stderr's end is the failure message)."""
+    result = train(out, *flags)
+    assert result.returncode == 0, result.stderr[-3000:]
+    return result
+
+
 def policy_tensors(path):
     with zipfile.ZipFile(path) as archive:
         return th.load(io.BytesIO(archive.read("policy.pth")), weights_only=True)

@@ -8,7 +8,7 @@ import time
 
 import numpy as np
 import pytest
-from runs import SCRIPT, TIMEOUT, assert_same_model, eval_rows, train
+from runs import SCRIPT, TIMEOUT, assert_same_model, eval_rows, train, trained
 
 from playground_env import PlaygroundEnv
 from sb3_imagine import ImagineDDPG
@@ -119,18 +119,15 @@ RESUME_SETTINGS += ["--imagination-onset", "4", "--torch-threads", "1"]
 @pytest.fixture(scope="module")
 def straight_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("straight") / "run"
-    result = train(out, *RESUME_SETTINGS, "--total-episodes", "48")
-    assert result.returncode == 0, result.stderr[-3000:]
+    trained(out, *RESUME_SETTINGS, "--total-episodes", "48")
     return out
 
 
 def test_a_finished_run_resumed_to_a_larger_budget_ends_bit_identical(straight_run, tmp_path):
     out = tmp_path / "run"
-    first = train(out, *RESUME_SETTINGS, "--total-episodes", "24")
-    assert first.returncode == 0, first.stderr[-3000:]
+    trained(out, *RESUME_SETTINGS, "--total-episodes", "24")
     first_final = json.loads((out / "final.json").read_text())
-    resumed = train(out, "--resume", "--total-episodes", "48")
-    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    resumed = trained(out, "--resume", "--total-episodes", "48")
     assert "resuming from" in resumed.stdout and "model_24_episodes (24 episodes, 1200 steps)" in resumed.stdout
     assert_same_model(straight_run / "model.zip", out / "model.zip")
     assert eval_rows(out) == eval_rows(straight_run)  # continued, not rewritten nor appended twice
@@ -165,8 +162,7 @@ def test_sigterm_checkpoints_and_the_resumed_run_ends_bit_identical(straight_run
     assert not (out / "final.json").exists() and not (out / "model.zip").exists()
     stopped_at = (out / "checkpoints" / "latest").read_text().strip()
     assert 16 <= int(stopped_at.split("_")[1]) < 48  # the checkpoint written at the SIGTERM
-    resumed = train(out, "--resume")
-    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    trained(out, "--resume")
     assert_same_model(straight_run / "model.zip", out / "model.zip")  # subprocess envs vs the straight run's dummy ones
     assert eval_rows(out) == eval_rows(straight_run)
 

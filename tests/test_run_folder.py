@@ -11,7 +11,7 @@ import sys
 import time
 
 import pytest
-from runs import SCRIPT, TIMEOUT, assert_same_model, train
+from runs import SCRIPT, TIMEOUT, assert_same_model, train, trained
 
 from sb3_imagine.run_folder import (
     LOCK_FILE,
@@ -35,8 +35,7 @@ TINY += ["--gradient-steps", "2", "--seed", "1", "--device", "cpu", "--no-progre
 def finished(tmp_path_factory):
     """A run of 24 episodes trained straight through: checkpoints 4, 8, ..., 24 (20 and 24 complete)."""
     out = tmp_path_factory.mktemp("finished") / "run"
-    result = train(out, *TINY, "--total-episodes", "24")
-    assert result.returncode == 0, result.stderr[-3000:]
+    trained(out, *TINY, "--total-episodes", "24")
     return out
 
 
@@ -191,8 +190,7 @@ def test_a_run_killed_at_any_point_resumes_to_the_end_a_straight_run_reaches(fin
         run_until_killed(out, flags, when)
         if kill == "checkpoint":
             assert list((out / "checkpoints").glob(".model_*.tmp")), "the kill came after the checkpoint was written"
-    resumed = train(out, "--resume")
-    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    trained(out, "--resume")
     assert_same_model(finished / "model.zip", out / "model.zip")
     assert json.loads((out / "final.json").read_text())["sr"] == json.loads((finished / "final.json").read_text())["sr"]
     rows, straight_rows = monitor_rows(out), monitor_rows(finished)
@@ -231,8 +229,7 @@ def test_ctrl_c_checkpoints_stops_cleanly_and_the_run_resumes_to_the_same_end(fi
     assert process.returncode == 0 and "Traceback" not in stderr, stderr[-3000:]
     assert "stopped by SIGINT after" in stdout and "--resume" in stdout and not (out / "final.json").exists()
     assert int((out / "checkpoints" / "latest").read_text().split("_")[1]) < 24
-    resumed = train(out, "--resume")
-    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    trained(out, "--resume")
     assert_same_model(finished / "model.zip", out / "model.zip")
 
 
@@ -254,8 +251,7 @@ def test_a_checkpoint_that_does_not_load_is_named_and_an_older_one_resumes(finis
         in strict.stderr
     )
     assert (out / "checkpoints" / "model_24_episodes").is_dir() and (out / "final.json").exists()  # left as it was
-    resumed = train(out, "--resume")
-    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    resumed = trained(out, "--resume")
     assert f"model_24_episodes/{file} does not load" in resumed.stderr and "moved aside to model_24_episodes.unloadable-1" in (
         resumed.stderr
     )
@@ -268,8 +264,7 @@ def test_lost_settings_and_a_lost_latest_pointer_still_resume(finished, tmp_path
     out = copy_of(finished, tmp_path)
     (out / "args.json").write_text('{"total_episodes": 24, "n_en')  # torn
     (out / "checkpoints" / "latest").unlink()
-    resumed = train(out, "--resume")
-    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    resumed = trained(out, "--resume")
     assert f"{out}/args.json is torn or garbled" in resumed.stderr and "settings.json" in resumed.stderr
     assert "model_24_episodes (24 episodes" in resumed.stdout
     settings, original = json.loads((out / "args.json").read_text()), json.loads((finished / "args.json").read_text())
@@ -358,8 +353,7 @@ def test_a_full_disk_at_the_results_fails_clearly_and_resume_writes_them(finishe
     assert not (out / "final.json").exists() and not list(out.glob(".final.json*"))
     runner = import_script("run_experiments")
     assert not runner.Run("onset", "never", 1, out, []).done
-    resumed = train(out, "--resume")
-    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    trained(out, "--resume")
     assert read_final(out)["sr"] == read_final(finished)["sr"]
 
 
