@@ -116,6 +116,9 @@ class Args:
     held_supply_prob: float = 0.0
     """probability that a training episode with a grow goal starts with its supply in hand (a curriculum; 0: the
     paper's; evaluation episodes always start empty-handed)"""
+    near_supply_prob: float = 0.0
+    """probability that a training grow episode not started with its supply in hand starts with the agent beside it
+    (a curriculum for fetching the supply; 0: the paper's)"""
     sp_mode: Literal["exhaustive", "one_pos_one_neg"] = "exhaustive"
     """the social partner describes everything true (exhaustive) or one true and one false sentence"""
     feedback_episodes: int | None = None
@@ -200,7 +203,12 @@ def run(args: Args, given: Collection[str] | None) -> dict:
             args.total_episodes = DEFAULT_TOTAL_EPISODES
     if args.torch_threads:
         th.set_num_threads(args.torch_threads)
-    env_kwargs = {"sp_presence": args.sp_presence, "sp_mode": args.sp_mode, "held_supply_prob": args.held_supply_prob}
+    env_kwargs = {
+        "sp_presence": args.sp_presence,
+        "sp_mode": args.sp_mode,
+        "held_supply_prob": args.held_supply_prob,
+        "near_supply_prob": args.near_supply_prob,
+    }
     vec_env_cls = SubprocVecEnv if args.vec_env == "subproc" else DummyVecEnv
     env = make_vec_env(
         "playground_env:Playground-v1",

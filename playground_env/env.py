@@ -30,6 +30,7 @@ from playground_env.grammar import (
 from playground_env.objects import (
     EPISODE_CONSTANT_FEATURES,
     EPISODE_LENGTH,
+    MOVE_SCALE,
     OBS_FEATURES,
     STATE_FEATURES,
     STATE_LAYOUT,
@@ -38,6 +39,9 @@ from playground_env.objects import (
 )
 from playground_env.physics import PlaygroundWorld
 from playground_env.social_partner import SP_MODES, SocialPartner, check_presence, custom_scene
+
+# How far from its supply the near-supply curriculum starts the agent: three moves.
+NEAR_SUPPLY_RADIUS = 3 * MOVE_SCALE
 
 
 class PlaygroundEnv(gym.Env):
@@ -111,6 +115,9 @@ class PlaygroundEnv(gym.Env):
     - ``held_supply_prob``: probability that an episode whose goal is a ``grow`` goal starts with the scene's supply in
       the agent's closed gripper (default 0, the paper's Playground; a start-state curriculum for training envs, as
       HER's pick-and-place started half of its episodes with the object in hand; evaluate with 0).
+    - ``near_supply_prob``: probability that a grow episode that does not start with the supply in hand starts with
+      the agent beside it instead (within ``NEAR_SUPPLY_RADIUS``, three moves; gripper open, nothing held): a
+      curriculum for fetching the supply (default 0; evaluate with 0).
 
     ## Version History
     - v1: the reference Playground of 2020 on gymnasium 1.x, with pymunk contacts.
@@ -125,19 +132,22 @@ class PlaygroundEnv(gym.Env):
         sp_mode: str = "exhaustive",
         shuffle_objects: bool = False,
         held_supply_prob: float = 0.0,
+        near_supply_prob: float = 0.0,
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"unknown render_mode {render_mode!r}; choose None or one of {self.metadata['render_modes']}")
         if sp_mode not in SP_MODES:
             raise ValueError(f"unknown sp_mode {sp_mode!r}; choose one of {SP_MODES}")
-        if not 0.0 <= held_supply_prob <= 1.0:
-            raise ValueError(f"held_supply_prob must be a probability, got {held_supply_prob}")
+        for name, value in (("held_supply_prob", held_supply_prob), ("near_supply_prob", near_supply_prob)):
+            if not 0.0 <= value <= 1.0:
+                raise ValueError(f"{name} must be a probability, got {value}")
         if render_mode is not None:
             from playground_env.render import require_pygame
 
             require_pygame()  # now, not at the first frame, after a model may have taken a minute to load
         self.render_mode = render_mode
         self.held_supply_prob = held_supply_prob
+        self.near_supply_prob = near_supply_prob
         self.social_partner = SocialPartner(presence=sp_presence, mode=sp_mode, shuffle_objects=shuffle_objects)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
         # Every feature and every change since reset lies in [-2.4, 2.4] (positions in [-1.2, 1.2]).
@@ -181,9 +191,8 @@ class PlaygroundEnv(gym.Env):
         else:
             objects = self.social_partner.organise_scene(self.goal, self.np_random)
         self.world.reset(objects)
-        curriculum = self.held_supply_prob and "scene" not in options and self.goal.startswith("grow ")
-        if curriculum and self.np_random.random() < self.held_supply_prob:
-            self.world.hold(next(i for i, obj in enumerate(objects) if obj.category == "supply"))
+        if "scene" not in options and self.goal.startswith("grow "):
+            self._curriculum_start(objects)
         self._initial = self._body_and_objects()
         self._n_steps = 0
         self._descriptions = None
@@ -191,6 +200,16 @@ class PlaygroundEnv(gym.Env):
         if self.render_mode == "human":
             self.render()
         return obs, self._get_info(obs)
+
+    def _curriculum_start(self, objects: list[SceneObject]) -> None:
+        """The start-state curricula of grow episodes: the supply in hand, or the agent beside it."""
+        supply = next(i for i, obj in enumerate(objects) if obj.category == "supply")
+        # Each draw only when its curriculum is on, so that a run without it replays the same episodes.
+        if self.held_supply_prob and self.np_random.random() < self.held_supply_prob:
+            self.world.hold(supply)
+        elif self.near_supply_prob and self.np_random.random() < self.near_supply_prob:
+            angle, radius = self.np_random.uniform(0.0, 2 * np.pi), NEAR_SUPPLY_RADIUS * np.sqrt(self.np_random.random())
+            self.world.place_agent(objects[supply].position + radius * np.array([np.cos(angle), np.sin(angle)]))
 
     def step(self, action: np.ndarray) -> tuple[dict[str, np.ndarray], float, bool, bool, dict]:
         self.world.step(_check_action(action))

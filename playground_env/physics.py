@@ -82,6 +82,11 @@ class PlaygroundWorld:
         self.objects[index].position = np.clip(self.agent_position, -OBJECT_BOUND, OBJECT_BOUND)
         self._sync_object(index)
 
+    def place_agent(self, position: np.ndarray) -> None:
+        """Move the agent to ``position`` (clipped to the arena) before the first step (a start-state curriculum)."""
+        self.agent_position = np.clip(np.asarray(position, dtype=float), -AGENT_BOUND, AGENT_BOUND)
+        self._sync_agent()
+
     def step(self, action: np.ndarray) -> None:
         """Apply one (already validated) action, in the reference's order (docs/environment.md, "Dynamics")."""
         action = np.clip(action, -1.0, 1.0)

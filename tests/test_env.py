@@ -14,6 +14,7 @@ from stable_baselines3.common.vec_env import SubprocVecEnv
 
 import playground_env
 from playground_env import PlaygroundEnv
+from playground_env.env import NEAR_SUPPLY_RADIUS
 from playground_env.expert import expert_action
 from playground_env.grammar import TRAIN_GOALS, VOCABULARY, decode_goal, encode_goal
 from playground_env.objects import OBS_FEATURES, STATE_FEATURES
@@ -340,3 +341,23 @@ def test_held_supply_curriculum_starts_grow_episodes_with_the_supply_in_hand():
     assert 0.4 < np.mean(starts) < 0.6
     with pytest.raises(ValueError, match="held_supply_prob"):
         PlaygroundEnv(held_supply_prob=2.0)
+
+
+def test_near_supply_curriculum_starts_grow_episodes_beside_the_supply():
+    env = PlaygroundEnv(near_supply_prob=1.0)
+    for seed in range(20):
+        env.reset(seed=seed, options={"goal": "grow any cat"})
+        supply = next(obj for obj in env.world.objects if obj.category == "supply")
+        assert np.linalg.norm(env.world.agent_position - supply.position) <= NEAR_SUPPLY_RADIUS + 1e-9
+        assert not env.world.gripper_closed and not any(obj.held for obj in env.world.objects)
+    # The agent starts away from the centre, where every other episode starts.
+    moved = [env.reset(seed=seed, options={"goal": "grow any plant"}) and env.world.agent_position.copy() for seed in range(5)]
+    assert not all(np.allclose(position, 0.0) for position in moved)
+    # Other goals start at the centre; the supply in hand comes first when both curricula are on.
+    env.reset(seed=0, options={"goal": "grasp any cat"})
+    np.testing.assert_allclose(env.world.agent_position, 0.0)
+    both = PlaygroundEnv(held_supply_prob=1.0, near_supply_prob=1.0)
+    both.reset(seed=0, options={"goal": "grow any cat"})
+    assert both.world.gripper_closed
+    with pytest.raises(ValueError, match="near_supply_prob"):
+        PlaygroundEnv(near_supply_prob=-0.1)
