@@ -9,13 +9,17 @@ the goal achievable there), the agent's, and the agent's reward function R judgi
 recall on the expert's successes (does R see the goal reached?) and its false-positive rate on the agent's failures
 (does R reward what is not?). A family where R sees the expert's successes and the agent still fails is the
 policy's to learn; one where R misses them is R's. Success is the env's judgement (``is_success``).
+
+For the grow family, two more columns say which of its two stages fails: the agent's success rate on the same scenes
+started with the supply already in its gripper (only the carry is left), and the share of its ordinary episodes that
+end with a supply in hand (the fetch done).
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Literal
 
@@ -60,6 +64,8 @@ class FamilyDiagnosis:
     agent_success: float
     reward_recall: float  # R's verdict on the expert's successful final states
     reward_false_positives: float  # R's verdict on the agent's failed final states
+    agent_success_supply_in_hand: float = math.nan  # grow goals: the same scenes started with the supply in hand
+    agent_ends_with_supply: float = math.nan  # grow goals: the agent's episodes that end with a supply in hand
 
 
 def _rate(values: Sequence[bool]) -> float:
@@ -77,12 +83,16 @@ def _verdicts(model: ImagineDDPG, encode: Callable, goals: Sequence[str], ends: 
 
 
 def diagnose(
-    model: ImagineDDPG, env_fn: Callable[[], gym.Env], goals: Sequence[str], n_episodes: int = 4, seed: int = 1_000
+    model: ImagineDDPG,
+    env_fn: Callable[..., gym.Env],
+    goals: Sequence[str],
+    n_episodes: int = 4,
+    seed: int = 1_000,
 ) -> dict[str, FamilyDiagnosis]:
     """Per family (a goal's first word), the expert's and the agent's success on the same scenes, and R's verdicts.
 
     :param model: the agent, with its reward network (``model.policy.reward_network``)
-    :param env_fn: builds one Playground env
+    :param env_fn: builds one Playground env; for grow goals it is also called with ``held_supply_prob=1.0``
     :param goals: the goals, each played ``n_episodes`` times by the expert and by the agent
     :param n_episodes: episodes per goal and actor
     :param seed: reset seed of the first episode
@@ -91,6 +101,8 @@ def diagnose(
     encode = Vocabulary(VOCABULARY).encode_batch
     expert = goal_episodes(ExpertPolicy(), env_fn, goals, n_episodes, seed)  # type: ignore[arg-type]
     agent = goal_episodes(model, env_fn, goals, n_episodes, seed)
+    grow_goals = [goal for goal in goals if goal.split()[0] == "grow"]
+    in_hand = goal_episodes(model, lambda: env_fn(held_supply_prob=1.0), grow_goals, n_episodes, seed)
     expert_verdicts = _verdicts(model, encode, goals, expert, n_episodes)
     agent_verdicts = _verdicts(model, encode, goals, agent, n_episodes)
     families: dict[str, FamilyDiagnosis] = {}
@@ -106,19 +118,35 @@ def diagnose(
             reward_recall=_rate([bool(expert_verdicts[j]) for j, ok in zip(rows, expert_ok, strict=True) if ok]),
             reward_false_positives=_rate([bool(agent_verdicts[j]) for j, ok in zip(rows, agent_ok, strict=True) if not ok]),
         )
+    if grow_goals:
+        rows = [i * n_episodes + k for i, goal in enumerate(goals) if goal in grow_goals for k in range(n_episodes)]
+        families["grow"] = replace(
+            families["grow"],
+            agent_success_supply_in_hand=_rate([bool(end.info["is_success"]) for end in in_hand]),
+            agent_ends_with_supply=_rate(["grasp any supply" in agent[j].info["oracle_descriptions"] for j in rows]),
+        )
     return families
 
 
 def table(families: dict[str, FamilyDiagnosis]) -> str:
-    """The diagnosis as a markdown table."""
+    """The diagnosis as a markdown table ("-" where a rate does not apply, as the grow columns of other families)."""
     lines = [
         "| family | goals | episodes | expert SR | agent SR | R's recall on the expert's successes "
-        "| R's false positives on the agent's failures |",
-        "| --- | --- | --- | --- | --- | --- | --- |",
+        "| R's false positives on the agent's failures | agent SR, supply in hand at the start "
+        "| agent's episodes ending with a supply in hand |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for name, d in families.items():
-        rates = (d.expert_success, d.agent_success, d.reward_recall, d.reward_false_positives)
-        lines.append(f"| {name} | {d.n_goals} | {d.n_episodes} | " + " | ".join(f"{r:.2f}" for r in rates) + " |")
+        rates = (
+            d.expert_success,
+            d.agent_success,
+            d.reward_recall,
+            d.reward_false_positives,
+            d.agent_success_supply_in_hand,
+            d.agent_ends_with_supply,
+        )
+        cells = ["-" if math.isnan(rate) else f"{rate:.2f}" for rate in rates]
+        lines.append(f"| {name} | {d.n_goals} | {d.n_episodes} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
@@ -130,7 +158,7 @@ def main(args: Args) -> None:
     th.set_num_threads(args.torch_threads)
     model = ImagineDDPG.load(args.model, device="cpu")
     goals = TRAIN_GOALS if args.goals == "train" else TEST_GOALS
-    print(table(diagnose(model, lambda: gym.make("Playground-v1"), goals, args.episodes, args.seed)))
+    print(table(diagnose(model, lambda **kwargs: gym.make("Playground-v1", **kwargs), goals, args.episodes, args.seed)))
 
 
 if __name__ == "__main__":
