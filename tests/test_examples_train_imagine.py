@@ -5,10 +5,11 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
-from runs import SCRIPT, TIMEOUT, assert_same_model, eval_rows, train, trained
+from runs import SCRIPT, TIMEOUT, assert_same_model, eval_rows, policy_tensors, train, trained
 
 from playground_env import PlaygroundEnv
 from sb3_imagine import ImagineDDPG
@@ -183,3 +184,38 @@ def test_resume_refuses_what_would_not_continue_the_same_run(tmp_path):
     assert "already holds a run" in again.stderr and "--resume" in again.stderr
     nothing_left = train(out, "--resume")  # a finished run resumed with its own budget: evaluated again, same model
     assert nothing_left.returncode == 0 and "trained 8 episodes" in nothing_left.stdout
+
+
+# A seeded short run with every default but its budget: one reward fit, imagination, a few rounds of updates. Its
+# settings (args.json) and the sums of its policy's tensors (actor, critic, their targets, R and its encoder) are
+# committed in tests/data/fingerprint.json, so that a changed default or a change in training shows here. The sums are
+# exact on the machines that made them (one thread, fp32); a CPU of another kind may round differently: check there
+# that main's code passes, then rewrite the file with WRITE_FINGERPRINT=1.
+FINGERPRINT = Path(__file__).parent / "data" / "fingerprint.json"
+FINGERPRINT_FLAGS = ["--total-episodes", "24", "--n-envs", "2", "--batch-size", "32", "--gradient-steps", "2"]
+FINGERPRINT_FLAGS += ["--imagination-onset", "2", "--first-reward-update", "16", "--reward-batches-per-epoch", "4"]
+FINGERPRINT_FLAGS += ["--eval-freq", "0", "--checkpoint-freq", "0", "--final-eval-episodes", "1"]
+FINGERPRINT_FLAGS += ["--mixed-precision", "fp32", "--torch-threads", "1", "--no-progress-bar"]
+
+
+def fingerprint(out):
+    settings = json.loads((out / "args.json").read_text())
+    del settings["output_dir"]
+    tensors = policy_tensors(out / "model.zip")
+    return {
+        "settings": settings,
+        "tensors": {name: [v.double().sum().item(), v.double().abs().sum().item()] for name, v in tensors.items()},
+    }
+
+
+def test_a_seeded_short_run_ends_with_the_committed_settings_and_policy_tensors(tmp_path):
+    trained(tmp_path / "run", *FINGERPRINT_FLAGS)
+    found = fingerprint(tmp_path / "run")
+    if os.environ.get("WRITE_FINGERPRINT"):
+        FINGERPRINT.write_text(json.dumps(found, indent=1) + "\n")
+    expected = json.loads(FINGERPRINT.read_text())
+    assert found["settings"] == expected["settings"]
+    found, expected = found["tensors"], expected["tensors"]
+    assert found.keys() == expected.keys()
+    differing = [name for name in found if not np.allclose(found[name], expected[name], rtol=1e-12, atol=0)]
+    assert not differing, f"{len(differing)} of {len(found)} tensors differ from {FINGERPRINT.name}: {differing[:5]}"
