@@ -7,7 +7,7 @@ on the final states the run collected between the two checkpoints (the states R 
 macro F1 on the train goals and on the test goals without ``flower`` (zero-shot). Every schedule starts from
 the same weights, memory and random state, in one process, so their times compare.
 
-Schedules (each with the rest of the agent's recipe, ``REWARD_TRAINER_DEFAULTS``):
+Schedules (each with the rest of the agent's recipe, ``RewardFitConfig``'s defaults):
 
 - ``reference``: the 2020 release's, today's default: epochs of 200 batches, patience 15;
 - ``paper``: the paper's (Supp. Section 11.1): epochs of 100 batches, patience 10;
@@ -33,11 +33,10 @@ import torch as th
 import playground_env
 from playground_env.grammar import holds
 from sb3_imagine import ImagineDDPG
-from sb3_imagine.callbacks import REWARD_TRAINER_DEFAULTS
 from sb3_imagine.checkpoint import read_checkpoint_state
 from sb3_imagine.evaluation import reward_function_scores
 from sb3_imagine.language import Vocabulary
-from sb3_imagine.reward_trainer import RewardTrainer
+from sb3_imagine.reward.trainer import RewardFitConfig, RewardTrainer
 
 SCHEDULES: dict[str, dict[str, Any]] = {
     "reference": {"n_batches_per_epoch": 200, "patience": 15},
@@ -88,8 +87,7 @@ def main() -> None:
     print("| --- | --- | --- | --- | --- | --- |")
     for name in args.schedules:
         network = copy.deepcopy(saved)
-        settings = {**REWARD_TRAINER_DEFAULTS, **SCHEDULES[name]}
-        trainer = RewardTrainer(network, copy.deepcopy(before["memory"]), encode, **settings)
+        trainer = RewardTrainer(network, copy.deepcopy(before["memory"]), encode, RewardFitConfig(), **SCHEDULES[name])
         trainer.load_state_dict(copy.deepcopy(before["trainer"]))
         start = time.process_time()
         metrics = trainer.fit()

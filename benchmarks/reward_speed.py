@@ -13,9 +13,9 @@ from collections.abc import Callable
 import numpy as np
 import torch as th
 
-from sb3_imagine.reward import RewardNetwork
-from sb3_imagine.reward_memory import RewardMemory
-from sb3_imagine.reward_trainer import RewardTrainer
+from sb3_imagine.reward.memory import RewardMemory
+from sb3_imagine.reward.network import RewardNetwork
+from sb3_imagine.reward.trainer import RewardTrainer
 
 STATE_DIM = 240
 VOCAB_SIZE = 51

@@ -29,7 +29,7 @@ import train_imagine
 from sb3_imagine import evaluation
 from sb3_imagine.buffers import ImagineReplayBuffer
 from sb3_imagine.ddpg import ImagineDDPG
-from sb3_imagine.reward_trainer import RewardTrainer
+from sb3_imagine.reward.trainer import RewardTrainer
 
 DEFAULT_FLAGS = [
     "--total-episodes", "1200", "--batch-size", "512", "--eval-freq", "600", "--eval-episodes", "2",

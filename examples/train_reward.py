@@ -27,7 +27,7 @@ from __future__ import annotations
 import itertools
 import json
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Literal
 
@@ -38,13 +38,14 @@ import tyro
 import playground_env
 from playground_env.expert import expert_action
 from playground_env.grammar import true_sentences
+from sb3_imagine.defaults import defaults_of
 from sb3_imagine.evaluation import oracle_labels, reward_predictions
 from sb3_imagine.imagination import GoalImagination
 from sb3_imagine.language import Vocabulary
 from sb3_imagine.metrics import macro_f1, per_goal_metrics
-from sb3_imagine.reward import RewardNetwork
-from sb3_imagine.reward_memory import RewardMemory
-from sb3_imagine.reward_trainer import RewardTrainer
+from sb3_imagine.reward.memory import RewardMemory
+from sb3_imagine.reward.network import RewardNetwork
+from sb3_imagine.reward.trainer import RewardFitConfig, RewardTrainer
 
 
 @dataclass
@@ -57,26 +58,10 @@ class Args:
     """probability that an expert step is replaced by a random action, uniform in [-1, 1]^3"""
     random_episode_prob: float = 0.1
     """fraction of episodes acted entirely at random"""
-    memory_capacity: int = 50_000
+    memory_capacity: int = defaults_of(RewardMemory)["capacity"]
     """final states kept in the reward memory"""
     n_fits: int = 1
     """reward updates, one after each equal share of the episodes (the agent refits every 1,200 episodes)"""
-    batch_size: int = 512
-    """goal slots per batch of the fit"""
-    n_batches_per_epoch: int = 200
-    """batches between two held-out evaluations"""
-    max_epochs: int = 100
-    """epochs per fit at most"""
-    patience: int = 15
-    """epochs without held-out improvement before a learning-rate drop or the end of the fit"""
-    n_held_out: int = 1_000
-    """most recent states held out of a fit for early stopping (the reference: 120, too few to show most goals' errors)"""
-    learning_rate: float = 3e-3
-    """Adam's learning rate at the start of a fit (the reference's 1e-3 needs several times more epochs offline)"""
-    weight_decay: float = 0.5
-    """AdamW's decoupled weight decay (the reference: 0); it keeps the goal gates from saturating"""
-    lr_drops: int = 1
-    """held-out plateaus met by dividing the learning rate by 10 before stopping (the reference: 0)"""
     eval_episodes: int = 5_000
     """fresh episodes in all, collected like the training ones, to score the reward function on"""
     n_test_episodes_per_goal: int = 20
@@ -89,6 +74,9 @@ class Args:
     """torch threads (0: torch's default, one per core)"""
     output_dir: Path | None = None
     """if given, write the figures (reward.json) and the trained network's state_dict (reward.pt) there"""
+    # The fit: the agent's (RewardFitConfig's defaults), but with 1,000 held-out states, where the agent's 120 are too few
+    # to show most goals' errors offline.
+    fit: tyro.conf.OmitArgPrefixes[RewardFitConfig] = field(default_factory=lambda: RewardFitConfig(n_held_out=1_000))
 
 
 def play_episode(
@@ -144,20 +132,7 @@ def main(args: Args) -> dict:
     vocabulary = Vocabulary(playground_env.VOCABULARY)
     network = RewardNetwork(vocabulary.size)
     memory = RewardMemory(args.memory_capacity)
-    trainer = RewardTrainer(
-        network,
-        memory,
-        vocabulary.encode_batch,
-        batch_size=args.batch_size,
-        n_batches_per_epoch=args.n_batches_per_epoch,
-        max_epochs=args.max_epochs,
-        patience=args.patience,
-        n_held_out=args.n_held_out,
-        learning_rate=args.learning_rate,
-        weight_decay=args.weight_decay,
-        lr_drops=args.lr_drops,
-        seed=args.seed,
-    )
+    trainer = RewardTrainer(network, memory, vocabulary.encode_batch, args.fit, seed=args.seed)
 
     # 1. Collect the agent-like episodes.
     start = time.perf_counter()

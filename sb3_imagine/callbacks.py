@@ -5,6 +5,7 @@ Karch, Lair, Colas et al. (2020), Algorithm 1 and Supp. Section 11.2; the path o
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import numpy as np
@@ -16,20 +17,10 @@ from sb3_imagine.goal_selection import FAMILIES, LearningProgress, family_of
 from sb3_imagine.imagination import IMAGINATION_METHODS, GoalImagination, GoalRepertoire, read_feedback
 from sb3_imagine.language import Vocabulary
 from sb3_imagine.policies import ImaginePolicy
-from sb3_imagine.reward_memory import RewardMemory
-from sb3_imagine.reward_trainer import RewardMetrics, RewardTrainer
+from sb3_imagine.reward.memory import RewardMemory
+from sb3_imagine.reward.trainer import RewardFitConfig, RewardMetrics, RewardTrainer
 
-# The agent's reward fit (docs/defaults.md, "Learning the reward function"): AdamW with decoupled weight decay 0.5 and
-# one tenfold learning-rate drop, from 3e-3, on the 2020 release's schedule (epochs of 200 batches, patience 15).
-# RewardTrainer's own defaults are the release's (Adam 1e-3).
 GOAL_SELECTIONS = ("uniform", "learning_progress")
-REWARD_TRAINER_DEFAULTS: dict[str, Any] = {
-    "learning_rate": 3e-3,
-    "weight_decay": 0.5,
-    "lr_drops": 1,
-    "n_batches_per_epoch": 200,
-    "patience": 15,
-}
 
 
 class LearnedRewardCallback(BaseCallback):
@@ -64,9 +55,10 @@ class LearnedRewardCallback(BaseCallback):
     :param reward_update_freq: episodes between two reward updates
     :param first_reward_update: episodes before the first reward update
     :param memory_capacity: final states kept in the reward memory
-    :param reward_trainer_kwargs: forwarded to :class:`RewardTrainer` (batch size, epochs, patience, ...), over
-        :data:`REWARD_TRAINER_DEFAULTS` (AdamW 3e-3, weight decay 0.5, one learning-rate drop); pass
-        ``{"learning_rate": 1e-3, "weight_decay": 0.0, "lr_drops": 0}`` for the reference's fit
+    :param reward_fit: the settings of every reward fit (default: :class:`RewardFitConfig`'s, the agent's recipe:
+        AdamW 3e-3, weight decay 0.5, one learning-rate drop); ``RewardFitConfig.release()`` is the 2020 release's fit
+    :param reward_trainer_kwargs: fields of :class:`RewardFitConfig` that replace those of ``reward_fit`` (batch size,
+        epochs, patience, ...)
     :param test_goals: G_test for the ``oracle`` and ``low_precision`` variants (default: the env's
         ``test_goals`` attribute); the other methods never look at it
     :param train_goals: G_train for the ``oracle`` variant (default: the env's ``train_goals``)
@@ -89,6 +81,7 @@ class LearnedRewardCallback(BaseCallback):
         reward_update_freq: int = 1_200,
         first_reward_update: int = 600,
         memory_capacity: int = 50_000,
+        reward_fit: RewardFitConfig | None = None,
         reward_trainer_kwargs: dict[str, Any] | None = None,
         test_goals: list[str] | None = None,
         train_goals: list[str] | None = None,
@@ -119,7 +112,7 @@ class LearnedRewardCallback(BaseCallback):
         self.reward_update_freq = reward_update_freq
         self.first_reward_update = first_reward_update
         self.memory_capacity = memory_capacity
-        self.reward_trainer_kwargs = {**REWARD_TRAINER_DEFAULTS, **(reward_trainer_kwargs or {})}
+        self.reward_fit = dataclasses.replace(reward_fit or RewardFitConfig(), **(reward_trainer_kwargs or {}))
         self.test_goals = test_goals
         self.train_goals = train_goals
         self.seed = seed
@@ -174,9 +167,7 @@ class LearnedRewardCallback(BaseCallback):
             for goal in sorted(self.allowed_goals):
                 self.vocabulary.encode(goal)  # an unknown word raises, naming it and the known words
         seed = self.seed if self.seed is not None else (self.model.seed or 0)
-        self.trainer = RewardTrainer(
-            policy.reward_network, self.memory, self.vocabulary.encode_batch, seed=seed, **self.reward_trainer_kwargs
-        )
+        self.trainer = RewardTrainer(policy.reward_network, self.memory, self.vocabulary.encode_batch, self.reward_fit, seed)
         self.imaginer: GoalImagination | None = None
         if self.imagination is not None:
             needs_split = self.imagination in ("oracle", "low_precision")

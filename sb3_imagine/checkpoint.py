@@ -240,7 +240,7 @@ def _loading(file: Path) -> Iterator[None]:
 
 # Classes that moved since checkpoints were first written: (old module, name) -> new module. A checkpoint's state.pkl
 # names classes by module path, so a run checkpointed before a move still resumes after it.
-_MOVED_CLASSES = {("sb3_imagine.reward", "RewardMetrics"): "sb3_imagine.reward_trainer"}
+_MOVED_CLASSES = {("sb3_imagine.reward", "RewardMetrics"): "sb3_imagine.reward.trainer"}
 
 
 class _StateUnpickler(pickle.Unpickler):

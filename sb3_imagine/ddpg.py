@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import io
 import pathlib
+import zipfile
 from typing import Any, ClassVar, TypeVar
 
 import numpy as np
@@ -21,6 +22,7 @@ from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.save_util import json_to_data, open_path
 from stable_baselines3.common.type_aliases import GymEnv, RolloutReturn, Schedule, TrainFreq
 from stable_baselines3.common.utils import polyak_update
 from stable_baselines3.common.vec_env import VecEnv
@@ -30,6 +32,9 @@ from sb3_imagine.policies import ImaginePolicy
 
 SelfImagineDDPG = TypeVar("SelfImagineDDPG", bound="ImagineDDPG")
 MIXED_PRECISION = ("auto", "bf16", "fp32")
+# ImaginePolicy's keywords whose default changed, with the value that models saved without the key were built with:
+# such a model loads as it was saved.
+SAVED_WITHOUT_KEY = {"critic_layer_norm": False}
 
 
 def bf16_is_fast(device: th.device) -> bool:
@@ -86,10 +91,9 @@ class ImagineDDPG(DDPG):
         runs bf16 fast: a GPU with bf16, or a CPU with AMX or AVX512-BF16; fp32 elsewhere), ``"bf16"``
         or ``"fp32"``. Weights, optimiser states, losses and targets stay fp32 in every case.
     :param action_noise: not used (SB3's argument, refused with a clear error): exploration is the reference's
-    :param policy_kwargs: forwarded to the policy (e.g. ``architecture="flat"``, or ``normalize_goals=True``). With
-        :class:`ImaginePolicy`, ``critic_layer_norm`` is ``True`` unless given: a layer norm in the critics, not in the
-        paper, measured to learn faster (docs/departures.md); ``{"critic_layer_norm": False}`` is the paper's critic.
-        A model saved without the key loads as it was saved, without the layer norm.
+    :param policy_kwargs: forwarded to the policy (e.g. ``architecture="flat"``, or ``{"critic_layer_norm": False}``,
+        the paper's critic). A model saved before ``critic_layer_norm`` became :class:`ImaginePolicy`'s default has
+        no such key: :meth:`load` builds it as it was saved, without the layer norm.
     :param stats_window_size: episodes averaged in the rollout logs (SB3's)
     :param tensorboard_log: tensorboard log folder
     :param verbose: verbosity level
@@ -156,10 +160,6 @@ class ImagineDDPG(DDPG):
             raise ValueError(f"target_update_interval must be a positive integer or None, got {target_update_interval!r}")
         if noise_std < 0 or action_l2 < 0:
             raise ValueError(f"noise_std and action_l2 must be non-negative, got {noise_std} and {action_l2}")
-        if policy == "ImaginePolicy" or (isinstance(policy, type) and issubclass(policy, ImaginePolicy)):
-            # SB3's load() builds the model with no policy_kwargs, then sets the saved ones: this default reaches
-            # only models made here.
-            policy_kwargs = {"critic_layer_norm": True, **(policy_kwargs or {})}
         takes_gamma = replay_buffer_class is not None and issubclass(replay_buffer_class, ImagineReplayBuffer)
         if takes_gamma and (replay_buffer_kwargs or {}).get("n_steps", 1) > 1:
             # The multi-step return discounts with the algorithm's gamma.
@@ -214,6 +214,9 @@ class ImagineDDPG(DDPG):
                 **self.replay_buffer_kwargs,
             )
         super()._setup_model()
+        if isinstance(self.policy, ImaginePolicy):
+            # Saved with the model, so that load builds it with the value it has now, whatever the default then.
+            self.policy_kwargs = {**{key: getattr(self.policy, key) for key in SAVED_WITHOUT_KEY}, **self.policy_kwargs}
         # Exploration draws come from the model's own generator: same seed, same run.
         self.exploration_rng = np.random.default_rng(self.seed)
 
@@ -349,7 +352,8 @@ class ImagineDDPG(DDPG):
         **kwargs: Any,
     ) -> SelfImagineDDPG:
         """SB3's ``load``, refusing a path that holds no model with an error naming the path as given (SB3's own error
-        names it with ``.zip`` added, the second name it tries)."""
+        names it with ``.zip`` added, the second name it tries), and building a model saved without one of
+        :data:`SAVED_WITHOUT_KEY`'s policy keywords as it was built then."""
         if isinstance(path, (str, pathlib.Path)):
             given = pathlib.Path(path)
             if given.is_dir():
@@ -360,4 +364,26 @@ class ImagineDDPG(DDPG):
                     f"no saved model at {str(path)!r}: give the zip file that model.save() or examples/train_imagine.py "
                     "wrote (e.g. runs/imagine/model.zip)"
                 )
+        saved = _saved_policy_kwargs(path, custom_objects)
+        if saved is not None and not SAVED_WITHOUT_KEY.keys() <= saved.keys():
+            custom_objects = {"policy_kwargs": {**SAVED_WITHOUT_KEY, **saved}, **(custom_objects or {})}
         return super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)
+
+
+def _saved_policy_kwargs(path: str | pathlib.Path | io.BufferedIOBase, custom_objects: dict[str, Any] | None) -> dict | None:
+    """The ``policy_kwargs`` a model file was saved with, None unless its policy is an :class:`ImaginePolicy`. Only the
+    file's ``data`` is read, and a file object is left where it was."""
+    file = open_path(path, "r", suffix="zip")
+    start = file.tell()
+    try:
+        with zipfile.ZipFile(file) as archive:
+            data = json_to_data(archive.read("data").decode(), custom_objects)
+    finally:
+        if file is path:
+            file.seek(start)
+        else:
+            file.close()
+    policy_class = data.get("policy_class")
+    if not (isinstance(policy_class, type) and issubclass(policy_class, ImaginePolicy)):
+        return None
+    return dict(data.get("policy_kwargs") or {})

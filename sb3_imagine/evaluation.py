@@ -37,7 +37,7 @@ from sb3_imagine.imagination import GoalRepertoire, coverage, precision
 from sb3_imagine.language import Vocabulary
 from sb3_imagine.metrics import ClassificationMetrics, macro_f1
 from sb3_imagine.play import EpisodeEnd, run_episode_ends
-from sb3_imagine.reward import RewardNetwork
+from sb3_imagine.reward.network import RewardNetwork
 
 __all__ = [
     "Evaluation",

@@ -17,7 +17,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from sb3_imagine.language import check_word_ids
-from sb3_imagine.reward import RewardNetwork
+from sb3_imagine.reward.network import RewardNetwork
 from sb3_imagine.torch_layers import GatedDeepSet, GatedFlat, LanguageEncoder, split_objects
 
 ARCHITECTURES = ("modular", "flat")
@@ -312,8 +312,8 @@ class ImaginePolicy(TD3Policy):
         norm a hundredfold, which saturates gates learnt on the initial scale (docs/defaults.md, "Goal
         embeddings that stay put": it wins the go-goal check and lost full IMAGINE, so it is off by default)
     :param critic_layer_norm: a layer norm after every hidden linear layer of the critics, before its ReLU (not in
-        the paper; a sample-efficiency lever at high update-to-data ratios: docs/defaults.md, "Other
-        sample-efficiency levers")
+        the paper, measured to learn faster: docs/defaults.md, "Other sample-efficiency levers"); ``False`` is the
+        paper's critic
     """
 
     actor: ImagineActor  # type: ignore[assignment]
@@ -338,7 +338,7 @@ class ImaginePolicy(TD3Policy):
         n_critics: int = 2,
         goal_encoder: str = "reward",
         normalize_goals: bool = False,
-        critic_layer_norm: bool = False,
+        critic_layer_norm: bool = True,
         **kwargs: Any,
     ) -> None:
         if architecture not in ARCHITECTURES:

@@ -5,13 +5,16 @@
 
 - :class:`RunLock` and :func:`lock_owner`: one live process owns a run folder (``run.lock``, with its pid and
   host); a second run, a resume or an overwrite of a live run is refused; a lock left by a crash is taken over;
+  :func:`running_in` holds the lock for a script and turns what stops it into a message that says how to go on;
 - :func:`prepare`: a fresh run's folder, refusing one that holds a run;
 - :func:`read_json` and :func:`read_final`: ``args.json`` and ``final.json``, a torn file told from a missing one
-  (:class:`RunFileError`);
-- resuming: :func:`resumed_settings` (the run's settings, and the flags a resume may change),
+  (:class:`RunFileError`); :func:`flat_settings` and :func:`grouped_settings`: a script's grouped ``Args`` as
+  ``args.json`` keeps them, one key per flag, and back;
+- resuming: :func:`resumed_args` and :func:`resumed_settings` (the run's settings, and the flags a resume may change),
   :func:`load_resumable` (the newest checkpoint that loads, past any that does not), :func:`forget_after`
   (what the run wrote after that checkpoint: later checkpoints, ``final.json``, ``model.zip``, monitor rows);
-- :func:`make_logger`: SB3's logger on ``progress.csv``, cut back to the checkpoint on resume.
+- :func:`make_logger`: SB3's logger on ``progress.csv``, cut back to the checkpoint on resume;
+- :func:`ignore_stop_signals`: ``SubprocVecEnv`` workers that leave SIGTERM and Ctrl-C to the trainer.
 
 Files appear whole or are cut back: JSON files are written with :func:`write_text_atomically` and checkpoints
 with :func:`save_checkpoint`; the CSV files (``progress.csv``, ``eval.csv``, ``monitor/*.monitor.csv``) gain
@@ -21,19 +24,24 @@ one row at a time, and a resumed run cuts each back to its checkpoint, a torn la
 from __future__ import annotations
 
 import csv
+import dataclasses
+import errno
 import fcntl
 import io
 import json
 import math
 import os
 import shutil
+import signal
 import socket
 import time
 import warnings
-from collections.abc import Collection, Mapping, Sequence
+from collections.abc import Collection, Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, TypeVar
 
+import gymnasium as gym
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.logger import CSVOutputFormat, KVWriter, Logger, filter_excluded_keys, make_output_format
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
@@ -55,6 +63,7 @@ RUN_FILES = ("args.json", "progress.csv", "eval.csv", "final.json", "model.zip",
 LOCK_FILE = "run.lock"
 _LOCK_TRIES = 20  # a lock held for an instant (lock_owner's look) is tried again, 50 ms apart
 _LOCK_RETRY_SECONDS = 0.05
+SettingsT = TypeVar("SettingsT")
 
 
 class RunFolderError(Exception):
@@ -155,6 +164,23 @@ class RunLock:
         self.release()
 
 
+@contextmanager
+def running_in(folder: Path) -> Iterator[None]:
+    """Hold ``folder``'s :class:`RunLock` while a training script runs; end the script with a message saying how to go on
+    when the folder is refused, Ctrl-C interrupts it or the disk is full (``SystemExit``)."""
+    try:
+        with RunLock(folder):
+            yield
+    except RunFolderError as error:
+        raise SystemExit(str(error)) from None
+    except KeyboardInterrupt:
+        raise SystemExit(f"interrupted: continue with --output-dir {folder} --resume") from None
+    except OSError as error:
+        if error.errno not in (errno.ENOSPC, errno.EDQUOT):
+            raise
+        raise SystemExit(f"{error}: free some space, then continue with --output-dir {folder} --resume") from None
+
+
 def _same_file(descriptor: int, path: Path) -> bool:
     try:
         return os.stat(path).st_ino == os.fstat(descriptor).st_ino
@@ -240,6 +266,29 @@ def read_final(folder: Path) -> dict[str, Any] | None:
 # ---------------------------------------------------------------------------------------------------
 # Resuming
 # ---------------------------------------------------------------------------------------------------
+def flat_settings(args: Any) -> dict[str, Any]:
+    """A script's ``Args`` dataclass as ``args.json`` keeps it, as JSON: one key per flag, the fields of its nested groups
+    (tyro's ``OmitArgPrefixes``) at the top, so that the file's keys stay those of the flags whatever the grouping."""
+    flat: dict[str, Any] = {}
+    for field in dataclasses.fields(args):
+        value = getattr(args, field.name)
+        flat.update(flat_settings(value) if dataclasses.is_dataclass(value) else {field.name: value})
+    return json.loads(json.dumps(flat, default=str))
+
+
+def grouped_settings(cls: type[SettingsT], settings: Mapping[str, Any]) -> SettingsT:
+    """The ``Args`` of :func:`flat_settings`' keys: each value to the field of its name, in ``cls`` or in the group
+    (a dataclass field's ``default_factory``) that holds it; a missing one keeps its default."""
+    values: dict[str, Any] = {}
+    for field in dataclasses.fields(cls):  # type: ignore[arg-type]
+        group = field.default_factory
+        if isinstance(group, type) and dataclasses.is_dataclass(group):
+            values[field.name] = grouped_settings(group, settings)
+        elif field.name in settings:
+            values[field.name] = settings[field.name]
+    return cls(**values)
+
+
 def fields_on_command_line(argv: Sequence[str], names: Collection[str]) -> set[str]:
     """The fields among ``names`` that a tyro command line sets (``--n-envs 2``, ``--n_envs=2``,
     ``--no-progress-bar``), whatever their values: a flag typed with its default value is given all the same."""
@@ -313,6 +362,25 @@ def resumed_settings(
             f"{', '.join('--' + name.replace('_', '-') for name in overrides)} may change"
         )
     return {**run, **{name: asked[name] for name in overrides if name in given}}
+
+
+def resumed_args(args: SettingsT, given: Collection[str] | None, overrides: Sequence[str]) -> SettingsT:
+    """A script's ``Args`` for ``--resume``: the settings of the run in its ``output_dir`` (:func:`saved_settings`), with
+    those of ``overrides`` that the command line gives (:func:`resumed_settings`).
+
+    :param args: the resuming command line's ``Args`` (a dataclass with ``output_dir``, ``resume`` and ``overwrite``
+        among its fields or its groups' fields; its class builds the defaults)
+    :param given: the flags the command line gives (None: those unlike the defaults)
+    :param overrides: the settings a resumed run may change
+    """
+    asked, defaults = flat_settings(args), flat_settings(type(args)())
+    if given is None:
+        given = {name for name in asked if asked[name] != defaults[name]}
+    folder = Path(asked["output_dir"])
+    saved = saved_settings(folder, folder / "checkpoints")
+    merged = resumed_settings(saved, asked, defaults, set(given) - {"output_dir", "resume"}, overrides)
+    merged.update(output_dir=folder, resume=True, overwrite=False)
+    return grouped_settings(type(args), merged)
 
 
 def load_resumable(
@@ -483,6 +551,15 @@ def _number(value: str) -> float:
         return float(value)
     except ValueError:
         return math.inf  # unreadable: not kept
+
+
+def ignore_stop_signals(env: gym.Env) -> gym.Env:
+    """A ``SubprocVecEnv`` wrapper (``make_vec_env(wrapper_class=...)``), run in each worker as it builds its env: a
+    SIGTERM or SIGINT to the process group (Ctrl-C in a terminal) leaves the worker be, so that the trainer can
+    checkpoint, then close it."""
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    return env
 
 
 def make_logger(folder: Path, tensorboard_log: Path | None = None, continue_from: int | None = None) -> Logger:

@@ -31,7 +31,7 @@ from sb3_imagine import ImagineDDPG
 from sb3_imagine.evaluation import goal_episodes, reward_predictions
 from sb3_imagine.language import Vocabulary
 from sb3_imagine.play import EpisodeEnd
-from sb3_imagine.reward import RewardNetwork
+from sb3_imagine.reward.network import RewardNetwork
 
 PRETRAINED = Path(__file__).resolve().parent.parent / "pretrained" / "imagine.zip"
 

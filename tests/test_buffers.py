@@ -8,7 +8,7 @@ from playground_env import PlaygroundEnv
 from playground_env.grammar import VOCABULARY, encode_goal, holds
 from sb3_imagine.buffers import ImagineReplayBuffer
 from sb3_imagine.language import Vocabulary
-from sb3_imagine.reward import RewardNetwork
+from sb3_imagine.reward.network import RewardNetwork
 
 T = 5  # short episodes keep hand-built data small
 VOCAB = Vocabulary(VOCABULARY)

@@ -29,7 +29,8 @@ from sb3_imagine.checkpoint import (
     save_checkpoint,
 )
 from sb3_imagine.evaluation import GoalEvalCallback
-from sb3_imagine.reward_trainer import RewardMetrics
+from sb3_imagine.reward.memory import RewardMemory
+from sb3_imagine.reward.trainer import RewardMetrics
 
 SMALL = {"buffer_size": 20_000, "batch_size": 32, "gradient_steps": 3}
 FAST_REWARD = {"n_batches_per_epoch": 5, "max_epochs": 2, "batch_size": 64}
@@ -285,8 +286,12 @@ def test_misuse_is_refused_clearly(tmp_path, monkeypatch):
         latest_checkpoint(tmp_path / "checkpoints")
 
 
-def test_a_state_file_naming_a_class_by_its_old_module_still_loads():
+@pytest.mark.parametrize("old_module", ["sb3_imagine.reward", "sb3_imagine.reward_trainer"])
+def test_a_state_file_naming_a_class_by_its_old_module_still_loads(old_module):
     metrics = RewardMetrics(0.9, 0.8, 0.7, 3, 4, 5, 1.5)
-    old = pickle.dumps(metrics, protocol=0).replace(b"sb3_imagine.reward_trainer\n", b"sb3_imagine.reward\n")
-    assert b"sb3_imagine.reward\n" in old and b"reward_trainer" not in old
+    old = pickle.dumps(metrics, protocol=0).replace(b"sb3_imagine.reward.trainer\n", old_module.encode() + b"\n")
+    assert old_module.encode() + b"\n" in old and b"reward.trainer" not in old
     assert _StateUnpickler(io.BytesIO(old)).load() == metrics
+    memory = RewardMemory(10)
+    old = pickle.dumps(memory, protocol=0).replace(b"sb3_imagine.reward.memory\n", b"sb3_imagine.reward_memory\n")
+    assert b"sb3_imagine.reward_memory\n" in old and type(_StateUnpickler(io.BytesIO(old)).load()) is RewardMemory

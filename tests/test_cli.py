@@ -19,20 +19,40 @@ RENAMED["--n-eval-episodes"] = "--eval-episodes"
 RENAMED["--repeats"] = "--n-repeats"
 
 
-def args_fields(tree: ast.Module) -> list[tuple[str, bool, bool]]:
-    """(flag, has a help string, is a bool) of each field of a tyro ``Args`` dataclass."""
+def args_fields(tree: ast.Module, name: str = "Args") -> list[tuple[str, bool, bool]]:
+    """(flag, has a help string, is a bool) of each field of a tyro ``Args`` dataclass, and of the groups it nests with
+    ``OmitArgPrefixes`` (defined in the script, or imported from the package, documented by ``:param:`` lines)."""
+    classes = {node.name: node for node in ast.walk(tree) if isinstance(node, ast.ClassDef)}
+    if name not in classes:
+        return [] if name == "Args" else imported_fields(tree, name)
     fields = []
-    for node in ast.walk(tree):
-        if isinstance(node, ast.ClassDef) and node.name == "Args":
-            body = node.body
-            for index, item in enumerate(body):
-                if isinstance(item, ast.AnnAssign) and isinstance(item.target, ast.Name):
-                    following = body[index + 1] if index + 1 < len(body) else None
-                    documented = isinstance(following, ast.Expr) and isinstance(following.value, ast.Constant)
-                    positional = "Positional" in ast.unparse(item.annotation)
-                    flag = item.target.id if positional else "--" + item.target.id.replace("_", "-")
-                    fields.append((flag, documented, ast.unparse(item.annotation) == "bool"))
+    body = classes[name].body
+    for index, item in enumerate(body):
+        if isinstance(item, ast.AnnAssign) and isinstance(item.target, ast.Name):
+            annotation = ast.unparse(item.annotation)
+            group = re.fullmatch(r"tyro\.conf\.OmitArgPrefixes\[(\w+)\]", annotation)
+            if group:
+                fields += args_fields(tree, group.group(1))
+                continue
+            following = body[index + 1] if index + 1 < len(body) else None
+            documented = isinstance(following, ast.Expr) and isinstance(following.value, ast.Constant)
+            flag = item.target.id if "Positional" in annotation else "--" + item.target.id.replace("_", "-")
+            fields.append((flag, documented, annotation == "bool"))
     return fields
+
+
+def imported_fields(tree: ast.Module, name: str) -> list[tuple[str, bool, bool]]:
+    """The fields of a package's dataclass that a script nests: documented by its class docstring's ``:param:`` lines."""
+    module = next(n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and name in [a.name for a in n.names])
+    source = ast.parse((ROOT / (module.replace(".", "/") + ".py")).read_text())
+    node = next(n for n in ast.walk(source) if isinstance(n, ast.ClassDef) and n.name == name)
+    docstring = ast.get_docstring(node) or ""
+    fields = [item for item in node.body if isinstance(item, ast.AnnAssign) and isinstance(item.target, ast.Name)]
+    return [
+        ("--" + f.target.id.replace("_", "-"), f":param {f.target.id}:" in docstring, ast.unparse(f.annotation) == "bool")
+        for f in fields
+        if isinstance(f.target, ast.Name)
+    ]
 
 
 def argparse_flags(tree: ast.Module) -> list[tuple[str, bool, bool]]:

@@ -341,7 +341,7 @@ def test_raw_goal_embeddings_by_default_and_standardised_ones_load_as_saved(tmp_
     assert ImagineDDPG.load(tmp_path / "raw", env=env).policy.normalize_goals is False
 
 
-def test_imagine_ddpg_normalises_the_critic_by_default_and_older_models_load_as_saved(tmp_path):
+def test_the_critic_is_normalised_by_default_and_older_models_load_as_saved(tmp_path):
     env = make_vec_env("playground_env:Playground-v1", n_envs=2, seed=0)
 
     def layer_norms(model):
@@ -351,10 +351,10 @@ def test_imagine_ddpg_normalises_the_critic_by_default_and_older_models_load_as_
     assert model.policy.critic_layer_norm is True and layer_norms(model) > 0
     model.save(tmp_path / "normalised")
     assert ImagineDDPG.load(tmp_path / "normalised", env=env).policy.critic_layer_norm is True
-    # The paper's critic: asked for explicitly, and what plain DDPG builds from ImaginePolicy's own default.
+    # ImaginePolicy's own default, so plain DDPG builds it too; the paper's critic is asked for explicitly.
+    assert DDPG("ImaginePolicy", env, batch_size=32).policy.critic_layer_norm is True
     paper = ImagineDDPG("ImaginePolicy", env, policy_kwargs={"critic_layer_norm": False}, **SMALL)
     assert layer_norms(paper) == 0
-    assert DDPG("ImaginePolicy", env, batch_size=32).policy.critic_layer_norm is False
     # A model saved before the default existed has no such key: it loads without the layer norm, weights intact.
     del paper.policy_kwargs["critic_layer_norm"]
     paper.save(tmp_path / "older")
@@ -362,3 +362,5 @@ def test_imagine_ddpg_normalises_the_critic_by_default_and_older_models_load_as_
     assert loaded.policy.critic_layer_norm is False
     for name, value in loaded.policy.state_dict().items():
         assert th.equal(value, paper.policy.state_dict()[name]), name
+    with (tmp_path / "older.zip").open("rb") as file:  # from a file object, which is read from where it stood
+        assert ImagineDDPG.load(file, env=env).policy.critic_layer_norm is False

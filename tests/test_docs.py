@@ -53,7 +53,7 @@ def test_every_module_has_an_api_entry():
     modules = {
         ".".join(path.relative_to(ROOT).with_suffix("").parts).removesuffix(".__init__")
         for package in ("playground_env", "sb3_imagine")
-        for path in (ROOT / package).glob("*.py")
+        for path in (ROOT / package).rglob("*.py")
     }
     assert modules - documented == set(), "add these modules to docs/api/"
     assert documented - modules == set(), "docs/api/ names modules that do not exist"

@@ -49,7 +49,7 @@ from sb3_imagine.evaluation import (
 )
 from sb3_imagine.language import Vocabulary
 from sb3_imagine.play import EpisodeEnd, play, run_episode_ends
-from sb3_imagine.reward import RewardNetwork
+from sb3_imagine.reward.network import RewardNetwork
 
 SETS = {"train": ["a", "b"], "test": ["c"], "extra": ["x"]}
 LAYOUT = StateLayout.of(PlaygroundEnv())

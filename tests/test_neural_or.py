@@ -8,7 +8,7 @@ import torch as th
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sb3_imagine.neural_or import NEURAL_OR_PATH, NeuralOR, neural_or_accuracy, pretrained_neural_or, train_neural_or
+from sb3_imagine.reward.neural_or import NEURAL_OR_PATH, NeuralOR, neural_or_accuracy, pretrained_neural_or, train_neural_or
 
 
 def test_pretrained_or_is_accurate_and_frozen() -> None:
@@ -73,5 +73,5 @@ def test_train_neural_or_reproduces_the_shipped_network() -> None:
 
 def test_the_weights_ship_with_the_package_and_the_module_regenerates_them() -> None:
     assert NEURAL_OR_PATH.is_file() and NEURAL_OR_PATH.parent.name == "data"
-    result = subprocess.run([sys.executable, "-m", "sb3_imagine.neural_or", "--help"], capture_output=True, text=True)
+    result = subprocess.run([sys.executable, "-m", "sb3_imagine.reward.neural_or", "--help"], capture_output=True, text=True)
     assert result.returncode == 0 and "--seed" in result.stdout and "--output" in result.stdout

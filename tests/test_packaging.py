@@ -104,7 +104,7 @@ def sibling_imports() -> list[tuple[str, str, str]]:
     for folder in ("playground_env", "sb3_imagine", "tests", "examples", "scripts", "benchmarks"):
         for path in sorted((ROOT / folder).rglob("*.py")):
             for node in ast.walk(ast.parse(path.read_text())):
-                if isinstance(node, ast.ImportFrom) and node.module and node.module.count(".") == 1:
+                if isinstance(node, ast.ImportFrom) and node.module and "." in node.module:
                     package = node.module.split(".")[0]
                     if package in ("playground_env", "sb3_imagine"):
                         found += [(str(path.relative_to(ROOT)), node.module, alias.name) for alias in node.names]
@@ -112,10 +112,13 @@ def sibling_imports() -> list[tuple[str, str, str]]:
 
 
 def test_names_are_imported_from_the_module_that_defines_them():
-    """One owner per name: only a package's __init__ re-exports (``from sb3_imagine.reward import RewardMemory`` fails)."""
+    """One owner per name: only a package's __init__ re-exports (``from sb3_imagine.callbacks import RewardMemory`` fails)."""
     elsewhere = []
     for file, module_name, name in sibling_imports():
-        tree = ast.parse((ROOT / (module_name.replace(".", "/") + ".py")).read_text())
+        module_path = ROOT / module_name.replace(".", "/")
+        if module_path.is_dir():
+            continue  # a subpackage: its __init__ re-exports
+        tree = ast.parse(module_path.with_suffix(".py").read_text())
         defined = {n.name for n in tree.body if isinstance(n, ast.FunctionDef | ast.ClassDef)}
         for node in tree.body:
             targets = (

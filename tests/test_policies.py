@@ -190,8 +190,8 @@ def test_normalized_goals_are_standardised_and_blind_to_the_embedding_scale():
 
 @pytest.mark.parametrize("architecture", ["modular", "flat"])
 def test_critic_layer_norm_normalises_every_hidden_layer_of_the_critic_only(architecture):
-    policy = make_policy(architecture, critic_layer_norm=True)
-    plain = make_policy(architecture)
+    policy = make_policy(architecture)  # the default
+    plain = make_policy(architecture, critic_layer_norm=False)  # the paper's critic
     critic = policy.critic.q_networks[0]
     norms = [m for m in critic.modules() if isinstance(m, th.nn.LayerNorm)]
     hidden = [m for m in plain.critic.q_networks[0].modules() if isinstance(m, th.nn.Linear)][1:-1]  # not gate, output

@@ -19,9 +19,9 @@ from playground_env.objects import (
     sample_object,
 )
 from sb3_imagine.metrics import ClassificationMetrics, macro_f1, per_goal_metrics
-from sb3_imagine.reward import RewardNetwork, binary_reward
-from sb3_imagine.reward_memory import RewardMemory
-from sb3_imagine.reward_trainer import RewardTrainer
+from sb3_imagine.reward.memory import RewardMemory
+from sb3_imagine.reward.network import RewardNetwork, binary_reward
+from sb3_imagine.reward.trainer import RewardTrainer
 
 GOALS = ("grasp red cat", "grasp any dog", "grasp any blue thing", "grow any cactus", "go left", "grasp any animal")
 TYPES = ("cat", "dog", "cactus", "door")
@@ -364,7 +364,7 @@ def test_trainer_state_round_trip_continues_identically(train_states: np.ndarray
 def test_zero_weight_decay_is_plain_adam_and_decay_shrinks_the_trained_weights(train_states: np.ndarray) -> None:
     memory = filled_memory(train_states[:300])
     adam, no_decay, decay = small_trainer(memory), small_trainer(memory), small_trainer(memory, weight_decay=50.0)
-    adam.optimizer = th.optim.Adam([p for p in adam.network.parameters() if p.requires_grad], lr=adam.learning_rate)
+    adam.optimizer = th.optim.Adam([p for p in adam.network.parameters() if p.requires_grad], lr=adam.config.learning_rate)
     or_weights = weights(decay.network.or_net)
     for trainer in (adam, no_decay, decay):
         trainer.fit()

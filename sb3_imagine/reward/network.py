@@ -2,7 +2,7 @@
 
 Colas, Karch, Lair et al. (2020), section 3.2 and Supp. Section 11.1. R(s, g) is a binary
 classifier of (final state, goal sentence) pairs, trained on what the social partner said
-(:mod:`sb3_imagine.reward_trainer`); the agent's reward is 0 where R > 0.5 and -1 elsewhere.
+(:mod:`sb3_imagine.reward.trainer`); the agent's reward is 0 where R > 0.5 and -1 elsewhere.
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ import torch as th
 from stable_baselines3.common.torch_layers import create_mlp
 from torch import nn
 
-from sb3_imagine.neural_or import pretrained_neural_or, train_neural_or
+from sb3_imagine.reward.neural_or import pretrained_neural_or, train_neural_or
 from sb3_imagine.torch_layers import GoalGate, LanguageEncoder, he_uniform_init, split_objects
 
 PRETRAINED_OR_INPUTS = 3
