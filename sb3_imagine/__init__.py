@@ -16,13 +16,8 @@ from stable_baselines3 import DDPG
 from sb3_imagine.buffers import ImagineReplayBuffer
 from sb3_imagine.callbacks import LearnedRewardCallback
 from sb3_imagine.ddpg import ImagineDDPG
-from sb3_imagine.imagination import (
-    IMAGINATION_METHODS,
-    GoalImagination,
-    GoalRepertoire,
-    construction_grammar_heuristic,
-    imagine_goals,
-)
+from sb3_imagine.goals import GoalRepertoire
+from sb3_imagine.imagination import IMAGINATION_METHODS, GoalImagination, construction_grammar_heuristic, imagine_goals
 from sb3_imagine.language import Vocabulary
 from sb3_imagine.policies import ImaginePolicy
 

@@ -18,7 +18,7 @@ from stable_baselines3.common.type_aliases import DictReplayBufferSamples
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
 
-from sb3_imagine.imagination import read_feedback
+from sb3_imagine.goals import read_feedback
 from sb3_imagine.reward.network import RewardNetwork
 
 REWARD_SOURCES = ("learned", "oracle")

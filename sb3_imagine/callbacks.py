@@ -14,7 +14,8 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_imagine.buffers import ImagineReplayBuffer
 from sb3_imagine.goal_selection import FAMILIES, LearningProgress, family_of
-from sb3_imagine.imagination import IMAGINATION_METHODS, GoalImagination, GoalRepertoire, read_feedback
+from sb3_imagine.goals import GoalRepertoire, read_feedback
+from sb3_imagine.imagination import IMAGINATION_METHODS, GoalImagination
 from sb3_imagine.language import Vocabulary
 from sb3_imagine.policies import ImaginePolicy
 from sb3_imagine.reward.memory import RewardMemory
@@ -46,7 +47,7 @@ class LearnedRewardCallback(BaseCallback):
     Metrics go to the SB3 logger under ``imagine/``. The repertoire (known and imagined goals,
     episode count: :class:`GoalRepertoire`) is kept on the model as ``model.imagine_state`` and survives
     ``save``/``load``; the reward memory (up to 50,000 states) does not. The partner's words are read by
-    :func:`sb3_imagine.imagination.read_feedback`, as the replay buffer reads them.
+    :func:`sb3_imagine.goals.read_feedback`, as the replay buffer reads them.
 
     :param imagination: ``"cgh"``, ``"low_coverage"``, ``"low_precision"``, ``"oracle"``, ``"random"``,
         or None / ``"none"`` for no imagination

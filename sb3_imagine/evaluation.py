@@ -33,7 +33,8 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_imagine.behaviour import InteractionCounter, Scene, behavioural_adaptation
 from sb3_imagine.clock import TrainingClock
-from sb3_imagine.imagination import GoalRepertoire, coverage, precision
+from sb3_imagine.goals import GoalRepertoire
+from sb3_imagine.imagination import coverage, precision
 from sb3_imagine.language import Vocabulary
 from sb3_imagine.metrics import ClassificationMetrics, macro_f1
 from sb3_imagine.play import EpisodeEnd, run_episode_ends

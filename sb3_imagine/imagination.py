@@ -1,24 +1,22 @@
-"""Goal imagination: the construction-grammar heuristic (CGH), the paper's control variants, and the goal repertoire.
+"""Goal imagination: the construction-grammar heuristic (CGH) and the paper's control variants.
 
 CGH (paper Algorithm 2, Supp. Section 9.1) composes new goal sentences from the known ones: words
 that fill the same slot of two otherwise identical sentences are equivalent, and swapping one word of a
 template sentence for an equivalent word imagines a goal. The variants of the paper's Supp. Section 9.2 (Table 3)
 change the coverage or the precision of the imagined set while imagining at CGH's pace.
 
-The :class:`GoalRepertoire` is what imagination works on: the goals heard from the social partner,
-the goals imagined from them, and the episode count; :func:`read_feedback` is the one place where
-the partner's words at the end of an episode are read. Everything here works on sentences as strings
-and learns its words from the goals it is given.
+Imagination works on the known goals of a :class:`sb3_imagine.goals.GoalRepertoire`. Everything here works on
+sentences as strings and learns its words from the goals it is given.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping
-from typing import Any, NamedTuple
+from collections.abc import Iterable
 
 import numpy as np
 
-from sb3_imagine.goal_selection import LearningProgress
+# The goal repertoire and the partner's feedback lived here: still importable from here, for code written then.
+from sb3_imagine.goals import Feedback, GoalRepertoire, read_feedback  # noqa: F401
 from sb3_imagine.language import split_words
 
 IMAGINATION_METHODS = ("cgh", "low_coverage", "low_precision", "oracle", "random")
@@ -297,113 +295,3 @@ def precision(imagined: Iterable[str], achievable_goals: Iterable[str]) -> float
     if not imagined_set:
         return 0.0
     return len(imagined_set & set(achievable_goals)) / len(imagined_set)
-
-
-# ---------------------------------------------------------------------------------------------------
-# The goal repertoire and the social partner's feedback (the paper, Section 3.2 and Algorithm 1)
-# ---------------------------------------------------------------------------------------------------
-class Feedback(NamedTuple):
-    """What the social partner said at the end of one episode, as an agent reads it."""
-
-    present: bool  # whether the partner spoke at all
-    positives: list[str]  # the sentences it said hold in the final state
-    negatives: list[str] | None  # the sentences it named as false; None when it names none (the exhaustive partner)
-
-
-def read_feedback(info: Mapping[str, Any]) -> Feedback:
-    """The social partner's feedback in the last ``info`` of an episode.
-
-    ``info["descriptions"]`` holds the sentences true of the final state, ``info["sp_present"]`` says
-    whether the partner spoke (True when absent), and ``info["negative_descriptions"]``, present only
-    with a partner that names negatives, the false ones. A silent partner says nothing, whatever the
-    info holds. The agent reads nothing else of the info (never the reward, ``is_success`` or
-    ``oracle_descriptions``): the repertoire, the reward memory and the replay buffer all read this.
-    """
-    if not info.get("sp_present", True):
-        return Feedback(False, [], None)
-    negatives = info.get("negative_descriptions")
-    return Feedback(True, list(info.get("descriptions", [])), None if negatives is None else list(negatives))
-
-
-class GoalRepertoire:
-    """The goals an agent knows and imagines, and the episodes it has lived: G_known, G_imagined and a count.
-
-    The paper, Section 3.2: every sentence the social partner utters becomes a known goal, in the order
-    first heard; imagination (:class:`GoalImagination`) adds imagined goals; the goal generator targets
-    known and imagined goals half of the time each, and the empty goal while nothing is known.
-    ``LearnedRewardCallback`` keeps one; evaluation reads the one kept on a model (:meth:`of`).
-
-    :param allowed_goals: if given, only these sentences can become known goals (e.g. the 9 ``go`` goals
-        for a sanity check)
-    """
-
-    #: The model attribute that keeps the repertoire (as :meth:`to_dict`), so that ``model.save`` / ``load`` keep it.
-    ATTRIBUTE = "imagine_state"
-
-    def __init__(self, allowed_goals: Iterable[str] | None = None) -> None:
-        if isinstance(allowed_goals, str):
-            raise ValueError(f"allowed_goals must be a list of sentences, got the string {allowed_goals!r}; wrap it in a list")
-        self.allowed_goals = None if allowed_goals is None else frozenset(allowed_goals)
-        self.known_goals: list[str] = []
-        self._known_set: set[str] = set()
-        self.imagined_goals: list[str] = []
-        self.n_episodes = 0
-
-    def allows(self, goal: str) -> bool:
-        """Whether ``goal`` may become a known goal."""
-        return self.allowed_goals is None or goal in self.allowed_goals
-
-    def hear(self, sentences: Iterable[str]) -> list[str]:
-        """Add the sentences heard that are new (and allowed) to the known goals; returns them, in order."""
-        new = [goal for goal in dict.fromkeys(sentences) if goal not in self._known_set and self.allows(goal)]
-        self.known_goals += new
-        self._known_set.update(new)
-        return new
-
-    def goal_pool(self, progress: LearningProgress | None = None) -> tuple[list[str], list[float] | None]:
-        """The goals to draw targets from and their weights (None: uniform).
-
-        Half of the draws go to known goals and half to imagined ones once some goal is imagined; nothing
-        (the empty goal) while no goal is known. With ``progress``, each half is spread over the goal families by
-        their learning progress (:class:`sb3_imagine.goal_selection.LearningProgress`) instead of uniformly.
-        """
-        if not self.known_goals:
-            return [], None
-        if progress is None and not self.imagined_goals:
-            return list(self.known_goals), None
-        halves = [self.known_goals, self.imagined_goals] if self.imagined_goals else [self.known_goals]
-        weights = [
-            weight / len(halves)
-            for goals in halves
-            for weight in (progress.goal_weights(goals) if progress is not None else [1.0 / len(goals)] * len(goals))
-        ]
-        return self.known_goals + self.imagined_goals, weights
-
-    def to_dict(self) -> dict[str, Any]:
-        """The repertoire as plain data (``known_goals``, ``imagined_goals``, ``n_episodes``), as a model keeps it."""
-        return {
-            "known_goals": list(self.known_goals),
-            "imagined_goals": list(self.imagined_goals),
-            "n_episodes": self.n_episodes,
-        }
-
-    def load_dict(self, state: Mapping[str, Any]) -> None:
-        """Take back a :meth:`to_dict` (``allowed_goals`` stays this repertoire's)."""
-        self.known_goals = list(state["known_goals"])
-        self._known_set = set(self.known_goals)
-        self.imagined_goals = list(state["imagined_goals"])
-        self.n_episodes = int(state["n_episodes"])
-
-    @classmethod
-    def of(cls, model: object) -> GoalRepertoire:
-        """The repertoire kept on ``model`` (an empty one if it keeps none, e.g. a model trained without imagination)."""
-        repertoire = cls()
-        saved = getattr(model, cls.ATTRIBUTE, None)
-        if saved:
-            repertoire.load_dict(saved)
-        return repertoire
-
-    def __repr__(self) -> str:
-        return (
-            f"GoalRepertoire({len(self.known_goals)} known, {len(self.imagined_goals)} imagined, {self.n_episodes} episodes)"
-        )

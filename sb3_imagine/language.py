@@ -1,11 +1,12 @@
-"""Sentences <-> word ids: what the language encoder reads (Supp. Section 11.2).
+"""The agent's language: sentences <-> word ids, and the language encoder Le that embeds them (Supp. Section 11.1-11.2).
 
 The library learns its words from the environment it is given, never from the environment's code: a
 :class:`Vocabulary` is built from a sequence of words whose index is the word id and whose entry 0 is
 the padding token (the Playground exposes exactly this as ``env.vocabulary``). A sentence is words
 separated by single spaces; it is encoded as ``max_length`` ids padded with :data:`PAD_ID` at the end,
-and the empty string is the empty goal (all padding). The language encoder turns ids into one-hot words
-itself, padding as zero vectors (:class:`sb3_imagine.torch_layers.LanguageEncoder`).
+and the empty string is the empty goal (all padding). The language encoder (:class:`LanguageEncoder`) turns ids
+into one-hot words itself, padding as zero vectors; :func:`embed_goals` runs it once per distinct sentence of a batch.
+The reward network owns the encoder (``reward/network.py``); the actor and the critic read it (``policies.py``).
 """
 
 from __future__ import annotations
@@ -15,6 +16,8 @@ from collections.abc import Sequence
 
 import numpy as np
 import torch as th
+import torch.nn.functional as F
+from torch import nn
 
 # The id of the padding token, entry 0 of every vocabulary the agent reads (the Playground's ``vocabulary`` puts it
 # there, and pads ``desired_goal`` with it). The agent's one definition: the language encoder reads it from here.
@@ -191,3 +194,104 @@ class Vocabulary:
 
     def __repr__(self) -> str:
         return f"Vocabulary({self.size} ids, max_length={self._max_length})"
+
+
+class LanguageEncoder(nn.Module):
+    """The language encoder Le: an LSTM over one-hot words whose last output embeds the sentence.
+
+    IMAGINE (Colas et al., 2020), Supp. Section 11.1. Sentences are padded at the end to ``max_length``
+    words; padding is an all-zero input vector and the LSTM runs over every step (no packing), from
+    a zero initial state. Weights are drawn from U(-0.1, 0.1) and biases are zero, as in the reference.
+
+    :param vocab_size: number of word ids, padding (id 0) included
+    :param embedding_dim: LSTM units, which is the size of the sentence embedding
+    :param max_length: number of words (steps) of every sentence
+    """
+
+    not_padding: th.Tensor
+
+    def __init__(self, vocab_size: int, embedding_dim: int = 100, max_length: int = 4) -> None:
+        super().__init__()
+        for name, value in (("vocab_size", vocab_size), ("embedding_dim", embedding_dim), ("max_length", max_length)):
+            if value < 1:
+                raise ValueError(f"{name} must be a positive integer, got {value}")
+        self.vocab_size = vocab_size
+        self.embedding_dim = embedding_dim
+        self.max_length = max_length
+        self.lstm = nn.LSTM(vocab_size, embedding_dim, batch_first=True)
+        for name, param in self.lstm.named_parameters():
+            if name.startswith("weight"):
+                nn.init.uniform_(param, -0.1, 0.1)
+            else:
+                nn.init.zeros_(param)
+        # Multiplies one-hot words so that the padding word is the zero vector whatever its encoding.
+        not_padding = th.ones(vocab_size)
+        not_padding[PAD_ID] = 0.0
+        self.register_buffer("not_padding", not_padding, persistent=False)
+
+    def forward(self, goal_ids: th.Tensor) -> th.Tensor:
+        """Embed sentences given as word ids.
+
+        :param goal_ids: (batch, max_length) word ids, of an integer or float dtype (floats are rounded)
+        :return: (batch, embedding_dim) sentence embeddings
+        """
+        # (batch, max_length) -> (batch, max_length, vocab_size)
+        return self.forward_one_hot(F.one_hot(self.word_ids(goal_ids), self.vocab_size).float())
+
+    def word_ids(self, goal_ids: th.Tensor) -> th.Tensor:
+        """Check and convert goal ids: (batch, max_length) of an integer or float dtype -> long (floats rounded).
+
+        The range check reads values back to the host; on a GPU it would sync every gradient step, so there
+        an out-of-range id is left to one_hot's device-side assertion.
+        """
+        if goal_ids.dim() != 2 or goal_ids.shape[1] != self.max_length:
+            raise ValueError(f"goal ids must have shape (batch, {self.max_length}), got {tuple(goal_ids.shape)}")
+        ids = goal_ids.round().long() if goal_ids.is_floating_point() else goal_ids.long()
+        if ids.numel() > 0 and ids.device.type == "cpu" and (ids.min() < 0 or ids.max() >= self.vocab_size):
+            raise ValueError(f"goal ids must lie in [0, {self.vocab_size}), got values in [{ids.min()}, {ids.max()}]")
+        return ids
+
+    def forward_one_hot(self, words: th.Tensor) -> th.Tensor:
+        """Embed sentences given as one-hot words (e.g. SB3's one-hot ``MultiDiscrete`` observation, reshaped).
+
+        :param words: (batch, max_length, vocab_size) one-hot words; the padding column is ignored
+        :return: (batch, embedding_dim) sentence embeddings
+        """
+        if words.dim() != 3 or words.shape[1:] != (self.max_length, self.vocab_size):
+            raise ValueError(
+                f"one-hot words must have shape (batch, {self.max_length}, {self.vocab_size}), got {tuple(words.shape)}"
+            )
+        # Always fp32, inside the updates' bf16 autocast too: the LSTM is tiny, and oneDNN has no bf16 LSTM on CPUs
+        # without bf16 support (mixed_precision="bf16" forced on an AVX2-only CPU failed with "could not create a
+        # primitive descriptor for the LSTM forward propagation primitive").
+        with th.autocast(words.device.type, enabled=False):
+            outputs, _ = self.lstm((words * self.not_padding).float())
+        # (batch, max_length, embedding_dim) -> (batch, embedding_dim): the output after the last word slot
+        return outputs[:, -1]
+
+
+def embed_goals(encoder: LanguageEncoder, goal_ids: th.Tensor) -> th.Tensor:
+    """Run ``encoder`` once per distinct goal of the batch and spread the embeddings back.
+
+    A batch of 1,536 transitions holds at most a few hundred distinct goals, so on a CPU the LSTM runs
+    on those only; gradients flow through the gather as through a direct call.
+
+    :param encoder: the language encoder
+    :param goal_ids: (batch, max_length) word ids
+    :return: (batch, embedding_dim)
+    """
+    if goal_ids.device.type != "cpu":
+        # On a GPU the whole batch is cheap, and unique's data-dependent size would sync with the host.
+        return encoder(goal_ids)
+    # Checked before the codes below, where an out-of-range id would alias another sentence.
+    ids = encoder.word_ids(goal_ids)
+    # One integer per sentence (its words in base vocab_size), then a 1-D unique: th.unique(dim=0) sorts
+    # rows on a path about ten times slower. (batch, max_length) -> (batch,)
+    codes = ids @ (encoder.vocab_size ** th.arange(ids.shape[1], device=ids.device))
+    unique_codes, inverse = th.unique(codes, return_inverse=True)
+    # A row holding each distinct sentence (any of its occurrences): (n_unique,)
+    rows = th.empty_like(unique_codes).scatter_(0, inverse, th.arange(len(codes), device=ids.device))
+    # (n_unique, max_length) -> (n_unique, embedding_dim) -> (batch, embedding_dim). index_select, not [inverse]: the
+    # gradient of an indexing (index_put_ with accumulate) is nondeterministic on a CPU with several threads (torch's
+    # use_deterministic_algorithms documents it; it made 2-thread reward fits differ), index_select's adds in order.
+    return th.index_select(encoder(ids[rows]), 0, inverse)

@@ -16,9 +16,9 @@ from stable_baselines3.td3.policies import TD3Policy
 from torch import nn
 from torch.nn import functional as F
 
-from sb3_imagine.language import check_word_ids
+from sb3_imagine.language import LanguageEncoder, check_word_ids, embed_goals
 from sb3_imagine.reward.network import RewardNetwork
-from sb3_imagine.torch_layers import GatedDeepSet, GatedFlat, LanguageEncoder, split_objects
+from sb3_imagine.torch_layers import GatedDeepSet, GatedFlat, split_objects
 
 ARCHITECTURES = ("modular", "flat")
 GOAL_ENCODERS = ("reward", "own")
@@ -33,33 +33,6 @@ FLAT_NET_ARCH = (256, 256)
 def object_slot_size(state_dim: int, n_objects: int, body_features: int) -> int:
     """Features of one object slot [body, Δbody, object_i, Δobject_i]: 84 for the Playground's 240-value state."""
     return 2 * (body_features + (state_dim // 2 - body_features) // n_objects)
-
-
-def embed_goals(encoder: LanguageEncoder, goal_ids: th.Tensor) -> th.Tensor:
-    """Run ``encoder`` once per distinct goal of the batch and spread the embeddings back.
-
-    A batch of 1,536 transitions holds at most a few hundred distinct goals, so on a CPU the LSTM runs
-    on those only; gradients flow through the gather as through a direct call.
-
-    :param encoder: the language encoder
-    :param goal_ids: (batch, max_length) word ids
-    :return: (batch, embedding_dim)
-    """
-    if goal_ids.device.type != "cpu":
-        # On a GPU the whole batch is cheap, and unique's data-dependent size would sync with the host.
-        return encoder(goal_ids)
-    # Checked before the codes below, where an out-of-range id would alias another sentence.
-    ids = encoder.word_ids(goal_ids)
-    # One integer per sentence (its words in base vocab_size), then a 1-D unique: th.unique(dim=0) sorts
-    # rows on a path about ten times slower. (batch, max_length) -> (batch,)
-    codes = ids @ (encoder.vocab_size ** th.arange(ids.shape[1], device=ids.device))
-    unique_codes, inverse = th.unique(codes, return_inverse=True)
-    # A row holding each distinct sentence (any of its occurrences): (n_unique,)
-    rows = th.empty_like(unique_codes).scatter_(0, inverse, th.arange(len(codes), device=ids.device))
-    # (n_unique, max_length) -> (n_unique, embedding_dim) -> (batch, embedding_dim). index_select, not [inverse]: the
-    # gradient of an indexing (index_put_ with accumulate) is nondeterministic on a CPU with several threads (torch's
-    # use_deterministic_algorithms documents it; it made 2-thread reward fits differ), index_select's adds in order.
-    return th.index_select(encoder(ids[rows]), 0, inverse)
 
 
 class GoalEmbedder:

@@ -1,9 +1,9 @@
-"""Network components of IMAGINE: the language encoder and the goal-gated deep sets.
+"""Network components of IMAGINE: the goal-gated deep sets and their parts.
 
 Colas, Karch, Lair et al. (2020), "Language as a Cognitive Tool to Imagine Goals in
-Curiosity-Driven Exploration", section 3.2 and Supp. Section 11.1. The reward network (``reward.py``,
-with the neural OR of ``neural_or.py``) and the modular-attention actor and critic (``policies.py``)
-are assembled from these parts.
+Curiosity-Driven Exploration", section 3.2 and Supp. Section 11.1. The reward network (``reward/network.py``,
+with the neural OR of ``reward/neural_or.py``) and the modular-attention actor and critic (``policies.py``)
+are assembled from these parts and the language encoder (``language.py``).
 
 Module weights are drawn from torch's global generator, as in SB3 (seed it with
 ``stable_baselines3.common.utils.set_random_seed``).
@@ -14,11 +14,11 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import torch as th
-import torch.nn.functional as F
 from stable_baselines3.common.torch_layers import create_mlp
 from torch import nn
 
-from sb3_imagine.language import PAD_ID
+# The language encoder lived here: still importable from here, for code written then.
+from sb3_imagine.language import LanguageEncoder  # noqa: F401
 
 
 def he_uniform_init(module: nn.Module) -> None:
@@ -31,80 +31,6 @@ def he_uniform_init(module: nn.Module) -> None:
             nn.init.kaiming_uniform_(layer.weight, nonlinearity="relu")
             if layer.bias is not None:
                 nn.init.zeros_(layer.bias)
-
-
-class LanguageEncoder(nn.Module):
-    """The language encoder Le: an LSTM over one-hot words whose last output embeds the sentence.
-
-    IMAGINE (Colas et al., 2020), Supp. Section 11.1. Sentences are padded at the end to ``max_length``
-    words; padding is an all-zero input vector and the LSTM runs over every step (no packing), from
-    a zero initial state. Weights are drawn from U(-0.1, 0.1) and biases are zero, as in the reference.
-
-    :param vocab_size: number of word ids, padding (id 0) included
-    :param embedding_dim: LSTM units, which is the size of the sentence embedding
-    :param max_length: number of words (steps) of every sentence
-    """
-
-    not_padding: th.Tensor
-
-    def __init__(self, vocab_size: int, embedding_dim: int = 100, max_length: int = 4) -> None:
-        super().__init__()
-        for name, value in (("vocab_size", vocab_size), ("embedding_dim", embedding_dim), ("max_length", max_length)):
-            if value < 1:
-                raise ValueError(f"{name} must be a positive integer, got {value}")
-        self.vocab_size = vocab_size
-        self.embedding_dim = embedding_dim
-        self.max_length = max_length
-        self.lstm = nn.LSTM(vocab_size, embedding_dim, batch_first=True)
-        for name, param in self.lstm.named_parameters():
-            if name.startswith("weight"):
-                nn.init.uniform_(param, -0.1, 0.1)
-            else:
-                nn.init.zeros_(param)
-        # Multiplies one-hot words so that the padding word is the zero vector whatever its encoding.
-        not_padding = th.ones(vocab_size)
-        not_padding[PAD_ID] = 0.0
-        self.register_buffer("not_padding", not_padding, persistent=False)
-
-    def forward(self, goal_ids: th.Tensor) -> th.Tensor:
-        """Embed sentences given as word ids.
-
-        :param goal_ids: (batch, max_length) word ids, of an integer or float dtype (floats are rounded)
-        :return: (batch, embedding_dim) sentence embeddings
-        """
-        # (batch, max_length) -> (batch, max_length, vocab_size)
-        return self.forward_one_hot(F.one_hot(self.word_ids(goal_ids), self.vocab_size).float())
-
-    def word_ids(self, goal_ids: th.Tensor) -> th.Tensor:
-        """Check and convert goal ids: (batch, max_length) of an integer or float dtype -> long (floats rounded).
-
-        The range check reads values back to the host; on a GPU it would sync every gradient step, so there
-        an out-of-range id is left to one_hot's device-side assertion.
-        """
-        if goal_ids.dim() != 2 or goal_ids.shape[1] != self.max_length:
-            raise ValueError(f"goal ids must have shape (batch, {self.max_length}), got {tuple(goal_ids.shape)}")
-        ids = goal_ids.round().long() if goal_ids.is_floating_point() else goal_ids.long()
-        if ids.numel() > 0 and ids.device.type == "cpu" and (ids.min() < 0 or ids.max() >= self.vocab_size):
-            raise ValueError(f"goal ids must lie in [0, {self.vocab_size}), got values in [{ids.min()}, {ids.max()}]")
-        return ids
-
-    def forward_one_hot(self, words: th.Tensor) -> th.Tensor:
-        """Embed sentences given as one-hot words (e.g. SB3's one-hot ``MultiDiscrete`` observation, reshaped).
-
-        :param words: (batch, max_length, vocab_size) one-hot words; the padding column is ignored
-        :return: (batch, embedding_dim) sentence embeddings
-        """
-        if words.dim() != 3 or words.shape[1:] != (self.max_length, self.vocab_size):
-            raise ValueError(
-                f"one-hot words must have shape (batch, {self.max_length}, {self.vocab_size}), got {tuple(words.shape)}"
-            )
-        # Always fp32, inside the updates' bf16 autocast too: the LSTM is tiny, and oneDNN has no bf16 LSTM on CPUs
-        # without bf16 support (mixed_precision="bf16" forced on an AVX2-only CPU failed with "could not create a
-        # primitive descriptor for the LSTM forward propagation primitive").
-        with th.autocast(words.device.type, enabled=False):
-            outputs, _ = self.lstm((words * self.not_padding).float())
-        # (batch, max_length, embedding_dim) -> (batch, embedding_dim): the output after the last word slot
-        return outputs[:, -1]
 
 
 def split_objects(states: th.Tensor, n_objects: int = 3, body_features: int = 3) -> th.Tensor:

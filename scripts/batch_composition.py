@@ -26,7 +26,7 @@ from playground_env import VOCABULARY, PlaygroundEnv
 from sb3_imagine import ImagineDDPG
 from sb3_imagine.buffers import ImagineReplayBuffer
 from sb3_imagine.checkpoint import CHECKPOINT_FILES, load_checkpoint_model
-from sb3_imagine.imagination import GoalRepertoire
+from sb3_imagine.goals import GoalRepertoire
 from sb3_imagine.language import Vocabulary
 
 

@@ -5,7 +5,7 @@ from stable_baselines3.common.env_util import make_vec_env
 
 from sb3_imagine import ImagineDDPG, LearnedRewardCallback
 from sb3_imagine.checkpoint import EpisodeCheckpointCallback
-from sb3_imagine.imagination import GoalRepertoire
+from sb3_imagine.goals import GoalRepertoire
 
 
 @pytest.fixture(scope="module")

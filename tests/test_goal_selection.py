@@ -4,7 +4,7 @@ from stable_baselines3.common.env_util import make_vec_env
 
 from sb3_imagine import ImagineDDPG, LearnedRewardCallback
 from sb3_imagine.goal_selection import LearningProgress, family_of
-from sb3_imagine.imagination import GoalRepertoire
+from sb3_imagine.goals import GoalRepertoire
 
 
 def test_families_are_the_first_word_of_a_predicate():

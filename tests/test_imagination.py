@@ -11,14 +11,11 @@ from hypothesis import strategies as st
 from playground_env.grammar import TEST_GOALS, TRAIN_GOALS
 from sb3_imagine.imagination import (
     IMAGINATION_METHODS,
-    Feedback,
     GoalImagination,
-    GoalRepertoire,
     construction_grammar_heuristic,
     coverage,
     imagine_goals,
     precision,
-    read_feedback,
 )
 
 ACHIEVABLE = set(TRAIN_GOALS) | set(TEST_GOALS)
@@ -272,43 +269,3 @@ def test_metrics():
 def test_errors(call, message):
     with pytest.raises(ValueError, match=message):
         call()
-
-
-# ---------------------------------------------------------------------------------------------------
-# The goal repertoire and the social partner's feedback
-# ---------------------------------------------------------------------------------------------------
-def test_feedback_is_read_the_same_way_for_every_reader():
-    assert read_feedback({"descriptions": ["go left"], "sp_present": True}) == Feedback(True, ["go left"], None)
-    assert read_feedback({"descriptions": ["go left"]}) == Feedback(True, ["go left"], None)  # present unless told
-    # A silent partner says nothing, whatever the info holds.
-    assert read_feedback({"descriptions": ["go left"], "sp_present": False}) == Feedback(False, [], None)
-    one_pos_one_neg = {"descriptions": ["go left"], "negative_descriptions": ["go top"], "sp_present": True}
-    assert read_feedback(one_pos_one_neg) == Feedback(True, ["go left"], ["go top"])
-    assert read_feedback({"is_success": True, "oracle_descriptions": ["go left"]}) == Feedback(True, [], None)
-
-
-def test_the_repertoire_hears_new_allowed_goals_in_order_and_draws_half_imagined():
-    repertoire = GoalRepertoire(allowed_goals=["go left", "go top", "go right"])
-    assert repertoire.goal_pool() == ([], None)  # the empty goal while nothing is known
-    assert repertoire.hear(["go top", "grasp red cat", "go top", "go left"]) == ["go top", "go left"]
-    assert repertoire.hear(["go left", "go right"]) == ["go right"]
-    assert repertoire.known_goals == ["go top", "go left", "go right"]
-    assert repertoire.goal_pool() == (["go top", "go left", "go right"], None)
-    repertoire.imagined_goals = ["go bottom"]
-    goals, weights = repertoire.goal_pool()
-    assert goals == ["go top", "go left", "go right", "go bottom"] and weights == [0.5 / 3] * 3 + [0.5]
-    repertoire.n_episodes = 7
-    again = GoalRepertoire.of(type("Model", (), {GoalRepertoire.ATTRIBUTE: repertoire.to_dict()})())
-    assert (
-        again.to_dict()
-        == repertoire.to_dict()
-        == {
-            "known_goals": ["go top", "go left", "go right"],
-            "imagined_goals": ["go bottom"],
-            "n_episodes": 7,
-        }
-    )
-    assert GoalRepertoire.of(object()).to_dict() == {"known_goals": [], "imagined_goals": [], "n_episodes": 0}
-    assert GoalRepertoire().hear(["grasp red cat"]) == ["grasp red cat"]  # no allowed_goals: every goal
-    with pytest.raises(ValueError, match="wrap it in a list"):
-        GoalRepertoire(allowed_goals="go left")

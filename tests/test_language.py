@@ -1,16 +1,15 @@
-"""Sentences <-> word ids <-> one-hot tensors, on the Playground's vocabulary and sentences."""
+"""Sentences <-> word ids <-> one-hot tensors <-> embeddings, on the Playground's vocabulary and sentences."""
 
-import inspect
 import pickle
 
 import numpy as np
 import pytest
 import torch as th
+from torch import nn
 
 from playground_env import grammar
-from playground_env.grammar import MAX_SENTENCE_LENGTH, TEST_GOALS, TRAIN_GOALS, VOCABULARY, encode_goal
-from sb3_imagine import torch_layers
-from sb3_imagine.language import PAD_ID, Vocabulary, split_words
+from playground_env.grammar import MAX_SENTENCE_LENGTH, TEST_GOALS, TRAIN_GOALS, VOCABULARY, VOCABULARY_SIZE, encode_goal
+from sb3_imagine.language import PAD_ID, LanguageEncoder, Vocabulary, embed_goals, split_words
 
 GOALS = TRAIN_GOALS + TEST_GOALS
 
@@ -45,7 +44,8 @@ def test_ids_agree_with_the_environment(vocabulary):
 def test_padding_has_one_id_per_package_and_both_agree():
     # Each package defines it once (the agent cannot import the env); the encoder reads the agent's.
     assert PAD_ID == grammar.PAD_ID and VOCABULARY[PAD_ID] == grammar.PAD_TOKEN
-    assert "PAD_ID =" not in inspect.getsource(torch_layers) and torch_layers.PAD_ID == PAD_ID
+    not_padding = LanguageEncoder(len(VOCABULARY)).not_padding
+    assert not_padding[PAD_ID] == 0 and not_padding.sum() == len(VOCABULARY) - 1
 
 
 def test_padding_goes_at_the_end(vocabulary):
@@ -149,3 +149,88 @@ def test_vocabulary_errors(words, kwargs, message):
 def test_split_words():
     assert split_words("grasp any red thing") == ["grasp", "any", "red", "thing"]
     assert split_words("") == []
+
+
+def goal_ids(*goals: str) -> th.Tensor:
+    return th.as_tensor(np.stack([encode_goal(goal) for goal in goals]))
+
+
+# ---------------------------------------------------------------------------------------------------
+# Language encoder
+# ---------------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("batch", [1, 7, 64])
+def test_encoder_embeds_each_sentence_into_100_values(batch: int) -> None:
+    th.manual_seed(0)
+    encoder = LanguageEncoder(VOCABULARY_SIZE)
+    ids = th.randint(0, VOCABULARY_SIZE, (batch, 4))
+    assert encoder(ids).shape == (batch, 100)
+
+
+@pytest.mark.parametrize("dtype", [th.int32, th.int64, th.float32, th.float64], ids=str)
+def test_encoder_accepts_integer_and_float_ids(dtype: th.dtype) -> None:
+    th.manual_seed(0)
+    encoder = LanguageEncoder(VOCABULARY_SIZE)
+    ids = goal_ids("grasp red cat", "go bottom left", "grow any living_thing")
+    th.testing.assert_close(encoder(ids.to(dtype)), encoder(ids), rtol=0, atol=0)
+
+
+def test_padding_is_a_zero_input_and_the_lstm_runs_over_every_step() -> None:
+    th.manual_seed(0)
+    encoder = LanguageEncoder(VOCABULARY_SIZE)
+    ids = goal_ids("go left", "grasp any red thing")
+    inputs: list[th.Tensor] = []
+    encoder.lstm.register_forward_hook(lambda module, args, output: inputs.append(args[0]))
+    embedding = encoder(ids)
+    words = inputs[0]  # (batch, 4, vocab_size)
+    assert words.shape == (2, 4, VOCABULARY_SIZE)
+    assert th.all(words[0, 2:] == 0), "padding steps must be all-zero vectors"
+    assert th.all(words[0, :2].sum(dim=-1) == 1) and th.all(words[1].sum(dim=-1) == 1)
+    assert th.all(words[th.arange(2)[:, None], th.arange(4), ids] == (ids != 0).float())
+    # No packing: the embedding is the output after step 4, not after the sentence's last word.
+    outputs, _ = encoder.lstm(words)
+    th.testing.assert_close(embedding, outputs[:, -1])
+    assert not th.allclose(embedding[0], outputs[0, 1])
+
+
+def test_one_hot_input_ignores_the_padding_column() -> None:
+    th.manual_seed(0)
+    encoder = LanguageEncoder(VOCABULARY_SIZE)
+    ids = goal_ids("go left", "grasp blue door")
+    # SB3's one-hot of a MultiDiscrete observation marks padding with a 1 at index 0.
+    sb3_one_hot = nn.functional.one_hot(ids, VOCABULARY_SIZE).float()
+    th.testing.assert_close(encoder.forward_one_hot(sb3_one_hot), encoder(ids))
+
+
+def test_encoder_initialisation() -> None:
+    th.manual_seed(0)
+    encoder = LanguageEncoder(VOCABULARY_SIZE)
+    for name, param in encoder.lstm.named_parameters():
+        if name.startswith("weight"):
+            assert param.abs().max() <= 0.1 and param.abs().max() > 0.09, name
+            assert abs(param.mean().item()) < 0.01
+        else:
+            assert th.all(param == 0), name
+
+
+@pytest.mark.parametrize(
+    "ids",
+    [th.zeros(3, 5, dtype=th.long), th.zeros(3, dtype=th.long), th.full((2, 4), VOCABULARY_SIZE), th.full((2, 4), -1)],
+    ids=["5-words", "1-d", "id-too-large", "negative-id"],
+)
+def test_encoder_rejects_bad_ids(ids: th.Tensor) -> None:
+    encoder = LanguageEncoder(VOCABULARY_SIZE)
+    with pytest.raises(ValueError, match="goal ids"):
+        encoder(ids)
+
+
+def test_goals_are_embedded_once_per_distinct_sentence_with_the_same_result():
+    th.manual_seed(0)
+    encoder = LanguageEncoder(VOCABULARY_SIZE)
+    rng = np.random.default_rng(0)
+    distinct = rng.integers(0, 51, size=(7, 4))
+    ids = th.as_tensor(distinct[rng.integers(0, 7, size=300)])
+    with th.no_grad():
+        th.testing.assert_close(embed_goals(encoder, ids), encoder(ids))
+        th.testing.assert_close(embed_goals(encoder, ids.float()), encoder(ids))
+    with pytest.raises(ValueError, match=r"must lie in \[0, 51\)"):
+        embed_goals(encoder, th.tensor([[51 * 2, 0, 0, 0]]))

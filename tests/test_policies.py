@@ -8,7 +8,7 @@ from stable_baselines3.common.utils import ConstantSchedule
 import sb3_imagine
 from playground_env import PlaygroundEnv
 from playground_env.objects import BODY_FEATURES, N_OBJECTS, OBJECT_FEATURES, OBS_FEATURES
-from sb3_imagine.policies import ImaginePolicy, ObjectSlots, embed_goals
+from sb3_imagine.policies import ImaginePolicy, ObjectSlots
 from sb3_imagine.torch_layers import split_objects
 
 
@@ -229,18 +229,6 @@ def test_constructor_parameters_round_trip():
     obs = random_obs()
     with th.no_grad():
         th.testing.assert_close(rebuilt.actor(obs), policy.actor(obs))
-
-
-def test_goals_are_embedded_once_per_distinct_sentence_with_the_same_result():
-    encoder = make_policy().reward_network.encoder
-    rng = np.random.default_rng(0)
-    distinct = rng.integers(0, 51, size=(7, 4))
-    ids = th.as_tensor(distinct[rng.integers(0, 7, size=300)])
-    with th.no_grad():
-        th.testing.assert_close(embed_goals(encoder, ids), encoder(ids))
-        th.testing.assert_close(embed_goals(encoder, ids.float()), encoder(ids))
-    with pytest.raises(ValueError, match=r"must lie in \[0, 51\)"):
-        embed_goals(encoder, th.tensor([[51 * 2, 0, 0, 0]]))
 
 
 def test_object_slots_are_cut_once_per_batch_and_follow_in_place_edits():

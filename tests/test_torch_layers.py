@@ -1,15 +1,13 @@
 import math
 
-import numpy as np
 import pytest
 import torch as th
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from torch import nn
 
-from playground_env.grammar import VOCABULARY_SIZE, encode_goal
 from playground_env.objects import BODY_FEATURES, N_OBJECTS, OBJECT_FEATURES, OBJECT_INPUT_FEATURES, OBS_FEATURES, object_slice
-from sb3_imagine.torch_layers import GatedDeepSet, GatedFlat, GoalGate, LanguageEncoder, split_objects
+from sb3_imagine.torch_layers import GatedDeepSet, GatedFlat, GoalGate, split_objects
 
 # (object_dim, encoder_arch, output_dim, squash_output) of the paper, Supp. Section 11.2
 ACTOR = (OBJECT_INPUT_FEATURES, (256, 252), 3, True)
@@ -20,78 +18,6 @@ def deep_set(arch: tuple[int, tuple[int, int], int, bool], seed: int = 0) -> Gat
     th.manual_seed(seed)
     object_dim, encoder_arch, output_dim, squash = arch
     return GatedDeepSet(100, object_dim, encoder_arch, [256], output_dim, squash)
-
-
-def goal_ids(*goals: str) -> th.Tensor:
-    return th.as_tensor(np.stack([encode_goal(goal) for goal in goals]))
-
-
-# ---------------------------------------------------------------------------------------------------
-# Language encoder
-# ---------------------------------------------------------------------------------------------------
-@pytest.mark.parametrize("batch", [1, 7, 64])
-def test_encoder_embeds_each_sentence_into_100_values(batch: int) -> None:
-    th.manual_seed(0)
-    encoder = LanguageEncoder(VOCABULARY_SIZE)
-    ids = th.randint(0, VOCABULARY_SIZE, (batch, 4))
-    assert encoder(ids).shape == (batch, 100)
-
-
-@pytest.mark.parametrize("dtype", [th.int32, th.int64, th.float32, th.float64], ids=str)
-def test_encoder_accepts_integer_and_float_ids(dtype: th.dtype) -> None:
-    th.manual_seed(0)
-    encoder = LanguageEncoder(VOCABULARY_SIZE)
-    ids = goal_ids("grasp red cat", "go bottom left", "grow any living_thing")
-    th.testing.assert_close(encoder(ids.to(dtype)), encoder(ids), rtol=0, atol=0)
-
-
-def test_padding_is_a_zero_input_and_the_lstm_runs_over_every_step() -> None:
-    th.manual_seed(0)
-    encoder = LanguageEncoder(VOCABULARY_SIZE)
-    ids = goal_ids("go left", "grasp any red thing")
-    inputs: list[th.Tensor] = []
-    encoder.lstm.register_forward_hook(lambda module, args, output: inputs.append(args[0]))
-    embedding = encoder(ids)
-    words = inputs[0]  # (batch, 4, vocab_size)
-    assert words.shape == (2, 4, VOCABULARY_SIZE)
-    assert th.all(words[0, 2:] == 0), "padding steps must be all-zero vectors"
-    assert th.all(words[0, :2].sum(dim=-1) == 1) and th.all(words[1].sum(dim=-1) == 1)
-    assert th.all(words[th.arange(2)[:, None], th.arange(4), ids] == (ids != 0).float())
-    # No packing: the embedding is the output after step 4, not after the sentence's last word.
-    outputs, _ = encoder.lstm(words)
-    th.testing.assert_close(embedding, outputs[:, -1])
-    assert not th.allclose(embedding[0], outputs[0, 1])
-
-
-def test_one_hot_input_ignores_the_padding_column() -> None:
-    th.manual_seed(0)
-    encoder = LanguageEncoder(VOCABULARY_SIZE)
-    ids = goal_ids("go left", "grasp blue door")
-    # SB3's one-hot of a MultiDiscrete observation marks padding with a 1 at index 0.
-    sb3_one_hot = nn.functional.one_hot(ids, VOCABULARY_SIZE).float()
-    th.testing.assert_close(encoder.forward_one_hot(sb3_one_hot), encoder(ids))
-
-
-def test_encoder_initialisation() -> None:
-    th.manual_seed(0)
-    encoder = LanguageEncoder(VOCABULARY_SIZE)
-    for name, param in encoder.lstm.named_parameters():
-        if name.startswith("weight"):
-            assert param.abs().max() <= 0.1 and param.abs().max() > 0.09, name
-            assert abs(param.mean().item()) < 0.01
-        else:
-            assert th.all(param == 0), name
-
-
-@pytest.mark.parametrize(
-    "ids",
-    [th.zeros(3, 5, dtype=th.long), th.zeros(3, dtype=th.long), th.full((2, 4), VOCABULARY_SIZE), th.full((2, 4), -1)],
-    ids=["5-words", "1-d", "id-too-large", "negative-id"],
-)
-def test_encoder_rejects_bad_ids(ids: th.Tensor) -> None:
-    encoder = LanguageEncoder(VOCABULARY_SIZE)
-    with pytest.raises(ValueError, match="goal ids"):
-        encoder(ids)
 
 
 # ---------------------------------------------------------------------------------------------------

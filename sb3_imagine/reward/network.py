@@ -11,8 +11,9 @@ import torch as th
 from stable_baselines3.common.torch_layers import create_mlp
 from torch import nn
 
+from sb3_imagine.language import LanguageEncoder
 from sb3_imagine.reward.neural_or import pretrained_neural_or, train_neural_or
-from sb3_imagine.torch_layers import GoalGate, LanguageEncoder, he_uniform_init, split_objects
+from sb3_imagine.torch_layers import GoalGate, he_uniform_init, split_objects
 
 PRETRAINED_OR_INPUTS = 3
 
