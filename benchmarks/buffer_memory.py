@@ -57,7 +57,7 @@ def main() -> None:
     fill_seconds = time.perf_counter() - start
     # The decision bits are written when the first batch is sampled after a fit; write them here (R on
     # 16M state-goal pairs would take minutes) so that their pages count as resident.
-    buffer._decisions.fill_(1)
+    buffer.decisions.bits.fill_(1)
     added = resident_bytes() - before
     print(
         f"ImagineReplayBuffer, {buffer.size():,} transitions stored: {added / 1e9:.3f} GB resident "

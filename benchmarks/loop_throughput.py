@@ -115,7 +115,7 @@ def main() -> None:
     refresh_before = totals["refresh"]
     buffer.sample(model.batch_size)
     rescore_seconds = totals["refresh"] - refresh_before
-    n_pairs = (buffer.lengths > 0).sum() * (buffer.max_episode_steps + 1) * len(buffer._column_goals)
+    n_pairs = (buffer.lengths > 0).sum() * (buffer.max_episode_steps + 1) * len(buffer.decisions.column_goals)
     pairs_per_second = n_pairs / rescore_seconds
 
     device = model.device
@@ -151,7 +151,7 @@ def main() -> None:
     )
     for episodes in (7_200, 20_000):
         transitions = min(episodes * 50, buffer.buffer_size)
-        pairs = transitions * 51 / 50 * len(buffer._column_goals)
+        pairs = transitions * 51 / 50 * len(buffer.decisions.column_goals)
         print(f"  rescoring after a fit with {transitions:,} stored transitions: about {pairs / pairs_per_second:.0f} s")
 
 

@@ -18,16 +18,13 @@ from stable_baselines3.common.type_aliases import DictReplayBufferSamples
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
 
+from sb3_imagine.decision_cache import DecisionCache
 from sb3_imagine.goals import read_feedback
 from sb3_imagine.reward.network import RewardNetwork
 
 REWARD_SOURCES = ("learned", "oracle")
 REWARD_STATES = ("current", "next")
 POSITIVE_CHOICES = ("uniform", "rarest")
-# Goal columns of the decision cache are allocated in blocks of this many (one byte holds 8).
-_COLUMN_BLOCK = 64
-# Episodes scored per pass when the decision cache is refreshed.
-_SCORE_CHUNK_EPISODES = 40
 
 
 class RelabelStats(NamedTuple):
@@ -81,10 +78,10 @@ class ImagineReplayBuffer(HerReplayBuffer):
     ``reward_state="next"`` to score s_{t+1} instead. Every transition bootstraps (``dones`` are 0):
     episodes end by time limit only.
 
-    **Decision cache.** R changes only when it is refitted (every 1,200 episodes), so its verdict
-    "R(s, g) > 0.5" on every stored state and every candidate goal is computed once and kept as
-    bits; a batch reads bits instead of running R on batch x candidates pairs. The cache follows
-    the reward network's ``version`` (bumped by every fit and load): after a fit, the first
+    **Decision cache** (:class:`~sb3_imagine.decision_cache.DecisionCache`, ``decisions``). R changes only when it
+    is refitted (every 1,200 episodes), so its verdict "R(s, g) > 0.5" on every stored state and every candidate goal
+    is computed once and kept as bits; a batch reads bits instead of running R on batch x candidates pairs. The
+    cache follows the reward network's ``version`` (bumped by every fit and load): after a fit, the first
     sample rescores the stored states; new episodes and new goals are scored when first needed.
     Decisions equal those of running R on the sampled pairs (up to float rounding at exactly 0.5).
 
@@ -122,7 +119,6 @@ class ImagineReplayBuffer(HerReplayBuffer):
     """
 
     actions: th.Tensor  # type: ignore[assignment]  # (n_slots, T, action_dim), on the buffer's device
-    _n_columns_allocated: int
 
     def __init__(
         self,
@@ -226,7 +222,8 @@ class ImagineReplayBuffer(HerReplayBuffer):
         self._known_ids = np.zeros((0, self.goal_length), dtype=np.int64)
         self._imagined_ids = np.zeros((0, self.goal_length), dtype=np.int64)
         self._reward_network: RewardNetwork | None = None
-        self._reset_cache()
+        self.decisions = DecisionCache(self.n_slots, max_episode_steps + 1, self.goal_length, self.device)
+        self._candidate_columns = np.zeros(0, dtype=np.int64)  # the decision-cache column of each candidate goal
         # Without a seed, draw one from NumPy's global generator, which SB3 seeds from the model's seed.
         seed = seed if seed is not None else int(np.random.randint(2**31))  # noqa: NPY002
         self.rng = np.random.default_rng(seed)
@@ -240,24 +237,14 @@ class ImagineReplayBuffer(HerReplayBuffer):
         """Use ``network`` to score relabelled goals (the policy's, attached by ``LearnedRewardCallback``)."""
         if network is not self._reward_network:
             self._reward_network = network
-            self._scored_version[:] = -1
+            self.decisions.forget_scores()
 
     def set_goals(self, known_ids: np.ndarray, imagined_ids: np.ndarray) -> None:
         """The candidate goals for relabelling, as word ids: (n_known, L) and (n_imagined, L)."""
         self._known_ids = np.asarray(known_ids, dtype=np.int64).reshape(-1, self.goal_length)
         self._imagined_ids = np.asarray(imagined_ids, dtype=np.int64).reshape(-1, self.goal_length)
         rows = list(map(tuple, np.concatenate([self._known_ids, self._imagined_ids]).tolist()))
-        new = [row for row in dict.fromkeys(rows) if row not in self._column_of]
-        if len(self._column_goals) + len(new) > self._n_columns_allocated:
-            if len(self._column_goals) + len(new) > 2 * len(rows) + _COLUMN_BLOCK:
-                # Many columns of goals that are no longer candidates: start over with today's goals.
-                self._reset_cache()
-                new = list(dict.fromkeys(rows))
-            self._grow_cache(len(self._column_goals) + len(new))
-        for row in new:
-            self._column_of[row] = len(self._column_goals)
-            self._column_goals.append(row)
-        self._candidate_columns = np.array([self._column_of[row] for row in rows], dtype=np.int64)
+        self._candidate_columns = self.decisions.columns_of(rows)
 
     @property
     def last_stats(self) -> RelabelStats:
@@ -276,7 +263,6 @@ class ImagineReplayBuffer(HerReplayBuffer):
         n_stored = min(self.n_allocated, self.n_slots)
         for name in ("constants", "varying", "actions"):
             state[name] = getattr(self, name)[:n_stored].cpu().clone()
-        state["_decisions"] = None
         state["_n_slots_stored"] = n_stored
         return state
 
@@ -285,6 +271,8 @@ class ImagineReplayBuffer(HerReplayBuffer):
         # buffers pickled before these options
         for name, value in (("positive_choice", "uniform"), ("future_fraction", 0.0), ("n_steps", 1), ("gamma", 0.98)):
             state.setdefault(name, value)
+        if "decisions" not in state:  # pickled before the decision cache was a class of its own
+            state["decisions"] = _cache_of_old_buffer(state)
         self.__dict__.update(state)
         self.env = None  # as in HerReplayBuffer: call set_env() (SB3's load_replay_buffer does)
         for name in ("constants", "varying", "actions"):
@@ -292,9 +280,6 @@ class ImagineReplayBuffer(HerReplayBuffer):
             full = th.zeros((self.n_slots, *stored.shape[1:]), dtype=stored.dtype, device=self.device)
             full[:n_stored] = stored.to(self.device)
             setattr(self, name, full)
-        n_bytes = self._n_columns_allocated // 8
-        self._decisions = th.zeros((self.n_slots, self.max_episode_steps + 1, n_bytes), dtype=th.uint8, device=self.device)
-        self._scored_version[:] = -1
         self._generator = th.Generator(device=self.device)
         self._generator.set_state(generator_state)
 
@@ -305,29 +290,16 @@ class ImagineReplayBuffer(HerReplayBuffer):
         Rescoring after a load would give the same bits but for float rounding at exactly 0.5, which depends on how
         states are grouped into matrix products: keeping them is what makes a resumed run bit-identical.
         """
-        n_stored = min(self.n_allocated, self.n_slots)
         scorer_version = None if self.reward_source == "learned" and self._reward_network is None else self._scorer_version()
-        return {
-            "decisions": self._decisions[:n_stored].cpu().clone(),
-            "scored_version": self._scored_version.copy(),
-            "scored_columns": self._scored_columns.copy(),
-            "scorer_version": scorer_version,
-        }
+        return {**self.decisions.state_dict(min(self.n_allocated, self.n_slots)), "scorer_version": scorer_version}
 
     def restore_decision_cache(self, cache: dict[str, Any], network: RewardNetwork | None) -> None:
         """Put back the bits of :meth:`decision_cache`, which ``network`` computed (it is attached here, whatever
         its ``version`` now): the episodes scored at the saved scorer version count as scored at the current one."""
         if network is not None:
             self.attach_reward_network(network)
-        if cache["scorer_version"] is None:
-            return
-        decisions = cache["decisions"]
-        if decisions.shape[1:] != self._decisions.shape[1:] or len(cache["scored_version"]) != self.n_slots:
-            raise ValueError("the decision cache does not fit this buffer: restore it into the buffer it was taken from")
-        self._decisions[: len(decisions)] = decisions.to(self.device)
-        scored = cache["scored_version"] == cache["scorer_version"]
-        self._scored_version = np.where(scored, self._scorer_version(), -1).astype(np.int64)
-        self._scored_columns = cache["scored_columns"].copy()
+        if cache["scorer_version"] is not None:
+            self.decisions.load_state_dict(cache, cache["scorer_version"], self._scorer_version())
 
     @property
     def n_episodes_in_progress(self) -> int:
@@ -390,7 +362,7 @@ class ImagineReplayBuffer(HerReplayBuffer):
         self.n_allocated += 1
         slot = episode % self.n_slots
         self.lengths[slot] = 0  # overwrites the oldest episode: it can no longer be sampled
-        self._scored_version[slot] = -1
+        self.decisions.forget_scores(slot)
         self.goals[slot] = goal_ids
         self._env_constants[env_index] = state[self.constant_features]
         self.constants[slot] = th.as_tensor(state[self.constant_features]).to(self.device)
@@ -419,9 +391,10 @@ class ImagineReplayBuffer(HerReplayBuffer):
     @property
     def nbytes(self) -> int:
         """Bytes held by the storage and the decision cache (everything that grows with ``buffer_size``)."""
-        tensors: tuple[th.Tensor, ...] = (self.constants, self.varying, self.actions, self._decisions)
-        arrays: tuple[np.ndarray, ...] = (self.goals, self.lengths, self._scored_version, self._scored_columns)
-        return sum(t.nelement() * t.element_size() for t in tensors) + sum(int(a.nbytes) for a in arrays)
+        tensors: tuple[th.Tensor, ...] = (self.constants, self.varying, self.actions)
+        arrays: tuple[np.ndarray, ...] = (self.goals, self.lengths)
+        storage = sum(t.nelement() * t.element_size() for t in tensors) + sum(int(a.nbytes) for a in arrays)
+        return storage + self.decisions.nbytes
 
     def size(self) -> int:
         """Transitions stored in complete episodes."""
@@ -433,29 +406,12 @@ class ImagineReplayBuffer(HerReplayBuffer):
         self._env_episode[:] = -1
         self._reached.clear()
         self._reached_start.clear()
-        self._scored_version[:] = -1
+        self.decisions.forget_scores()
         super().reset()
 
     # ------------------------------------------------------------------------------------------------
-    # The decision cache: bit (slot, step, column) = the reward function holds for that state and goal
+    # Scoring for the decision cache: whether the reward function holds for a state and a goal
     # ------------------------------------------------------------------------------------------------
-    def _reset_cache(self) -> None:
-        self._column_of: dict[tuple[int, ...], int] = {}
-        self._column_goals: list[tuple[int, ...]] = []
-        self._candidate_columns = np.zeros(0, dtype=np.int64)
-        self._n_columns_allocated = 0
-        self._decisions = th.zeros((self.n_slots, self.max_episode_steps + 1, 0), dtype=th.uint8, device=self.device)
-        # Per slot: the scorer version its bits were computed at (-1: never) and how many columns they cover.
-        self._scored_version = np.full(self.n_slots, -1, dtype=np.int64)
-        self._scored_columns = np.zeros(self.n_slots, dtype=np.int64)
-
-    def _grow_cache(self, n_columns: int) -> None:
-        n_bytes = -(-max(n_columns, 1) // _COLUMN_BLOCK) * _COLUMN_BLOCK // 8
-        grown = th.zeros((self.n_slots, self.max_episode_steps + 1, n_bytes), dtype=th.uint8, device=self.device)
-        grown[:, :, : self._decisions.shape[2]] = self._decisions
-        self._decisions = grown
-        self._n_columns_allocated = n_bytes * 8
-
     def _scorer_version(self) -> int:
         return 0 if self.reward_source == "oracle" else self._attached_network().version  # the oracle never changes
 
@@ -475,31 +431,14 @@ class ImagineReplayBuffer(HerReplayBuffer):
 
     def _refresh_decisions(self, slots: np.ndarray) -> None:
         """Score, for the episodes in ``slots``, every state against the goal columns it lacks."""
-        version, n_columns = self._scorer_version(), len(self._column_goals)
-        stale = np.unique(slots[(self._scored_version[slots] != version) | (self._scored_columns[slots] < n_columns)])
-        if len(stale) == 0:
-            return
-        # Slots scored at this version only lack the newest columns; the others are scored from column 0.
-        first_column = np.where(self._scored_version[stale] == version, self._scored_columns[stale], 0)
-        for start in np.unique(first_column):
-            group = stale[first_column == start]
-            for chunk in np.array_split(group, -(-len(group) // _SCORE_CHUNK_EPISODES)):
-                self._score_slots(chunk, int(start), n_columns)
-        self._scored_version[stale] = version
-        self._scored_columns[stale] = n_columns
+        self.decisions.refresh(slots, self._scorer_version(), self._score_episodes)
 
-    def _score_slots(self, slots: np.ndarray, first_column: int, n_columns: int) -> None:
-        # Whole bytes: a byte holding both old and new columns is recomputed whole.
-        first_byte = first_column // 8
-        goal_ids = np.array(self._column_goals[first_byte * 8 : n_columns], dtype=np.int64).reshape(-1, self.goal_length)
+    def _score_episodes(self, slots: np.ndarray, goal_ids: np.ndarray) -> th.Tensor:
+        """Every state of the episodes in ``slots`` against every goal: (len(slots) * (T + 1), n_goals) bool."""
         n_rows = self.max_episode_steps + 1
         slot_tensor = th.as_tensor(slots, device=self.device).repeat_interleave(n_rows)
         step_tensor = th.arange(n_rows, device=self.device).repeat(len(slots))
-        # (len(slots) * (T + 1), state_dim) -> (len(slots) * (T + 1), n_goals) bool
-        holds = self._holds(self._states(slot_tensor, step_tensor), goal_ids)
-        packed = _pack_bits(holds).view(len(slots), n_rows, -1)
-        slot_index = th.as_tensor(slots, device=self.device)
-        self._decisions[slot_index, :, first_byte : first_byte + packed.shape[2]] = packed
+        return self._holds(self._states(slot_tensor, step_tensor), goal_ids)
 
     def _holds(self, states: th.Tensor, goal_ids: np.ndarray) -> th.Tensor:
         """Whether each goal holds in each state: (n_states, state_dim), (n_goals, L) -> (n_states, n_goals) bool."""
@@ -552,8 +491,7 @@ class ImagineReplayBuffer(HerReplayBuffer):
         horizon = th.minimum(lengths - steps, th.full_like(steps, self.n_steps))
         offsets = th.arange(self.n_steps, device=self.device)
         later_steps = (steps[:, None] + offsets + shift).clamp_max(self.max_episode_steps)  # (batch, n)
-        packed = self._decisions[slot_tensor[:, None], later_steps, (columns // 8)[:, None]]
-        holds = (packed >> (columns % 8).to(th.uint8)[:, None]) & 1
+        holds = self.decisions.holds_each(slot_tensor[:, None], later_steps, columns[:, None])
         weights = (self.gamma**offsets).to(th.float32) * (offsets < horizon[:, None])
         return ((holds.to(th.float32) - 1.0) * weights).sum(dim=1), horizon
 
@@ -616,8 +554,8 @@ class ImagineReplayBuffer(HerReplayBuffer):
         ).astype(np.int64)
         self._refresh_decisions(slots)
         columns = th.as_tensor(self._candidate_columns[candidates], device=self.device)
-        # (batch, n_bytes) -> (batch, n_candidates): the bits of the candidates' columns
-        positive = _column_bits(self._decisions[slot_tensor, steps], columns)
+        # (batch, n_candidates): the bits of the candidates' columns
+        positive = self.decisions.holds(slot_tensor, steps, columns)
         n_future = round(self.future_fraction * len(slots))
         # The first n_future transitions (a random subset: they are drawn independently) may take a future goal.
         future = self._achieved_later(slots[:n_future], slot_tensor[:n_future], steps[:n_future], columns)
@@ -631,7 +569,7 @@ class ImagineReplayBuffer(HerReplayBuffer):
         if len(slots) == 0:
             return th.zeros((0, len(columns)), dtype=th.bool, device=self.device)
         # (n, T + 1, n_candidates): every step's bits of the candidates' columns
-        bits = _column_bits(self._decisions[slot_tensor], columns)
+        bits = self.decisions.holds(slot_tensor, None, columns)
         step_index = th.arange(self.max_episode_steps + 1, device=self.device)
         lengths = th.as_tensor(self.lengths[slots], device=self.device)
         later = (step_index > steps[:, None]) & (step_index <= lengths[:, None])  # (n, T + 1)
@@ -706,16 +644,22 @@ def _episode_constant_features(env: VecEnv | None, state_dim: int) -> np.ndarray
     return features
 
 
-def _column_bits(packed: th.Tensor, columns: th.Tensor) -> th.Tensor:
-    """(..., n_bytes) uint8 packed by :func:`_pack_bits` -> (..., len(columns)) bool: the bits of these columns."""
-    return ((packed[..., columns // 8] >> (columns % 8).to(th.uint8)) & 1).bool()
-
-
-def _pack_bits(bits: th.Tensor) -> th.Tensor:
-    """(n, n_bits) bool -> (n, ceil(n_bits / 8)) uint8, bit j of byte k holding column 8k + j."""
-    n, n_bits = bits.shape
-    padded = th.zeros((n, -(-n_bits // 8) * 8), dtype=th.uint8, device=bits.device)
-    padded[:, :n_bits] = bits
-    weights = (2 ** th.arange(8, device=bits.device)).to(th.uint8)
-    # (n, n_bytes, 8) * (8,) summed over the bits -> (n, n_bytes)
-    return (padded.view(n, -1, 8) * weights).sum(dim=2, dtype=th.uint8)
+def _cache_of_old_buffer(state: dict[str, Any]) -> DecisionCache:
+    """The decision cache of a buffer pickled when its columns and scores were attributes of the buffer (its bits were
+    never pickled: they are recomputed, as after any load)."""
+    cache = DecisionCache.__new__(DecisionCache)
+    cache.__setstate__(
+        {
+            "n_slots": state["n_slots"],
+            "n_rows": state["max_episode_steps"] + 1,
+            "goal_length": state["goal_length"],
+            "device": state["device"],
+            "column_of": state.pop("_column_of"),
+            "column_goals": state.pop("_column_goals"),
+            "n_columns_allocated": state.pop("_n_columns_allocated"),
+            "scored_version": state.pop("_scored_version"),
+            "scored_columns": state.pop("_scored_columns"),
+        }
+    )
+    state.pop("_decisions", None)
+    return cache

@@ -1,3 +1,5 @@
+import pickle
+
 import numpy as np
 import pytest
 import torch as th
@@ -401,3 +403,32 @@ def test_capacity_rounds_to_whole_episodes_at_least_one_per_env(buffer_size, n_e
     # SB3's buffers keep at least one step per env; this one keeps whole episodes, one per env at least,
     # so two envs never write into one slot (rl_zoo3's enjoy asks for buffer_size=1).
     assert make_buffer(n_envs=n_envs, buffer_size=buffer_size).n_slots == n_slots
+
+
+def test_a_buffer_pickled_before_the_decision_cache_had_a_class_loads_and_samples_the_same():
+    vec_env = make_vec_env(PlaygroundEnv, n_envs=1)
+    buffer = make_buffer(env=vec_env, reward_source="oracle")
+    add_episode(buffer, cat_states(held=True), "grasp red cat", ["grasp red cat"])
+    add_episode(buffer, cat_states(held=False), "go center", ["go center"])
+    buffer.set_goals(VOCAB.encode_batch(["grasp red cat", "go center"]), VOCAB.encode_batch(["grasp any animal"]))
+    buffer.sample(8)
+    state = buffer.__getstate__()
+    cache = state.pop("decisions")
+    # The layout of then: the cache's columns and scores as attributes of the buffer, its bits not pickled.
+    state.update(
+        _column_of=cache.column_of,
+        _column_goals=cache.column_goals,
+        _n_columns_allocated=cache.n_columns_allocated,
+        _scored_version=cache.scored_version,
+        _scored_columns=cache.scored_columns,
+        _decisions=None,
+    )
+    old, new = ImagineReplayBuffer.__new__(ImagineReplayBuffer), pickle.loads(pickle.dumps(buffer))
+    old.__setstate__(pickle.loads(pickle.dumps(state)))
+    for loaded in (old, new):
+        loaded.set_env(vec_env)
+        assert not hasattr(loaded, "_column_of") and loaded.decisions.column_goals == buffer.decisions.column_goals
+    first, second = old.sample(64), new.sample(64)
+    assert th.equal(first.rewards, second.rewards) and th.equal(
+        first.observations["desired_goal"], second.observations["desired_goal"]
+    )

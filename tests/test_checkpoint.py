@@ -171,11 +171,11 @@ def test_load_puts_back_the_global_generators_and_the_decision_cache(tmp_path):
     again = random.random(), np.random.rand(), th.rand(3)  # noqa: NPY002
     assert draws[:2] == again[:2] and th.equal(draws[2], again[2])
     buffer, loaded_buffer = model.replay_buffer, loaded.replay_buffer
-    scored = buffer._scored_version == model.policy.reward_network.version
+    scored = buffer.decisions.scored_version == model.policy.reward_network.version
     assert scored.sum() == min(buffer.n_allocated, buffer.n_slots)  # every stored episode was scored
     # The loaded buffer holds the same bits, valid for the loaded network (whose version the load bumped).
-    np.testing.assert_array_equal(loaded_buffer._scored_version[scored], loaded.policy.reward_network.version)
-    assert th.equal(loaded_buffer._decisions[scored], buffer._decisions[scored])
+    np.testing.assert_array_equal(loaded_buffer.decisions.scored_version[scored], loaded.policy.reward_network.version)
+    assert th.equal(loaded_buffer.decisions.bits[scored], buffer.decisions.bits[scored])
 
 
 def test_the_model_alone_loads_with_its_memory_for_inspection(tmp_path):
@@ -188,10 +188,10 @@ def test_the_model_alone_loads_with_its_memory_for_inspection(tmp_path):
         assert th.equal(value, loaded.policy.state_dict()[name]), name
     buffer, loaded_buffer = model.replay_buffer, loaded.replay_buffer
     assert loaded_buffer.n_allocated == buffer.n_allocated > 0
-    scored = buffer._scored_version == model.policy.reward_network.version
+    scored = buffer.decisions.scored_version == model.policy.reward_network.version
     assert scored.any()
-    np.testing.assert_array_equal(loaded_buffer._scored_version[scored], loaded.policy.reward_network.version)
-    assert th.equal(loaded_buffer._decisions[scored], buffer._decisions[scored])
+    np.testing.assert_array_equal(loaded_buffer.decisions.scored_version[scored], loaded.policy.reward_network.version)
+    assert th.equal(loaded_buffer.decisions.bits[scored], buffer.decisions.bits[scored])
     assert loaded_buffer.sample(64).rewards.shape == (64, 1)  # R is attached: it samples as training does
 
 

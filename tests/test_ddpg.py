@@ -295,7 +295,7 @@ def test_fp32_updates_are_deterministic_and_differ_from_bf16():
 def test_the_loop_runs_on_the_gpu():
     model, callback = small_run(n_episodes=16, seed=0, device="cuda")
     buffer = model.replay_buffer
-    assert isinstance(buffer, ImagineReplayBuffer) and buffer.varying.is_cuda and buffer._decisions.is_cuda
+    assert isinstance(buffer, ImagineReplayBuffer) and buffer.varying.is_cuda and buffer.decisions.bits.is_cuda
     batch = buffer.sample(64)
     assert batch.observations["observation"].is_cuda and batch.rewards.is_cuda
     assert next(model.policy.reward_network.parameters()).is_cuda and callback.last_reward_metrics is not None
