@@ -9,7 +9,7 @@ import pytest
 import tyro
 
 from sb3_imagine.checkpoint import CHECKPOINT_FILES
-from sb3_imagine.run_folder import RunLock
+from sb3_imagine.run_folder import RunLock, flat_settings
 
 SCRIPTS = Path(__file__).parent.parent / "scripts"
 
@@ -95,18 +95,24 @@ def test_every_command_is_accepted_by_train_imagine(runner, tmp_path):
     assert len(plan.runs) == 19 * 3  # every condition of the four experiments, three seeds
     for run in plan.runs:
         assert run.command[:2] == [sys.executable, str(runner.TRAIN_SCRIPT)]
-        parsed = tyro.cli(train.Args, args=run.command[2:])
+        # One key per flag, as its args.json keeps them, whatever the grouping of --help.
+        parsed = flat_settings(tyro.cli(train.Args, args=run.command[2:]))
         condition = runner.EXPERIMENTS[run.experiment].conditions[run.condition]
-        assert parsed.output_dir == tmp_path / run.experiment / run.condition / f"seed_{run.seed}"
-        assert (parsed.seed, parsed.total_episodes, parsed.torch_threads, parsed.progress_bar) == (run.seed, 1002, 2, False)
-        assert (parsed.n_envs, parsed.eval_freq) == (2, 100)
-        assert (parsed.imagination, parsed.architecture, parsed.sp_mode) == (
+        assert parsed["output_dir"] == str(tmp_path / run.experiment / run.condition / f"seed_{run.seed}")
+        assert (parsed["seed"], parsed["total_episodes"], parsed["torch_threads"], parsed["progress_bar"]) == (
+            run.seed,
+            1002,
+            2,
+            False,
+        )
+        assert (parsed["n_envs"], parsed["eval_freq"]) == (2, 100)
+        assert (parsed["imagination"], parsed["architecture"], parsed["sp_mode"]) == (
             condition.imagination,
             condition.architecture,
             condition.sp_mode,
         )
-        assert parsed.sp_presence == condition.sp_presence
-        assert parsed.feedback_episodes == (None if condition.feedback_fraction is None else 100)
+        assert parsed["sp_presence"] == condition.sp_presence
+        assert parsed["feedback_episodes"] == (None if condition.feedback_fraction is None else 100)
 
 
 def test_threads_share_the_cores(runner):
