@@ -137,6 +137,9 @@ class Departures:
     """probability that an exploratory random action also redraws the gripper (0 keeps hold)"""
     held_supply_prob: float = ENV["held_supply_prob"]
     """probability that a training episode with a grow goal starts with its supply in hand (a curriculum)"""
+    near_supply_prob: float = ENV["near_supply_prob"]
+    """probability that a training grow episode not started with its supply in hand starts with the agent beside it
+    (a curriculum for fetching the supply)"""
 
 
 @dataclass
@@ -251,6 +254,7 @@ def run(args: Args) -> dict:
             "sp_presence": args.social_partner.sp_presence,
             "sp_mode": args.social_partner.sp_mode,
             "held_supply_prob": args.departures.held_supply_prob,
+            "near_supply_prob": args.departures.near_supply_prob,
         },
         vec_env_cls=SubprocVecEnv if args.vec_env == "subproc" else DummyVecEnv,
         monitor_dir=str(args.run_folder.output_dir / "monitor"),
