@@ -88,7 +88,8 @@ class SocialPartner:
 
 @dataclass
 class RewardFit:
-    """how the learned reward R and its language encoder are fitted (docs/defaults.md, "Learning the reward function")"""
+    """how the learned reward R and its language encoder are fitted: the agent's recipe (RewardFitConfig; docs/defaults.md,
+    "Learning the reward function"); docs/departures.md gives the paper's and the 2020 release's settings"""
 
     reward_source: Literal["learned", "oracle"] = BUFFER["reward_source"]
     """hindsight rewards from the learned R, or from the env's oracle (a baseline)"""
@@ -97,15 +98,15 @@ class RewardFit:
     first_reward_update: int = LOOP["first_reward_update"]
     """episodes before the first fit; above --total-episodes, R keeps its initial weights"""
     reward_learning_rate: float = FIT.learning_rate
-    """learning rate at the start of each fit (the release: 1e-3)"""
+    """learning rate at the start of each fit"""
     reward_weight_decay: float = FIT.weight_decay
-    """AdamW weight decay (the release: 0, plain Adam)"""
+    """AdamW's decoupled weight decay (0: plain Adam)"""
     reward_lr_drops: int = FIT.lr_drops
-    """held-out plateaus met by a tenfold learning-rate drop in each fit (the release: 0)"""
+    """held-out plateaus met by a tenfold learning-rate drop in each fit"""
     reward_batches_per_epoch: int = FIT.n_batches_per_epoch
-    """batches between two held-out evaluations (the paper: 100)"""
+    """batches between two held-out evaluations"""
     reward_patience: int = FIT.patience
-    """epochs without held-out improvement that end a fit or drop its learning rate (the paper: 10)"""
+    """epochs without held-out improvement that end a fit or drop its learning rate"""
 
     def config(self) -> RewardFitConfig:
         return dataclasses.replace(
@@ -186,6 +187,8 @@ class RunFolder:
 
 @dataclass
 class Args:
+    """Train IMAGINE on the Playground: the core settings, then one group of flags per part of the agent and the run."""
+
     total_episodes: int | None = None
     """training episodes, all envs together (default 100,200, the paper's 167 epochs of 600; with --resume, the run's)"""
     n_envs: int = 6
