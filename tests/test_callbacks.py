@@ -97,8 +97,10 @@ def test_imagination_starts_at_its_onset_and_follows_known_goals():
     assert "grasp blue cat" in callback.imagined_goals
     end_episode(callback, descriptions[3], env_index=1)
     assert callback.imagined_goals == construction_grammar_heuristic(callback.known_goals)
-    # Half of the goal draws go to imagined goals.
+    # Half of the goal draws go to imagined goals. A reset first seeds the envs (make_vec_env's seed applies at the first
+    # VecEnv reset; without it each env's generator is seeded from OS entropy and the share varies from run to run).
     env = model.get_env()
+    env.reset()
     goals = [env.env_method("reset", indices=[0])[0][1]["goal"] for _ in range(400)]
     share_imagined = np.mean([g in callback.imagined_goals for g in goals])
     assert share_imagined == pytest.approx(0.5, abs=0.08)
