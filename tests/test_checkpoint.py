@@ -29,7 +29,8 @@ from sb3_imagine.checkpoint import (
     save_checkpoint,
 )
 from sb3_imagine.evaluation import GoalEvalCallback
-from sb3_imagine.reward_trainer import RewardMetrics
+from sb3_imagine.reward.memory import RewardMemory
+from sb3_imagine.reward.trainer import RewardMetrics
 
 SMALL = {"buffer_size": 20_000, "batch_size": 32, "gradient_steps": 3}
 FAST_REWARD = {"n_batches_per_epoch": 5, "max_epochs": 2, "batch_size": 64}
@@ -170,11 +171,11 @@ def test_load_puts_back_the_global_generators_and_the_decision_cache(tmp_path):
     again = random.random(), np.random.rand(), th.rand(3)  # noqa: NPY002
     assert draws[:2] == again[:2] and th.equal(draws[2], again[2])
     buffer, loaded_buffer = model.replay_buffer, loaded.replay_buffer
-    scored = buffer._scored_version == model.policy.reward_network.version
+    scored = buffer.decisions.scored_version == model.policy.reward_network.version
     assert scored.sum() == min(buffer.n_allocated, buffer.n_slots)  # every stored episode was scored
     # The loaded buffer holds the same bits, valid for the loaded network (whose version the load bumped).
-    np.testing.assert_array_equal(loaded_buffer._scored_version[scored], loaded.policy.reward_network.version)
-    assert th.equal(loaded_buffer._decisions[scored], buffer._decisions[scored])
+    np.testing.assert_array_equal(loaded_buffer.decisions.scored_version[scored], loaded.policy.reward_network.version)
+    assert th.equal(loaded_buffer.decisions.bits[scored], buffer.decisions.bits[scored])
 
 
 def test_the_model_alone_loads_with_its_memory_for_inspection(tmp_path):
@@ -187,10 +188,10 @@ def test_the_model_alone_loads_with_its_memory_for_inspection(tmp_path):
         assert th.equal(value, loaded.policy.state_dict()[name]), name
     buffer, loaded_buffer = model.replay_buffer, loaded.replay_buffer
     assert loaded_buffer.n_allocated == buffer.n_allocated > 0
-    scored = buffer._scored_version == model.policy.reward_network.version
+    scored = buffer.decisions.scored_version == model.policy.reward_network.version
     assert scored.any()
-    np.testing.assert_array_equal(loaded_buffer._scored_version[scored], loaded.policy.reward_network.version)
-    assert th.equal(loaded_buffer._decisions[scored], buffer._decisions[scored])
+    np.testing.assert_array_equal(loaded_buffer.decisions.scored_version[scored], loaded.policy.reward_network.version)
+    assert th.equal(loaded_buffer.decisions.bits[scored], buffer.decisions.bits[scored])
     assert loaded_buffer.sample(64).rewards.shape == (64, 1)  # R is attached: it samples as training does
 
 
@@ -285,8 +286,12 @@ def test_misuse_is_refused_clearly(tmp_path, monkeypatch):
         latest_checkpoint(tmp_path / "checkpoints")
 
 
-def test_a_state_file_naming_a_class_by_its_old_module_still_loads():
+@pytest.mark.parametrize("old_module", ["sb3_imagine.reward", "sb3_imagine.reward_trainer"])
+def test_a_state_file_naming_a_class_by_its_old_module_still_loads(old_module):
     metrics = RewardMetrics(0.9, 0.8, 0.7, 3, 4, 5, 1.5)
-    old = pickle.dumps(metrics, protocol=0).replace(b"sb3_imagine.reward_trainer\n", b"sb3_imagine.reward\n")
-    assert b"sb3_imagine.reward\n" in old and b"reward_trainer" not in old
+    old = pickle.dumps(metrics, protocol=0).replace(b"sb3_imagine.reward.trainer\n", old_module.encode() + b"\n")
+    assert old_module.encode() + b"\n" in old and b"reward.trainer" not in old
     assert _StateUnpickler(io.BytesIO(old)).load() == metrics
+    memory = RewardMemory(10)
+    old = pickle.dumps(memory, protocol=0).replace(b"sb3_imagine.reward.memory\n", b"sb3_imagine.reward_memory\n")
+    assert b"sb3_imagine.reward_memory\n" in old and type(_StateUnpickler(io.BytesIO(old)).load()) is RewardMemory
