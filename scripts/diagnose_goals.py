@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
@@ -110,6 +110,12 @@ def diagnose(
         rows = [i * n_episodes + k for i, goal in enumerate(goals) if goal.split()[0] == family for k in range(n_episodes)]
         expert_ok = [bool(expert[j].info["is_success"]) for j in rows]
         agent_ok = [bool(agent[j].info["is_success"]) for j in rows]
+        grow_stages = {}
+        if family == "grow":
+            grow_stages = {
+                "agent_success_supply_in_hand": _rate([bool(end.info["is_success"]) for end in in_hand]),
+                "agent_ends_with_supply": _rate(["grasp any supply" in agent[j].info["oracle_descriptions"] for j in rows]),
+            }
         families[family] = FamilyDiagnosis(
             n_goals=len(rows) // n_episodes,
             n_episodes=len(rows),
@@ -117,13 +123,7 @@ def diagnose(
             agent_success=_rate(agent_ok),
             reward_recall=_rate([bool(expert_verdicts[j]) for j, ok in zip(rows, expert_ok, strict=True) if ok]),
             reward_false_positives=_rate([bool(agent_verdicts[j]) for j, ok in zip(rows, agent_ok, strict=True) if not ok]),
-        )
-    if grow_goals:
-        rows = [i * n_episodes + k for i, goal in enumerate(goals) if goal in grow_goals for k in range(n_episodes)]
-        families["grow"] = replace(
-            families["grow"],
-            agent_success_supply_in_hand=_rate([bool(end.info["is_success"]) for end in in_hand]),
-            agent_ends_with_supply=_rate(["grasp any supply" in agent[j].info["oracle_descriptions"] for j in rows]),
+            **grow_stages,
         )
     return families
 
