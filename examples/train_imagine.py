@@ -107,6 +107,8 @@ class RewardFit:
     """batches between two held-out evaluations"""
     reward_patience: int = FIT.patience
     """epochs without held-out improvement that end a fit or drop its learning rate"""
+    reward_max_epochs: int = FIT.max_epochs
+    """epochs per fit at most"""
 
     def config(self) -> RewardFitConfig:
         return dataclasses.replace(
@@ -116,6 +118,7 @@ class RewardFit:
             lr_drops=self.reward_lr_drops,
             n_batches_per_epoch=self.reward_batches_per_epoch,
             patience=self.reward_patience,
+            max_epochs=self.reward_max_epochs,
         )
 
 
