@@ -9,11 +9,13 @@ the same weights, memory and random state, in one process, so their times compar
 
 Schedules (each with the rest of the agent's recipe, ``RewardFitConfig``'s defaults):
 
-- ``reference``: the 2020 release's, today's default: epochs of 200 batches, patience 15;
+- ``reference``: the 2020 release's: epochs of 200 batches, patience 15 (at most 100 epochs, as every schedule but the
+  capped ones);
 - ``paper``: the paper's (Supp. Section 11.1): epochs of 100 batches, patience 10;
 - ``paper_no_drop``: the same without the learning-rate drop (the fit ends at its first plateau);
 - ``short_epochs``: the paper's epochs with the release's patience;
-- ``short_patience``: the release's epochs with a patience of 5.
+- ``short_patience``: the release's epochs with a patience of 5;
+- ``paper_30`` and ``paper_20``: the paper's schedule with at most 30 or 20 epochs (3,000 or 2,000 batches) a fit.
 
 Usage: python benchmarks/reward_fit_schedules.py RUN/checkpoints/model_1200_episodes RUN/checkpoints/model_2400_episodes
 """
@@ -39,11 +41,13 @@ from sb3_imagine.language import Vocabulary
 from sb3_imagine.reward.trainer import RewardFitConfig, RewardTrainer
 
 SCHEDULES: dict[str, dict[str, Any]] = {
-    "reference": {"n_batches_per_epoch": 200, "patience": 15},
-    "paper": {"n_batches_per_epoch": 100, "patience": 10},
-    "paper_no_drop": {"n_batches_per_epoch": 100, "patience": 10, "lr_drops": 0},
-    "short_epochs": {"n_batches_per_epoch": 100, "patience": 15},
-    "short_patience": {"n_batches_per_epoch": 200, "patience": 5},
+    "reference": {"n_batches_per_epoch": 200, "patience": 15, "max_epochs": 100},
+    "paper": {"n_batches_per_epoch": 100, "patience": 10, "max_epochs": 100},
+    "paper_no_drop": {"n_batches_per_epoch": 100, "patience": 10, "lr_drops": 0, "max_epochs": 100},
+    "short_epochs": {"n_batches_per_epoch": 100, "patience": 15, "max_epochs": 100},
+    "short_patience": {"n_batches_per_epoch": 200, "patience": 5, "max_epochs": 100},
+    "paper_30": {"n_batches_per_epoch": 100, "patience": 10, "max_epochs": 30},
+    "paper_20": {"n_batches_per_epoch": 100, "patience": 10, "max_epochs": 20},
 }
 
 
