@@ -18,7 +18,7 @@ from sb3_imagine.goals import GoalRepertoire, read_feedback
 from sb3_imagine.imagination import IMAGINATION_METHODS, GoalImagination
 from sb3_imagine.language import Vocabulary
 from sb3_imagine.policies import ImaginePolicy
-from sb3_imagine.reward.memory import RewardMemory
+from sb3_imagine.reward.memory import MEMORY_CAPACITY, RewardMemory
 from sb3_imagine.reward.trainer import RewardFitConfig, RewardMetrics, RewardTrainer
 
 GOAL_SELECTIONS = ("uniform", "learning_progress")
@@ -46,7 +46,7 @@ class LearnedRewardCallback(BaseCallback):
 
     Metrics go to the SB3 logger under ``imagine/``. The repertoire (known and imagined goals,
     episode count: :class:`GoalRepertoire`) is kept on the model as ``model.imagine_state`` and survives
-    ``save``/``load``; the reward memory (up to 50,000 states) does not. The partner's words are read by
+    ``save``/``load``; the reward memory (up to ``memory_capacity`` states) does not. The partner's words are read by
     :func:`sb3_imagine.goals.read_feedback`, as the replay buffer reads them.
 
     :param imagination: ``"cgh"``, ``"low_coverage"``, ``"low_precision"``, ``"oracle"``, ``"random"``,
@@ -81,7 +81,7 @@ class LearnedRewardCallback(BaseCallback):
         imagination_onset: int = 6_000,
         reward_update_freq: int = 1_200,
         first_reward_update: int = 600,
-        memory_capacity: int = 50_000,
+        memory_capacity: int = MEMORY_CAPACITY,
         reward_fit: RewardFitConfig | None = None,
         reward_trainer_kwargs: dict[str, Any] | None = None,
         test_goals: list[str] | None = None,

@@ -10,6 +10,8 @@ from collections.abc import Iterable, Sequence
 
 import numpy as np
 
+MEMORY_CAPACITY = 50_000  # the paper's: RewardMemory's capacity and LearnedRewardCallback's memory_capacity by default
+
 
 class RewardMemory:
     """FIFO memory of final states labelled with the goals that do (+1) or do not (-1) hold there.
@@ -33,7 +35,7 @@ class RewardMemory:
     :param capacity: maximum number of states kept
     """
 
-    def __init__(self, capacity: int = 50_000) -> None:
+    def __init__(self, capacity: int = MEMORY_CAPACITY) -> None:
         if capacity < 1:
             raise ValueError(f"capacity must be a positive integer, got {capacity}")
         self.capacity = capacity
