@@ -18,7 +18,8 @@ def test_the_shipped_hyperparameters_need_no_eval():
     hyperparams = yaml.safe_load(HYPERPARAMS.read_text())["Playground-v1"]
     assert not [key for key in EVALUATED_KEYS if isinstance(hyperparams.get(key), str)]
     assert hyperparams["policy"] == "ImaginePolicy" and hyperparams["n_timesteps"] == 100_200 * 50
-    assert list(hyperparams["callback"][0]) == ["sb3_imagine.LearnedRewardCallback"]
+    # LearnedRewardCallback with its own defaults: the file repeats none of them.
+    assert hyperparams["callback"] == ["sb3_imagine.LearnedRewardCallback"]
 
 
 @pytest.mark.parametrize(
