@@ -34,12 +34,17 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 
 import playground_env
 from playground_env import PlaygroundEnv, grow_plant_scenes
-from sb3_imagine import ImagineDDPG, ImaginePolicy, ImagineReplayBuffer, LearnedRewardCallback
-from sb3_imagine.behaviour import InteractionCountCallback
-from sb3_imagine.callbacks import FeedbackScheduleCallback
-from sb3_imagine.checkpoint import EpisodeCheckpointCallback, save_atomically
+from sb3_imagine import ImagineDDPG, ImaginePolicy, ImagineReplayBuffer
+from sb3_imagine.callbacks import (
+    EpisodeCheckpointCallback,
+    FeedbackScheduleCallback,
+    GoalEvalCallback,
+    InteractionCountCallback,
+    LearnedRewardCallback,
+)
+from sb3_imagine.checkpoint import save_atomically
 from sb3_imagine.defaults import defaults_of
-from sb3_imagine.evaluation import GoalEvalCallback, evaluate_agent, goal_sets
+from sb3_imagine.evaluation import evaluate_agent, goal_sets
 from sb3_imagine.reward.trainer import RewardFitConfig
 from sb3_imagine.run_folder import (
     fields_on_command_line,
