@@ -30,6 +30,7 @@ from sb3_imagine import evaluation
 from sb3_imagine.buffers import ImagineReplayBuffer
 from sb3_imagine.ddpg import ImagineDDPG
 from sb3_imagine.reward.trainer import RewardTrainer
+from sb3_imagine.run_settings import Args
 
 DEFAULT_FLAGS = [
     "--total-episodes", "1200", "--batch-size", "512", "--eval-freq", "600", "--eval-episodes", "2",
@@ -61,7 +62,7 @@ def main() -> None:
     )
     flags = [flag for flag in parser.parse_args().train_flags if flag != "--"]
     with tempfile.TemporaryDirectory() as folder:
-        args = tyro.cli(train_imagine.Args, args=[*DEFAULT_FLAGS, *flags, "--output-dir", folder, "--overwrite"])
+        args = tyro.cli(Args, args=[*DEFAULT_FLAGS, *flags, "--output-dir", folder, "--overwrite"])
         totals: dict[str, list[float]] = defaultdict(lambda: [0.0, 0.0])
         pieces: list[tuple[object, str, str]] = [
             (ImagineDDPG, "collect_rollouts", "rollouts"),

@@ -12,18 +12,16 @@ env), ``eval.csv`` (periodic evaluations), ``checkpoints/`` (every ``--checkpoin
 SIGTERM or Ctrl-C), ``model.zip`` and ``final.json`` (success rate per goal, judged by the oracle, and the run's
 figures); ``run.lock`` while it runs. ``--resume`` continues a stopped or finished run where its latest checkpoint
 left it: on one torch thread it ends bit-identical to a run never stopped (README, "Stopping and resuming").
-Each default is the library's, read from the class that takes it (``sb3_imagine.defaults``).
+Its flags are ``sb3_imagine.run_settings.Args``, each default read from the class that takes it.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import importlib.util
 import sys
 from collections.abc import Collection
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal, NamedTuple
+from typing import NamedTuple
 
 import gymnasium as gym
 import torch as th
@@ -33,8 +31,9 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 
 import playground_env
-from playground_env import PlaygroundEnv, grow_plant_scenes
-from sb3_imagine import ImagineDDPG, ImaginePolicy, ImagineReplayBuffer
+from playground_env import grow_plant_scenes
+from playground_env.objects import EPISODE_LENGTH
+from sb3_imagine import ImagineDDPG
 from sb3_imagine.callbacks import (
     EpisodeCheckpointCallback,
     FeedbackScheduleCallback,
@@ -43,9 +42,7 @@ from sb3_imagine.callbacks import (
     LearnedRewardCallback,
 )
 from sb3_imagine.checkpoint import save_atomically
-from sb3_imagine.defaults import defaults_of
 from sb3_imagine.evaluation import evaluate_agent, goal_sets
-from sb3_imagine.reward.trainer import RewardFitConfig
 from sb3_imagine.run_folder import (
     fields_on_command_line,
     flat_settings,
@@ -59,179 +56,7 @@ from sb3_imagine.run_folder import (
     write_json,
 )
 from sb3_imagine.run_report import print_summary, run_summary
-
-DDPG, POLICY, BUFFER = defaults_of(ImagineDDPG), defaults_of(ImaginePolicy), defaults_of(ImagineReplayBuffer)
-LOOP, ENV, FIT = defaults_of(LearnedRewardCallback), defaults_of(PlaygroundEnv), RewardFitConfig()
-
-
-@dataclass
-class Imagination:
-    """which goals the agent targets and imagines (the paper, Section 3.2)"""
-
-    imagination: Literal["cgh", "low_coverage", "low_precision", "oracle", "random", "none"] = LOOP["imagination"]
-    """goal imagination: CGH (the paper), its low-coverage or low-precision variants, oracle (only the test goals among
-    CGH's), random sentences, or none (the baseline)"""
-    imagination_onset: int = LOOP["imagination_onset"]
-    """episodes (all envs together) before imagination starts (paper: 6,000 early, 48,000 half-way)"""
-    goal_selection: Literal["uniform", "learning_progress"] = LOOP["goal_selection"]
-    """targets drawn uniformly (the paper) or over the goal families by learning progress (not in the paper)"""
-    goal_family: Literal["all", "go", "grasp", "grow"] = "all"
-    """restrict the goals the agent can learn to one family (e.g. go, with the oracle, as a sanity check)"""
-
-
-@dataclass
-class SocialPartner:
-    """what the social partner says (the paper, Supp. Section 10)"""
-
-    sp_presence: float = ENV["sp_presence"]
-    """probability that the social partner speaks in an episode"""
-    sp_mode: Literal["exhaustive", "one_pos_one_neg"] = ENV["sp_mode"]
-    """the partner describes everything true (exhaustive) or one true and one false sentence"""
-    feedback_episodes: int | None = None
-    """if set, the partner speaks only during the first this-many episodes"""
-
-
-@dataclass
-class RewardFit:
-    """how the learned reward R and its language encoder are fitted: the agent's recipe (RewardFitConfig; docs/defaults.md,
-    "Learning the reward function"); docs/departures.md gives the paper's and the 2020 release's settings"""
-
-    reward_source: Literal["learned", "oracle"] = BUFFER["reward_source"]
-    """hindsight rewards from the learned R, or from the env's oracle (a baseline)"""
-    reward_update_freq: int = LOOP["reward_update_freq"]
-    """episodes between two fits of R"""
-    first_reward_update: int = LOOP["first_reward_update"]
-    """episodes before the first fit; above --total-episodes, R keeps its initial weights"""
-    reward_learning_rate: float = FIT.learning_rate
-    """learning rate at the start of each fit"""
-    reward_weight_decay: float = FIT.weight_decay
-    """AdamW's decoupled weight decay (0: plain Adam)"""
-    reward_lr_drops: int = FIT.lr_drops
-    """held-out plateaus met by a tenfold learning-rate drop in each fit"""
-    reward_batches_per_epoch: int = FIT.n_batches_per_epoch
-    """batches between two held-out evaluations"""
-    reward_patience: int = FIT.patience
-    """epochs without held-out improvement that end a fit or drop its learning rate"""
-    reward_max_epochs: int = FIT.max_epochs
-    """epochs per fit at most"""
-
-    def config(self) -> RewardFitConfig:
-        return dataclasses.replace(
-            FIT,
-            learning_rate=self.reward_learning_rate,
-            weight_decay=self.reward_weight_decay,
-            lr_drops=self.reward_lr_drops,
-            n_batches_per_epoch=self.reward_batches_per_epoch,
-            patience=self.reward_patience,
-            max_epochs=self.reward_max_epochs,
-        )
-
-
-@dataclass
-class Departures:
-    """departures from the paper and the reference (docs/departures.md); the defaults are the reference's, but for the
-    critic's layer norm"""
-
-    critic_layer_norm: bool = POLICY["critic_layer_norm"]
-    """a layer norm after every hidden layer of the critic (docs/defaults.md); --no-critic-layer-norm: the paper's"""
-    tau: float = DDPG["tau"]
-    """polyak coefficient of the target-network updates"""
-    target_update_interval: int | None = DDPG["target_update_interval"]
-    """gradient steps between two target-network updates (None: one per round)"""
-    future_fraction: float = BUFFER["future_fraction"]
-    """share of each batch that may take a goal its episode achieves later (HER's "future")"""
-    n_steps: int = BUFFER["n_steps"]
-    """steps of the critic's return before bootstrapping"""
-    random_gripper_prob: float = DDPG["random_gripper_prob"]
-    """probability that an exploratory random action also redraws the gripper (0 keeps hold)"""
-    held_supply_prob: float = ENV["held_supply_prob"]
-    """probability that a training episode with a grow goal starts with its supply in hand (a curriculum)"""
-    near_supply_prob: float = ENV["near_supply_prob"]
-    """probability that a training grow episode not started with its supply in hand starts with the agent beside it
-    (a curriculum for fetching the supply)"""
-
-
-@dataclass
-class Ablations:
-    """variants that lost to the defaults (docs/defaults.md, "Goal embeddings that stay put"), kept to reproduce them"""
-
-    goal_encoder: Literal["reward", "own"] = POLICY["goal_encoder"]
-    """the actor and critic read R's language encoder (the paper), or train their own"""
-    normalize_goals: bool = POLICY["normalize_goals"]
-    """standardise R's goal embeddings before the actor and critic read them"""
-    positive_choice: Literal["uniform", "rarest"] = BUFFER["positive_choice"]
-    """which transitions get a positive hindsight goal: uniformly (the reference) or the rarest goals first"""
-
-
-@dataclass
-class Evaluation:
-    """what is measured, with the env's oracle, and never fed back to the agent"""
-
-    eval_freq: int = 6_000
-    """episodes (all envs together, not env steps as SB3's *_freq) between periodic evaluations (0: none)"""
-    eval_episodes: int = 5
-    """episodes per goal in periodic evaluations"""
-    final_eval_episodes: int = 30
-    """episodes per goal in the final evaluation"""
-
-
-@dataclass
-class RunFolder:
-    """the run's files (sb3_imagine.run_folder)"""
-
-    output_dir: Path = Path("runs/imagine")
-    """folder of the run's files; one that already holds a run is refused unless --overwrite or --resume"""
-    overwrite: bool = False
-    """replace the run already in --output-dir (its files are deleted first)"""
-    resume: bool = False
-    """continue the run in --output-dir from its latest checkpoint, with its settings; --total-episodes may extend it"""
-    strict_resume: bool = False
-    """with --resume, refuse a latest checkpoint that does not load, rather than resume from the newest one that does"""
-    checkpoint_freq: int = 6_000
-    """episodes (all envs together) between checkpoints (0: only at the end of training and on SIGTERM)"""
-    tensorboard_log: Path | None = None
-    """also log to tensorboard, in DIR/ImagineDDPG_<n> as SB3 does (needs tensorboard); x axis: env steps"""
-
-
-@dataclass
-class Args:
-    """Train IMAGINE on the Playground: the core settings, then one group of flags per part of the agent and the run."""
-
-    total_episodes: int | None = None
-    """training episodes, all envs together (default 100,200, the paper's 167 epochs of 600; with --resume, the run's)"""
-    n_envs: int = 6
-    """parallel envs (the reference ran 6 MPI workers)"""
-    vec_env: Literal["dummy", "subproc"] = "dummy"
-    """run the envs in this process or in subprocesses"""
-    seed: int = 0
-    """seed of the envs, the networks, the exploration and the replay sampling"""
-    architecture: Literal["modular", "flat"] = POLICY["architecture"]
-    """modular attention (MA, the paper's) or the flat baseline (FA) for the actor and critic"""
-    batch_size: int = DDPG["batch_size"]
-    """transitions per gradient step (the reference: 6 workers x 256)"""
-    gradient_steps: int = DDPG["gradient_steps"]
-    """gradient steps per round of 2 episodes per env"""
-    mixed_precision: Literal["auto", "bf16", "fp32"] = DDPG["mixed_precision"]
-    """bf16 autocast of the updates where the hardware runs it fast (auto), always, or never"""
-    device: str = "auto"
-    """torch device: auto (a GPU if there is one), cpu or cuda"""
-    torch_threads: int = 1
-    """torch threads (0: one per core; docs/benchmarks.md, "Threads and a busy neighbour")"""
-    progress_bar: bool = True
-    """show SB3's progress bar (tqdm and rich)"""
-    # Groups of flags (tyro's OmitArgPrefixes keeps their names flat: --reward-patience, not --reward-fit.reward-patience).
-    imagination: tyro.conf.OmitArgPrefixes[Imagination] = field(default_factory=Imagination)
-    social_partner: tyro.conf.OmitArgPrefixes[SocialPartner] = field(default_factory=SocialPartner)
-    reward_fit: tyro.conf.OmitArgPrefixes[RewardFit] = field(default_factory=RewardFit)
-    evaluation: tyro.conf.OmitArgPrefixes[Evaluation] = field(default_factory=Evaluation)
-    run_folder: tyro.conf.OmitArgPrefixes[RunFolder] = field(default_factory=RunFolder)
-    departures: tyro.conf.OmitArgPrefixes[Departures] = field(default_factory=Departures)
-    ablations: tyro.conf.OmitArgPrefixes[Ablations] = field(default_factory=Ablations)
-
-
-DEFAULT_TOTAL_EPISODES = 100_200
-# What a resumed run may set anew (when the command line gives it); every other setting comes from args.json.
-RESUME_OVERRIDES = ("total_episodes", "progress_bar", "device", "strict_resume")
+from sb3_imagine.run_settings import DEFAULT_TOTAL_EPISODES, RESUME_OVERRIDES, Args
 
 
 def main(args: Args, given: Collection[str] | None = None) -> dict:
@@ -372,7 +197,7 @@ def resumed_model(args: Args, env: VecEnv, callbacks: Callbacks) -> tuple[Imagin
     model, checkpoint = load_resumable(checkpoints, env, callbacks.all, args.device, not args.run_folder.strict_resume)
     # A run stops at the first round of updates that reaches its budget.
     steps_per_round = model.train_freq.frequency * args.n_envs
-    if model.num_timesteps > -(-total_episodes * 50 // steps_per_round) * steps_per_round:
+    if model.num_timesteps > -(-total_episodes * EPISODE_LENGTH // steps_per_round) * steps_per_round:
         raise SystemExit(f"{checkpoint} is at {checkpoints.n_episodes} episodes, past --total-episodes {total_episodes}")
     forget_after(folder, checkpoints, env)
     model.set_logger(make_logger(folder, args.run_folder.tensorboard_log, continue_from=model.num_timesteps))
@@ -389,7 +214,7 @@ def train(args: Args, env: VecEnv) -> dict:
     write_json(folder / "args.json", flat_settings(args))
 
     model.learn(
-        max(0, args.total_episodes * 50 - model.num_timesteps),
+        max(0, args.total_episodes * EPISODE_LENGTH - model.num_timesteps),
         callback=CallbackList(callbacks.all),
         progress_bar=args.progress_bar,
         log_interval=120,

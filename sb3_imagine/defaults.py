@@ -1,9 +1,9 @@
 """The library's defaults as a script reads them, so that each value is written once: in the signature of the class
 that takes it.
 
-``examples/train_imagine.py`` exposes ``ImagineDDPG``'s, ``ImaginePolicy``'s, ``ImagineReplayBuffer``'s and
-``LearnedRewardCallback``'s keyword arguments as flags; their defaults come from here, and the reward fit's from
-:class:`sb3_imagine.reward.trainer.RewardFitConfig`.
+``examples/train_imagine.py`` exposes ``ImagineDDPG``'s, ``ImaginePolicy``'s, ``ImagineReplayBuffer``'s,
+``LearnedRewardCallback``'s and the env's keyword arguments as flags (:mod:`sb3_imagine.run_settings`); their defaults
+come from here, and the reward fit's from :class:`sb3_imagine.reward.trainer.RewardFitConfig`.
 """
 
 from __future__ import annotations

@@ -21,10 +21,13 @@ RENAMED["--repeats"] = "--n-repeats"
 
 def args_fields(tree: ast.Module, name: str = "Args") -> list[tuple[str, bool, bool]]:
     """(flag, has a help string, is a bool) of each field of a tyro ``Args`` dataclass, and of the groups it nests with
-    ``OmitArgPrefixes`` (defined in the script, or imported from the package, documented by ``:param:`` lines)."""
+    ``OmitArgPrefixes``: defined in the script, or imported from a module of the package (``sb3_imagine.run_settings``,
+    ``RewardFitConfig``). A field's help is the string below it, or a ``:param:`` line of its class docstring."""
     classes = {node.name: node for node in ast.walk(tree) if isinstance(node, ast.ClassDef)}
     if name not in classes:
-        return [] if name == "Args" else imported_fields(tree, name)
+        source = imported_source(tree, name)
+        return [] if source is None else args_fields(source, name)
+    docstring = ast.get_docstring(classes[name]) or ""
     fields = []
     body = classes[name].body
     for index, item in enumerate(body):
@@ -36,23 +39,19 @@ def args_fields(tree: ast.Module, name: str = "Args") -> list[tuple[str, bool, b
                 continue
             following = body[index + 1] if index + 1 < len(body) else None
             documented = isinstance(following, ast.Expr) and isinstance(following.value, ast.Constant)
+            documented = documented or f":param {item.target.id}:" in docstring
             flag = item.target.id if "Positional" in annotation else "--" + item.target.id.replace("_", "-")
             fields.append((flag, documented, annotation == "bool"))
     return fields
 
 
-def imported_fields(tree: ast.Module, name: str) -> list[tuple[str, bool, bool]]:
-    """The fields of a package's dataclass that a script nests: documented by its class docstring's ``:param:`` lines."""
-    module = next(n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and name in [a.name for a in n.names])
-    source = ast.parse((ROOT / (module.replace(".", "/") + ".py")).read_text())
-    node = next(n for n in ast.walk(source) if isinstance(n, ast.ClassDef) and n.name == name)
-    docstring = ast.get_docstring(node) or ""
-    fields = [item for item in node.body if isinstance(item, ast.AnnAssign) and isinstance(item.target, ast.Name)]
-    return [
-        ("--" + f.target.id.replace("_", "-"), f":param {f.target.id}:" in docstring, ast.unparse(f.annotation) == "bool")
-        for f in fields
-        if isinstance(f.target, ast.Name)
-    ]
+def imported_source(tree: ast.Module, name: str) -> ast.Module | None:
+    """The parsed module of the package that a script imports ``name`` from (None: not imported, or not the package's)."""
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.module and name in [alias.name for alias in node.names]:
+            path = ROOT / (node.module.replace(".", "/") + ".py")
+            return ast.parse(path.read_text()) if path.exists() else None
+    return None
 
 
 def argparse_flags(tree: ast.Module) -> list[tuple[str, bool, bool]]:

@@ -5,6 +5,7 @@ import ast
 import importlib
 import re
 import subprocess
+import sys
 import venv
 from pathlib import Path
 
@@ -132,3 +133,28 @@ def test_names_are_imported_from_the_module_that_defines_them():
         if name not in defined:
             elsewhere.append(f"{file}: {name} from {module_name}")
     assert elsewhere == []
+
+
+def imported_packages(path: Path) -> set[str]:
+    """The top-level packages a Python file imports (``import a.b`` and ``from a.b import c``: ``a``)."""
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            found |= {alias.name.split(".")[0] for alias in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            found.add(node.module.split(".")[0])
+    return found
+
+
+def test_the_agent_never_imports_the_env():
+    """``sb3_imagine`` reads the env through the env object it is given (docs/architecture.md); only the training
+    script's settings, ``run_settings``, read the env's defaults, and ``import sb3_imagine`` does not load them."""
+    importing = sorted(
+        str(path.relative_to(ROOT))
+        for path in (ROOT / "sb3_imagine").rglob("*.py")
+        if "playground_env" in imported_packages(path)
+    )
+    assert importing == ["sb3_imagine/run_settings.py"]
+    code = "import sys, sb3_imagine; assert not [m for m in sys.modules if m.split('.')[0] == 'playground_env']"
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr[-2000:]

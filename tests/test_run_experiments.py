@@ -1,4 +1,3 @@
-import importlib
 import json
 import os
 import subprocess
@@ -8,6 +7,7 @@ from pathlib import Path
 import pytest
 import tyro
 
+from sb3_imagine import run_settings
 from sb3_imagine.checkpoint import CHECKPOINT_FILES
 from sb3_imagine.run_folder import RunLock, flat_settings
 
@@ -85,18 +85,13 @@ def test_conditions_give_the_papers_flags(runner):
 
 
 def test_every_command_is_accepted_by_train_imagine(runner, tmp_path):
-    sys.path.insert(0, str(runner.TRAIN_SCRIPT.parent))
-    try:
-        train = importlib.import_module("train_imagine")
-    finally:
-        sys.path.remove(str(runner.TRAIN_SCRIPT.parent))
     args = runner.Args(runs_dir=tmp_path, total_episodes=1002, max_parallel=1, torch_threads=2, n_envs=2, eval_freq=100)
     plan = runner.plan_runs(args)
     assert len(plan.runs) == 19 * 3  # every condition of the four experiments, three seeds
     for run in plan.runs:
         assert run.command[:2] == [sys.executable, str(runner.TRAIN_SCRIPT)]
         # One key per flag, as its args.json keeps them, whatever the grouping of --help.
-        parsed = flat_settings(tyro.cli(train.Args, args=run.command[2:]))
+        parsed = flat_settings(tyro.cli(run_settings.Args, args=run.command[2:]))
         condition = runner.EXPERIMENTS[run.experiment].conditions[run.condition]
         assert parsed["output_dir"] == str(tmp_path / run.experiment / run.condition / f"seed_{run.seed}")
         assert (parsed["seed"], parsed["total_episodes"], parsed["torch_threads"], parsed["progress_bar"]) == (
