@@ -14,6 +14,7 @@ from gymnasium.envs.registration import register, registry
 
 from playground_env.env import PlaygroundEnv
 from playground_env.grammar import EXTRA_DESCRIPTIONS, TEST_FAMILIES, TEST_GOALS, TRAIN_GOALS, VOCABULARY
+from playground_env.objects import EPISODE_LENGTH
 from playground_env.social_partner import grow_plant_scenes
 
 try:
@@ -22,7 +23,7 @@ except PackageNotFoundError:  # a source tree on sys.path that was never install
     __version__ = "unknown"
 
 if "Playground-v1" not in registry:
-    register(id="Playground-v1", entry_point="playground_env.env:PlaygroundEnv", max_episode_steps=50)
+    register(id="Playground-v1", entry_point="playground_env.env:PlaygroundEnv", max_episode_steps=EPISODE_LENGTH)
 
 __all__ = [
     "EXTRA_DESCRIPTIONS",
