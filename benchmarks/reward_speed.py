@@ -13,7 +13,9 @@ from collections.abc import Callable
 import numpy as np
 import torch as th
 
-from sb3_imagine.reward.memory import RewardMemory
+from sb3_imagine.buffers import ImagineReplayBuffer
+from sb3_imagine.defaults import defaults_of
+from sb3_imagine.reward.memory import MEMORY_CAPACITY, RewardMemory
 from sb3_imagine.reward.network import RewardNetwork
 from sb3_imagine.reward.trainer import RewardTrainer
 
@@ -37,9 +39,10 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--torch-threads", type=int, default=2, help="torch threads")
     parser.add_argument("--n-states", type=int, default=256, help="states per relabelling call")
-    parser.add_argument("--n-goals", type=int, default=50, help="candidate goals per relabelling call")
+    n_candidate_goals = defaults_of(ImagineReplayBuffer)["n_candidate_goals"]
+    parser.add_argument("--n-goals", type=int, default=n_candidate_goals, help="candidate goals per relabelling call")
     parser.add_argument("--n-known-goals", type=int, default=191, help="goals in the reward memory")
-    parser.add_argument("--memory-size", type=int, default=50_000, help="labelled final states in the reward memory")
+    parser.add_argument("--memory-size", type=int, default=MEMORY_CAPACITY, help="labelled final states in the reward memory")
     parser.add_argument("--n-repeats", type=int, default=20, help="timed repeats (the fastest is reported)")
     args = parser.parse_args()
     th.set_num_threads(args.torch_threads)
