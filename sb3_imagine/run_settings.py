@@ -195,7 +195,6 @@ class Args:
     """torch threads (0: one per core; docs/benchmarks.md, "Threads and a busy neighbour")"""
     progress_bar: bool = True
     """show SB3's progress bar (tqdm and rich)"""
-    # Groups of flags (tyro's OmitArgPrefixes keeps their names flat: --reward-patience, not --reward-fit.reward-patience).
     imagination: tyro.conf.OmitArgPrefixes[Imagination] = field(default_factory=Imagination)
     social_partner: tyro.conf.OmitArgPrefixes[SocialPartner] = field(default_factory=SocialPartner)
     reward_fit: tyro.conf.OmitArgPrefixes[RewardFit] = field(default_factory=RewardFit)
@@ -203,6 +202,7 @@ class Args:
     run_folder: tyro.conf.OmitArgPrefixes[RunFolder] = field(default_factory=RunFolder)
     departures: tyro.conf.OmitArgPrefixes[Departures] = field(default_factory=Departures)
     ablations: tyro.conf.OmitArgPrefixes[Ablations] = field(default_factory=Ablations)
+    # The groups above take no comment: tyro would show it as each group's description, in place of its docstring.
 
 
 __all__ = [
