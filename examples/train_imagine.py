@@ -33,11 +33,11 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 import playground_env
 from playground_env import grow_plant_scenes
 from playground_env.objects import EPISODE_LENGTH
-from sb3_imagine import ImagineDDPG
-from sb3_imagine.callbacks import (
+from sb3_imagine import (
     EpisodeCheckpointCallback,
     FeedbackScheduleCallback,
     GoalEvalCallback,
+    ImagineDDPG,
     InteractionCountCallback,
     LearnedRewardCallback,
 )

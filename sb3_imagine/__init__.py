@@ -13,9 +13,12 @@ from importlib.metadata import PackageNotFoundError, version
 
 from stable_baselines3 import DDPG
 
+from sb3_imagine.behaviour import InteractionCountCallback
 from sb3_imagine.buffers import ImagineReplayBuffer
-from sb3_imagine.callbacks import LearnedRewardCallback
+from sb3_imagine.callbacks import FeedbackScheduleCallback, LearnedRewardCallback
+from sb3_imagine.checkpoint import EpisodeCheckpointCallback
 from sb3_imagine.ddpg import ImagineDDPG
+from sb3_imagine.evaluation import GoalEvalCallback
 from sb3_imagine.goals import GoalRepertoire
 from sb3_imagine.imagination import IMAGINATION_METHODS, GoalImagination, construction_grammar_heuristic, imagine_goals
 from sb3_imagine.language import Vocabulary
@@ -34,11 +37,15 @@ if DDPG.policy_aliases.get("ImaginePolicy") is not ImaginePolicy:
 
 __all__ = [
     "IMAGINATION_METHODS",
+    "EpisodeCheckpointCallback",
+    "FeedbackScheduleCallback",
+    "GoalEvalCallback",
     "GoalImagination",
     "GoalRepertoire",
     "ImagineDDPG",
     "ImaginePolicy",
     "ImagineReplayBuffer",
+    "InteractionCountCallback",
     "LearnedRewardCallback",
     "Vocabulary",
     "construction_grammar_heuristic",

@@ -1,13 +1,6 @@
-"""The IMAGINE loop around SB3's training: descriptions in, goals and a learned reward out; and every callback of the
-package, imported from here.
+"""The IMAGINE loop around SB3's training: descriptions in, goals and a learned reward out.
 
 Karch, Lair, Colas et al. (2020), Algorithm 1 and Supp. Section 11.2; the path of an episode in docs/architecture.md.
-
-:class:`LearnedRewardCallback` (the loop) and :class:`FeedbackScheduleCallback` (the partner's schedule) are defined
-here. The other three live beside what they measure or keep, and this module re-exports them:
-:class:`~sb3_imagine.evaluation.GoalEvalCallback` (periodic evaluations, ``sb3_imagine.evaluation``),
-:class:`~sb3_imagine.behaviour.InteractionCountCallback` (interaction counts, ``sb3_imagine.behaviour``) and
-:class:`~sb3_imagine.checkpoint.EpisodeCheckpointCallback` (checkpoints, ``sb3_imagine.checkpoint``).
 """
 
 from __future__ import annotations
@@ -19,10 +12,7 @@ import numpy as np
 import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
 
-from sb3_imagine.behaviour import InteractionCountCallback
 from sb3_imagine.buffers import ImagineReplayBuffer
-from sb3_imagine.checkpoint import EpisodeCheckpointCallback
-from sb3_imagine.evaluation import GoalEvalCallback
 from sb3_imagine.goal_selection import FAMILIES, LearningProgress, family_of
 from sb3_imagine.goals import GoalRepertoire, read_feedback
 from sb3_imagine.imagination import IMAGINATION_METHODS, GoalImagination
@@ -395,12 +385,3 @@ class FeedbackScheduleCallback(BaseCallback):
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.n_episodes, self.silenced = int(state["n_episodes"]), bool(state["silenced"])
-
-
-__all__ = [
-    "EpisodeCheckpointCallback",
-    "FeedbackScheduleCallback",
-    "GoalEvalCallback",
-    "InteractionCountCallback",
-    "LearnedRewardCallback",
-]

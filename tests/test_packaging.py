@@ -113,9 +113,7 @@ def sibling_imports() -> list[tuple[str, str, str]]:
 
 
 def test_names_are_imported_from_the_module_that_defines_them():
-    """One owner per name: a name is imported from the module that defines it, or from one that declares it as its own
-    in ``__all__`` (a package's __init__; ``sb3_imagine.callbacks``, the one import of every callback). A name a module
-    merely imports is not its to give: ``from sb3_imagine.callbacks import RewardMemory`` fails."""
+    """One owner per name: only a package's __init__ re-exports (``from sb3_imagine.callbacks import RewardMemory`` fails)."""
     elsewhere = []
     for file, module_name, name in sibling_imports():
         module_path = ROOT / module_name.replace(".", "/")
@@ -128,8 +126,6 @@ def test_names_are_imported_from_the_module_that_defines_them():
                 node.targets if isinstance(node, ast.Assign) else [node.target] if isinstance(node, ast.AnnAssign) else []
             )
             defined |= {t.id for t in targets if isinstance(t, ast.Name)}
-            if any(isinstance(t, ast.Name) and t.id == "__all__" for t in targets) and node.value is not None:
-                defined |= set(ast.literal_eval(node.value))
         if name not in defined:
             elsewhere.append(f"{file}: {name} from {module_name}")
     assert elsewhere == []
