@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch as th
 from runs import SCRIPT, TIMEOUT, assert_same_model, eval_rows, policy_tensors, train, trained
 
 from playground_env import PlaygroundEnv
@@ -189,8 +190,10 @@ def test_resume_refuses_what_would_not_continue_the_same_run(tmp_path):
 # A seeded short run with every default but its budget: one reward fit, imagination, a few rounds of updates. Its
 # settings (args.json) and the sums of its policy's tensors (actor, critic, their targets, R and its encoder) are
 # committed in tests/data/fingerprint.json, so that a changed default or a change in training shows here. The sums are
-# exact on the machines that made them (one thread, fp32); a CPU of another kind may round differently: check there
-# that main's code passes, then rewrite the file with WRITE_FINGERPRINT=1.
+# exact for one kind of CPU (one thread, fp32): a CPU whose fp32 kernels differ (torch's CPU capability, e.g. AVX2 or
+# AVX512) rounds differently, by up to 1e-4 relative after this run, so the sums are kept per capability. On a kind
+# with no record they are compared at rtol 1e-3 with every record, which a changed setting (e.g. tau) still fails;
+# after checking that main's code passes there, WRITE_FINGERPRINT=1 adds that kind's exact record.
 FINGERPRINT = Path(__file__).parent / "data" / "fingerprint.json"
 FINGERPRINT_FLAGS = ["--total-episodes", "24", "--n-envs", "2", "--batch-size", "32", "--gradient-steps", "2"]
 FINGERPRINT_FLAGS += ["--imagination-onset", "2", "--first-reward-update", "16", "--reward-batches-per-epoch", "4"]
@@ -202,20 +205,24 @@ def fingerprint(out):
     settings = json.loads((out / "args.json").read_text())
     del settings["output_dir"]
     tensors = policy_tensors(out / "model.zip")
-    return {
-        "settings": settings,
-        "tensors": {name: [v.double().sum().item(), v.double().abs().sum().item()] for name, v in tensors.items()},
-    }
+    return settings, {name: [v.double().sum().item(), v.double().abs().sum().item()] for name, v in tensors.items()}
 
 
 def test_a_seeded_short_run_ends_with_the_committed_settings_and_policy_tensors(tmp_path):
     trained(tmp_path / "run", *FINGERPRINT_FLAGS)
-    found = fingerprint(tmp_path / "run")
+    settings, found = fingerprint(tmp_path / "run")
+    capability = th.backends.cpu.get_cpu_capability()
     if os.environ.get("WRITE_FINGERPRINT"):
-        FINGERPRINT.write_text(json.dumps(found, indent=1) + "\n")
+        records = json.loads(FINGERPRINT.read_text())["tensors"] if FINGERPRINT.exists() else {}
+        FINGERPRINT.write_text(json.dumps({"settings": settings, "tensors": {**records, capability: found}}, indent=1) + "\n")
     expected = json.loads(FINGERPRINT.read_text())
-    assert found["settings"] == expected["settings"]
-    found, expected = found["tensors"], expected["tensors"]
-    assert found.keys() == expected.keys()
-    differing = [name for name in found if not np.allclose(found[name], expected[name], rtol=1e-12, atol=0)]
-    assert not differing, f"{len(differing)} of {len(found)} tensors differ from {FINGERPRINT.name}: {differing[:5]}"
+    assert settings == expected["settings"]
+    records, rtol = expected["tensors"], 1e-3
+    if capability in records:
+        records, rtol = {capability: records[capability]}, 1e-12
+    for kind, record in records.items():
+        assert found.keys() == record.keys()
+        differing = [name for name in found if not np.allclose(found[name], record[name], rtol=rtol, atol=0)]
+        assert not differing, (
+            f"{len(differing)} of {len(found)} tensors differ from {FINGERPRINT.name}'s {kind}: {differing[:5]}"
+        )
