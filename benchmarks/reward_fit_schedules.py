@@ -15,7 +15,11 @@ Schedules (each with the rest of the agent's recipe, ``RewardFitConfig``'s defau
 - ``paper_no_drop``: the same without the learning-rate drop (the fit ends at its first plateau);
 - ``short_epochs``: the paper's epochs with the release's patience;
 - ``short_patience``: the release's epochs with a patience of 5;
-- ``paper_30`` and ``paper_20``: the paper's schedule with at most 30 or 20 epochs (3,000 or 2,000 batches) a fit.
+- ``paper_30`` and ``paper_20``: the paper's schedule with at most 30 or 20 epochs (3,000 or 2,000 batches) a fit;
+- ``warm_30``: the paper's epochs, at most 30, from a tenth of the learning rate and without a drop (a fit that
+  refines the weights it starts from rather than restarting at the full rate).
+
+The first row, ``before the fit``, scores R as the run left it, on the same states.
 
 Usage: python benchmarks/reward_fit_schedules.py RUN/checkpoints/model_1200_episodes RUN/checkpoints/model_2400_episodes
 """
@@ -48,6 +52,7 @@ SCHEDULES: dict[str, dict[str, Any]] = {
     "short_patience": {"n_batches_per_epoch": 200, "patience": 5, "max_epochs": 100},
     "paper_30": {"n_batches_per_epoch": 100, "patience": 10, "max_epochs": 30},
     "paper_20": {"n_batches_per_epoch": 100, "patience": 10, "max_epochs": 20},
+    "warm_30": {"n_batches_per_epoch": 100, "patience": 10, "max_epochs": 30, "learning_rate": 3e-4, "lr_drops": 0},
 }
 
 
@@ -89,6 +94,9 @@ def main() -> None:
     )
     print("| schedule | epochs | seconds | held-out F1 | F1 train goals | F1 test goals without flower |")
     print("| --- | --- | --- | --- | --- | --- |")
+    subsets = {"train": train_goals, "zero_shot": zero_shot}
+    scores = reward_function_scores(saved, encode, test_states, goals, labels, subsets)
+    print(f"| before the fit | 0 | 0 | | {scores['train'].f1:.3f} | {scores['zero_shot'].f1:.3f} |")
     for name in args.schedules:
         network = copy.deepcopy(saved)
         trainer = RewardTrainer(network, copy.deepcopy(before["memory"]), encode, RewardFitConfig(), **SCHEDULES[name])
@@ -96,9 +104,7 @@ def main() -> None:
         start = time.process_time()
         metrics = trainer.fit()
         cpu = time.process_time() - start
-        scores = reward_function_scores(
-            network, encode, test_states, goals, labels, {"train": train_goals, "zero_shot": zero_shot}
-        )
+        scores = reward_function_scores(network, encode, test_states, goals, labels, subsets)
         print(
             f"| {name} | {metrics.n_epochs} | {metrics.seconds:.1f} ({cpu:.1f} CPU) | {metrics.f1:.3f} | "
             f"{scores['train'].f1:.3f} | {scores['zero_shot'].f1:.3f} |"
