@@ -16,6 +16,8 @@ Schedules (each with the rest of the agent's recipe, ``RewardFitConfig``'s defau
 - ``short_epochs``: the paper's epochs with the release's patience;
 - ``short_patience``: the release's epochs with a patience of 5;
 - ``paper_30`` and ``paper_20``: the paper's schedule with at most 30 or 20 epochs (3,000 or 2,000 batches) a fit;
+- ``gain_1pc`` and ``gain_half_pc``: the release's schedule, where an epoch counts as an improvement only if it raises
+  the best held-out F1 by more than 0.01 or 0.005 (``min_improvement``);
 - ``warm_30``: the paper's epochs, at most 30, from a tenth of the learning rate and without a drop (a fit that
   refines the weights it starts from rather than restarting at the full rate).
 
@@ -52,6 +54,8 @@ SCHEDULES: dict[str, dict[str, Any]] = {
     "short_patience": {"n_batches_per_epoch": 200, "patience": 5, "max_epochs": 100},
     "paper_30": {"n_batches_per_epoch": 100, "patience": 10, "max_epochs": 30},
     "paper_20": {"n_batches_per_epoch": 100, "patience": 10, "max_epochs": 20},
+    "gain_1pc": {"n_batches_per_epoch": 200, "patience": 15, "max_epochs": 100, "min_improvement": 0.01},
+    "gain_half_pc": {"n_batches_per_epoch": 200, "patience": 15, "max_epochs": 100, "min_improvement": 0.005},
     "warm_30": {"n_batches_per_epoch": 100, "patience": 10, "max_epochs": 30, "learning_rate": 3e-4, "lr_drops": 0},
 }
 

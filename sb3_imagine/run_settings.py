@@ -89,6 +89,8 @@ class RewardFit:
     """epochs without held-out improvement that end a fit or drop its learning rate"""
     reward_max_epochs: int = _FIT.max_epochs
     """epochs per fit at most"""
+    reward_min_improvement: float = _FIT.min_improvement
+    """held-out F1 gain an epoch needs to count as an improvement (0: any gain)"""
 
     def config(self) -> RewardFitConfig:
         """The fit's settings: :class:`RewardFitConfig`'s defaults, with this group's flags in place of theirs."""
@@ -100,6 +102,7 @@ class RewardFit:
             n_batches_per_epoch=self.reward_batches_per_epoch,
             patience=self.reward_patience,
             max_epochs=self.reward_max_epochs,
+            min_improvement=self.reward_min_improvement,
         )
 
 

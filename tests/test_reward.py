@@ -1,3 +1,4 @@
+import copy
 import io
 import pickle
 
@@ -398,6 +399,19 @@ def test_each_lr_drop_meets_a_plateau_at_a_tenth_of_the_learning_rate(
     assert trainer.optimizer.param_groups[0]["lr"] == 1e-9, "the next fit starts at the learning rate again"
 
 
+def test_a_gain_below_min_improvement_is_a_plateau(train_states: np.ndarray) -> None:
+    memory = filled_memory(train_states[:300])
+    settings = {"learning_rate": 3e-3, "patience": 2, "lr_drops": 0, "n_batches_per_epoch": 10}
+    # Any gain counts: held-out F1 rises on this data for more than the first epoch, so the fit goes on past 3 epochs.
+    assert small_trainer(copy.deepcopy(memory), max_epochs=12, **settings).fit().n_epochs > 3
+    # No gain can reach 0.99 after the first epoch: it is the best, and the fit ends after `patience` more, with its weights.
+    strict = small_trainer(copy.deepcopy(memory), max_epochs=12, min_improvement=0.99, **settings)
+    assert strict.fit().n_epochs == 3
+    first_epoch = small_trainer(copy.deepcopy(memory), max_epochs=1, **settings)
+    first_epoch.fit()
+    assert_same_weights(weights(strict.network), weights(first_epoch.network))
+
+
 @pytest.mark.parametrize(
     ("kwargs", "match"),
     [
@@ -405,6 +419,8 @@ def test_each_lr_drop_meets_a_plateau_at_a_tenth_of_the_learning_rate(
         ({"lr_drops": -1}, r"non-negative, got 0.0 and -1$"),
         ({"learning_rate": 0.0}, r"learning_rate must be positive, got 0.0$"),
         ({"learning_rate": float("nan")}, r"learning_rate must be positive, got nan$"),
+        ({"min_improvement": -0.01}, r"min_improvement must lie in \[0, 1\), got -0.01$"),
+        ({"min_improvement": 1.0}, r"min_improvement must lie in \[0, 1\), got 1.0$"),
     ],
 )
 def test_trainer_rejects_bad_optimiser_settings(kwargs: dict, match: str) -> None:

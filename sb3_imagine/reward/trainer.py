@@ -41,6 +41,8 @@ class RewardFitConfig:
     :param learning_rate: learning rate at the start of every fit
     :param weight_decay: AdamW's decoupled weight decay (0: plain Adam, the release's)
     :param lr_drops: plateaus at which the learning rate is divided by 10 instead of stopping
+    :param min_improvement: held-out F1 gain over the best epoch so far that an epoch needs to count as an improvement
+        (0: any gain, the reference's); a larger one ends fits whose held-out F1 has saturated sooner
     """
 
     batch_size: int = 512
@@ -52,6 +54,7 @@ class RewardFitConfig:
     learning_rate: float = 3e-3
     weight_decay: float = 0.5
     lr_drops: int = 1
+    min_improvement: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("batch_size", "n_batches_per_epoch", "max_epochs"):
@@ -65,6 +68,8 @@ class RewardFitConfig:
             raise ValueError(f"learning_rate must be positive, got {self.learning_rate}")
         if not self.weight_decay >= 0.0 or self.lr_drops < 0:
             raise ValueError(f"weight_decay and lr_drops must be non-negative, got {self.weight_decay} and {self.lr_drops}")
+        if not 0.0 <= self.min_improvement < 1.0:
+            raise ValueError(f"min_improvement must lie in [0, 1), got {self.min_improvement}")
 
     @classmethod
     def release(cls) -> RewardFitConfig:
@@ -192,7 +197,8 @@ class RewardTrainer:
         return macro_f1(self.network.predict(states, goal_ids).cpu().numpy() > 0.5, labels)
 
     def fit(self) -> RewardMetrics:
-        """One reward update on the current memory; keeps the weights of the best held-out epoch.
+        """One reward update on the current memory; keeps the weights of the best held-out epoch (with
+        ``min_improvement``: of the last epoch that counted as an improvement).
 
         With no goal having both a positive and a negative among the training states, nothing is
         trained and the metrics are NaN.
@@ -242,7 +248,7 @@ class RewardTrainer:
             # An undefined F1 (no held-out positive) never counts as an improvement.
             score = -np.inf if np.isnan(metrics.f1) else metrics.f1
             epochs_since_best += 1
-            if score > best_score:
+            if score > best_score + self.config.min_improvement:
                 best_score, best_metrics, epochs_since_best = score, metrics, 0
                 best_weights = {name: value.clone() for name, value in self.network.state_dict().items()}
         # Without any defined held-out F1 the last weights stay.
