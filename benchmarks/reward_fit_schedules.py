@@ -20,6 +20,8 @@ Schedules (each with the rest of the agent's recipe, ``RewardFitConfig``'s defau
   the best held-out F1 by more than 0.01 or 0.005 (``min_improvement``);
 - ``wide_batches``: the release's schedule with batches of 1,024 slots, half as many (the same examples an epoch,
   half the LSTM passes and optimiser steps);
+- ``paper_held_240``: the paper's schedule with its held-out set, the 240 most recent states (Supp. Section 11.2:
+  20% of the last 1,200 episodes) instead of the release's 120;
 - ``warm_30``: the paper's epochs, at most 30, from a tenth of the learning rate and without a drop (a fit that
   refines the weights it starts from rather than restarting at the full rate).
 
@@ -59,6 +61,7 @@ SCHEDULES: dict[str, dict[str, Any]] = {
     "gain_1pc": {"n_batches_per_epoch": 200, "patience": 15, "max_epochs": 100, "min_improvement": 0.01},
     "gain_half_pc": {"n_batches_per_epoch": 200, "patience": 15, "max_epochs": 100, "min_improvement": 0.005},
     "wide_batches": {"batch_size": 1024, "n_batches_per_epoch": 100, "patience": 15, "max_epochs": 100},
+    "paper_held_240": {"n_batches_per_epoch": 100, "patience": 10, "max_epochs": 100, "n_held_out": 240},
     "warm_30": {"n_batches_per_epoch": 100, "patience": 10, "max_epochs": 30, "learning_rate": 3e-4, "lr_drops": 0},
 }
 
