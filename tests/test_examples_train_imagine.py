@@ -191,7 +191,7 @@ def test_resume_refuses_what_would_not_continue_the_same_run(tmp_path):
 # settings (args.json) and the sums of its policy's tensors (actor, critic, their targets, R and its encoder) are
 # committed in tests/data/fingerprint.json, so that a changed default or a change in training shows here. The sums are
 # exact for one kind of CPU (one thread, fp32): a CPU whose fp32 kernels differ (torch's CPU capability, e.g. AVX2 or
-# AVX512) rounds differently, by up to 1e-4 relative after this run, so the sums are kept per capability. On a kind
+# AVX512) rounds differently, by up to 5e-5 relative after this run, so the sums are kept per capability. On a kind
 # with no record they are compared at rtol 1e-3 with every record, which a changed setting (e.g. tau) still fails;
 # after checking that main's code passes there, WRITE_FINGERPRINT=1 adds that kind's exact record.
 FINGERPRINT = Path(__file__).parent / "data" / "fingerprint.json"
