@@ -170,6 +170,7 @@ def new_model(args: Args, env: VecEnv) -> ImagineDDPG:
         target_update_interval=args.departures.target_update_interval,
         tau=args.departures.tau,
         random_gripper_prob=args.departures.random_gripper_prob,
+        imitation_weight=args.departures.imitation_weight,
         replay_buffer_kwargs={
             "reward_source": args.reward_fit.reward_source,
             "positive_choice": args.ablations.positive_choice,
@@ -182,6 +183,7 @@ def new_model(args: Args, env: VecEnv) -> ImagineDDPG:
             "goal_encoder": args.ablations.goal_encoder,
             "normalize_goals": args.ablations.normalize_goals and args.ablations.goal_encoder == "reward",
             "critic_layer_norm": args.departures.critic_layer_norm,
+            "n_critics": args.departures.n_critics,
         },
         seed=args.seed,
         device=args.device,

@@ -14,7 +14,6 @@ import torch as th
 from gymnasium import spaces
 from gymnasium.wrappers import FlattenObservation
 from stable_baselines3.common.buffers import BaseBuffer
-from stable_baselines3.common.type_aliases import DictReplayBufferSamples
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
 
@@ -25,6 +24,20 @@ from sb3_imagine.reward.network import RewardNetwork
 REWARD_SOURCES = ("learned", "oracle")
 REWARD_STATES = ("current", "next")
 POSITIVE_CHOICES = ("uniform", "rarest")
+
+
+class ImagineReplayBufferSamples(NamedTuple):
+    """SB3's ``DictReplayBufferSamples`` fields, and which transitions took a goal their episode reaches later."""
+
+    observations: dict[str, th.Tensor]
+    actions: th.Tensor
+    next_observations: dict[str, th.Tensor]
+    dones: th.Tensor
+    rewards: th.Tensor
+    discounts: th.Tensor | None = None
+    # (batch,) bool: the transition's goal holds at a later step of its episode (a "future" goal), so that its action
+    # lies on a path that reached it (read by ImagineDDPG's imitation_weight); None when nothing marks them.
+    reached_later: th.Tensor | None = None
 
 
 class RelabelStats(NamedTuple):
@@ -452,7 +465,7 @@ class ImagineReplayBuffer(HerReplayBuffer):
     # ------------------------------------------------------------------------------------------------
     # Sampling
     # ------------------------------------------------------------------------------------------------
-    def sample(self, batch_size: int, env: VecNormalize | None = None) -> DictReplayBufferSamples:  # type: ignore[override]
+    def sample(self, batch_size: int, env: VecNormalize | None = None) -> ImagineReplayBufferSamples:  # type: ignore[override]
         if env is not None:
             raise ValueError("ImagineReplayBuffer does not normalise observations (the reference does not either)")
         slots, steps = self._sample_transitions(batch_size)
@@ -460,7 +473,7 @@ class ImagineReplayBuffer(HerReplayBuffer):
         states = self._states(slot_tensor, step_tensor)
         next_states = self._states(slot_tensor, step_tensor + 1)
         shift = 0 if self.reward_state == "current" else 1  # the state R scores: s_t, or s_{t+1}
-        goals, rewards, columns = self._relabel(
+        goals, rewards, columns, reached_later = self._relabel(
             slots, slot_tensor, step_tensor + shift, states if self.reward_state == "current" else next_states
         )
         discounts = None
@@ -468,7 +481,7 @@ class ImagineReplayBuffer(HerReplayBuffer):
             rewards, horizon = self._n_step_rewards(slots, slot_tensor, step_tensor, columns, shift)
             next_states = self._states(slot_tensor, step_tensor + horizon)
             discounts = (self.gamma**horizon).to(th.float32).reshape(-1, 1)
-        return DictReplayBufferSamples(
+        return ImagineReplayBufferSamples(
             # The same goal tensor for both, so the policy embeds it once per gradient step.
             observations={"observation": states, "desired_goal": goals},
             actions=self.actions[slot_tensor, step_tensor],
@@ -476,6 +489,7 @@ class ImagineReplayBuffer(HerReplayBuffer):
             dones=th.zeros((batch_size, 1), device=self.device),
             rewards=rewards.reshape(-1, 1),
             discounts=discounts,
+            reached_later=reached_later,
         )
 
     def _n_step_rewards(
@@ -530,9 +544,10 @@ class ImagineReplayBuffer(HerReplayBuffer):
 
     def _relabel(
         self, slots: np.ndarray, slot_tensor: th.Tensor, steps: th.Tensor, states: th.Tensor
-    ) -> tuple[th.Tensor, th.Tensor, th.Tensor | None]:
-        """New goals (batch, L), their rewards (batch,) in {-1, 0} and their decision-cache columns (batch,; None while
-        no goal is known) for a batch of transitions whose scored states are at ``steps``."""
+    ) -> tuple[th.Tensor, th.Tensor, th.Tensor | None, th.Tensor | None]:
+        """New goals (batch, L), their rewards (batch,) in {-1, 0}, their decision-cache columns (batch,; None while
+        no goal is known) and whether each took a goal its episode reaches later (batch,; None while no goal is known)
+        for a batch of transitions whose scored states are at ``steps``."""
         n_known, n_imagined = len(self._known_ids), len(self._imagined_ids)
         if n_known == 0:
             # Nothing known yet: keep the episodes' own goals, scored like any other.
@@ -543,7 +558,7 @@ class ImagineReplayBuffer(HerReplayBuffer):
                 with th.no_grad():
                     positive = self._attached_network()(states, own_goals) > 0.5
             self._last_stats = (0, 0, positive.float().mean())
-            return own_goals, th.where(positive, 0.0, -1.0), None
+            return own_goals, th.where(positive, 0.0, -1.0), None, None
         n_from_imagined = min(n_imagined, round(self.n_candidate_goals * self.imagined_fraction)) if n_imagined else 0
         n_from_known = min(n_known, self.n_candidate_goals - n_from_imagined)
         candidates = np.concatenate(
@@ -559,10 +574,10 @@ class ImagineReplayBuffer(HerReplayBuffer):
         n_future = round(self.future_fraction * len(slots))
         # The first n_future transitions (a random subset: they are drawn independently) may take a future goal.
         future = self._achieved_later(slots[:n_future], slot_tensor[:n_future], steps[:n_future], columns)
-        choice, is_positive = self._assign(positive, future & ~positive[:n_future])
+        choice, is_positive, takes_future = self._assign(positive, future & ~positive[:n_future])
         candidate_ids = th.as_tensor(np.concatenate([self._known_ids, self._imagined_ids])[candidates], device=self.device)
         self._last_stats = (len(candidates), n_from_imagined, is_positive.float().mean())
-        return candidate_ids[choice], th.where(is_positive, 0.0, -1.0), columns[choice]
+        return candidate_ids[choice], th.where(is_positive, 0.0, -1.0), columns[choice], takes_future
 
     def _achieved_later(self, slots: np.ndarray, slot_tensor: th.Tensor, steps: th.Tensor, columns: th.Tensor) -> th.Tensor:
         """Whether each candidate (cache ``columns``) holds at some step of the episode after ``steps``: (n, n_candidates)."""
@@ -575,8 +590,9 @@ class ImagineReplayBuffer(HerReplayBuffer):
         later = (step_index > steps[:, None]) & (step_index <= lengths[:, None])  # (n, T + 1)
         return (bits & later[:, :, None]).any(dim=1)
 
-    def _assign(self, positive: th.Tensor, future: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
-        """For each transition a candidate index, positive for up to ``positive_fraction`` of the batch.
+    def _assign(self, positive: th.Tensor, future: th.Tensor) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+        """For each transition a candidate index, positive for up to ``positive_fraction`` of the batch, and whether the
+        transition took a goal its episode achieves later (batch,).
 
         ``future`` (n_future, n_candidates) marks, for the first transitions, the candidates their episode achieves
         later but not at the scored step: a transition with one takes one of them (a negative), the others share the
@@ -610,7 +626,7 @@ class ImagineReplayBuffer(HerReplayBuffer):
             choice = th.argmax(th.where(wanted, candidate_keys, -th.inf), dim=1)
         else:
             choice = th.argmax(th.where(wanted, candidate_keys, -1.0), dim=1)
-        return choice, wants_positive
+        return choice, wants_positive, takes_future
 
 
 def _not_a_goal_env(observation_space: spaces.Space, env: VecEnv | None) -> str:

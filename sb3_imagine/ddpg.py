@@ -83,6 +83,11 @@ class ImagineDDPG(DDPG):
     :param noise_std: std of the Gaussian exploration noise, in units of the action range
     :param random_action_prob: probability of a uniform random action instead
     :param noise_free_fraction: probability that a whole round of rollouts uses the plain policy
+    :param imitation_weight: weight of self-imitation in the actor loss (0: the reference): the squared error between
+        pi(s, g) and the stored action a of each batch transition whose goal g its episode reaches later (the replay
+        buffer's ``future_fraction`` goals), where the critic prefers a to pi(s, g) (Nair et al. 2018's Q-filter), averaged
+        over those transitions. Needs ``ImagineReplayBuffer`` with ``future_fraction`` > 0 (not in the paper;
+        docs/departures.md)
     :param random_gripper_prob: probability that a uniform random action redraws the gripper (the action's last
         dimension, Playground-v1's a[2]) with the movement; otherwise it keeps the noisy policy's gripper, so that
         exploring does not drop what the agent carries. 1.0 is the reference (not in the paper; docs/departures.md)
@@ -125,6 +130,7 @@ class ImagineDDPG(DDPG):
         random_action_prob: float = 0.3,
         noise_free_fraction: float = 0.1,
         random_gripper_prob: float = 1.0,
+        imitation_weight: float = 0.0,
         clip_target: bool = True,
         mixed_precision: str = "auto",
         target_update_interval: int | None = None,
@@ -158,8 +164,11 @@ class ImagineDDPG(DDPG):
             or target_update_interval < 1
         ):
             raise ValueError(f"target_update_interval must be a positive integer or None, got {target_update_interval!r}")
-        if noise_std < 0 or action_l2 < 0:
-            raise ValueError(f"noise_std and action_l2 must be non-negative, got {noise_std} and {action_l2}")
+        if noise_std < 0 or action_l2 < 0 or imitation_weight < 0:
+            raise ValueError(
+                f"noise_std, action_l2 and imitation_weight must be non-negative, got {noise_std}, {action_l2} and "
+                f"{imitation_weight}"
+            )
         takes_gamma = replay_buffer_class is not None and issubclass(replay_buffer_class, ImagineReplayBuffer)
         if takes_gamma and (replay_buffer_kwargs or {}).get("n_steps", 1) > 1:
             # The multi-step return discounts with the algorithm's gamma.
@@ -189,6 +198,7 @@ class ImagineDDPG(DDPG):
         self.random_action_prob = random_action_prob
         self.noise_free_fraction = noise_free_fraction
         self.random_gripper_prob = random_gripper_prob
+        self.imitation_weight = imitation_weight
         self.clip_target = clip_target
         self.mixed_precision = mixed_precision
         self.target_update_interval = target_update_interval
@@ -214,6 +224,13 @@ class ImagineDDPG(DDPG):
                 **self.replay_buffer_kwargs,
             )
         super()._setup_model()
+        if self.imitation_weight > 0 and not (
+            isinstance(self.replay_buffer, ImagineReplayBuffer) and self.replay_buffer.future_fraction > 0
+        ):
+            raise ValueError(
+                "imitation_weight > 0 imitates the transitions whose goal their episode reaches later: it needs "
+                "ImagineReplayBuffer with future_fraction > 0 (replay_buffer_kwargs={'future_fraction': 0.25})"
+            )
         if isinstance(self.policy, ImaginePolicy):
             # Saved with the model, so that load builds it with the value it has now, whatever the default then.
             self.policy_kwargs = {**{key: getattr(self.policy, key) for key in SAVED_WITHOUT_KEY}, **self.policy_kwargs}
@@ -268,7 +285,7 @@ class ImagineDDPG(DDPG):
         self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
         assert self.replay_buffer is not None
         # Losses stay on the device and are read once per round: no host sync per gradient step.
-        actor_losses, critic_losses, q_values = [], [], []
+        actor_losses, critic_losses, q_values, imitated = [], [], [], []
         use_bf16 = self.use_bf16
         for _ in range(gradient_steps):
             self._n_updates += 1
@@ -297,6 +314,15 @@ class ImagineDDPG(DDPG):
                 actions = self.actor(data.observations)
                 q_of_actions = self.critic.q1_forward(data.observations, actions).float()
                 actor_loss = -q_of_actions.mean() + self.action_l2 * actions.float().pow(2).mean()
+                reached_later = getattr(data, "reached_later", None)
+                if self.imitation_weight and reached_later is not None:
+                    # Self-imitation with the Q-filter: where the stored action led to the goal and the critic rates it
+                    # above the actor's, pull the actor towards it.
+                    imitate = reached_later & (current_q[0].detach().float() > q_of_actions.detach()).squeeze(1)
+                    squared_error = (actions.float() - data.actions).pow(2).sum(dim=1)
+                    imitation_loss = (squared_error * imitate).sum() / imitate.sum().clamp_min(1)
+                    actor_loss = actor_loss + self.imitation_weight * imitation_loss
+                    imitated.append(imitate.float().mean())
             self.actor.optimizer.zero_grad()
             actor_loss.backward()
             self.actor.optimizer.step()
@@ -315,6 +341,8 @@ class ImagineDDPG(DDPG):
         self.logger.record("train/actor_loss", th.stack(actor_losses).mean().item())
         self.logger.record("train/critic_loss", th.stack(critic_losses).mean().item())
         self.logger.record("train/q_mean", th.stack(q_values).mean().item())
+        if imitated:
+            self.logger.record("train/imitated_share", th.stack(imitated).mean().item())
         if isinstance(self.replay_buffer, ImagineReplayBuffer):
             self.logger.record("train/positive_ratio", self.replay_buffer.last_stats.positive_ratio)
 

@@ -113,6 +113,8 @@ class Departures:
 
     critic_layer_norm: bool = _POLICY["critic_layer_norm"]
     """a layer norm after every hidden layer of the critic (docs/defaults.md); --no-critic-layer-norm: the paper's"""
+    n_critics: int = 1  # DDPG's single critic (SB3's DDPG sets it; ImaginePolicy's own default is TD3's 2)
+    """critics trained side by side, the smallest target value bootstrapped (2: TD3's clipped double Q)"""
     tau: float = _DDPG["tau"]
     """polyak coefficient of the target-network updates"""
     target_update_interval: int | None = _DDPG["target_update_interval"]
@@ -123,6 +125,8 @@ class Departures:
     """steps of the critic's return before bootstrapping"""
     random_gripper_prob: float = _DDPG["random_gripper_prob"]
     """probability that an exploratory random action also redraws the gripper (0 keeps hold)"""
+    imitation_weight: float = _DDPG["imitation_weight"]
+    """weight of self-imitation in the actor loss (actions that led to a goal later; needs --future-fraction > 0)"""
     held_supply_prob: float = _ENV["held_supply_prob"]
     """probability that a training episode with a grow goal starts with its supply in hand (a curriculum)"""
     near_supply_prob: float = _ENV["near_supply_prob"]

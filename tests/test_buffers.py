@@ -216,6 +216,10 @@ def test_future_goals_pair_the_steps_before_an_achievement_with_it(future_fracti
         assert (batch.rewards.numpy()[:n_future, 0][before[:n_future]] == -1).all()
     rest = slice(n_future, None)
     assert 0.1 < cat_before[rest].sum() / before[rest].sum() < 0.5  # by chance only: a negative among two
+    # What self-imitation reads: exactly the transitions that took a goal of later in their episode.
+    reached_later = np.zeros(1024, dtype=bool)
+    reached_later[:n_future] = before[:n_future]
+    np.testing.assert_array_equal(batch.reached_later.numpy(), reached_later)
 
 
 def test_n_step_returns_sum_the_episode_s_next_rewards_and_discount_the_bootstrap():

@@ -6,16 +6,20 @@ import numpy as np
 import pytest
 import torch as th
 from gymnasium.wrappers import FlattenObservation
+from scenes import far_objects, make_object, make_state
 from stable_baselines3 import DDPG
 from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.logger import configure
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
 import playground_env  # noqa: F401 (registers Playground-v1 for the subprocess workers)
 from playground_env import TEST_GOALS, TRAIN_GOALS, PlaygroundEnv
+from playground_env.grammar import VOCABULARY, encode_goal
 from sb3_imagine import ImagineDDPG, ImagineReplayBuffer, LearnedRewardCallback
 from sb3_imagine.checkpoint import save_atomically
 from sb3_imagine.ddpg import bf16_is_fast
 from sb3_imagine.evaluation import success_rates
+from sb3_imagine.language import Vocabulary
 from sb3_imagine.play import play, run_episode_ends
 
 SENTENCES = [*TRAIN_GOALS, *TEST_GOALS]
@@ -226,6 +230,44 @@ def test_plain_ddpg_load_needs_an_env_and_the_readme_says_what_to_call(tmp_path)
     assert isinstance(ImagineDDPG.load(path), ImagineDDPG)
     readme = " ".join((Path(__file__).resolve().parents[1] / "README.md").read_text().split())
     assert "`You must pass an environment when using HerReplayBuffer`: load it with `ImagineDDPG.load`" in readme
+
+
+def test_self_imitation_pulls_the_actor_towards_actions_that_reached_their_goal_later():
+    env = make_vec_env("playground_env:Playground-v1", n_envs=1, seed=0)
+    buffer_kwargs = {"reward_source": "oracle", "future_fraction": 0.5, "max_episode_steps": 5}
+    model = ImagineDDPG("ImaginePolicy", env, seed=0, replay_buffer_kwargs=buffer_kwargs, **SMALL)
+    model.set_logger(configure(None, []))
+    # One 5-step episode: the agent walks right onto a red cat and grasps it at the last step, always acting (0.9, 0, 1).
+    goal, action = encode_goal("grasp red cat")[None], np.array([[0.9, 0.0, 1.0]], dtype=np.float32)
+    cat, others, states = make_object("cat", "red", position=(0.5, 0.0)), far_objects("door", "sofa"), []
+    for t in range(6):
+        cat.held = t == 5
+        states.append(make_state(agent=(t / 10, 0.0), gripper_closed=cat.held, objects=[cat, *others]))
+    for t in range(5):
+        obs, nxt = ({"observation": s[None], "achieved_goal": s[None], "desired_goal": goal} for s in states[t : t + 2])
+        info = [{"descriptions": ["grasp red cat"], "sp_present": True}] if t == 4 else [{}]
+        model.replay_buffer.add(obs, nxt, action, np.array([-1.0]), np.array([t == 4]), info)
+    model.replay_buffer.set_goals(Vocabulary(VOCABULARY).encode_batch(["grasp red cat", "go center"]), np.zeros((0, 4)))
+    batch = model.replay_buffer.sample(256)
+    imitated = batch.reached_later
+    assert imitated.sum() > 20  # the steps before the grasp, paired with the goal reached later
+    start, errors = model.get_parameters(), {}
+    for weight in (0.0, 10.0):  # the same networks and replay memory, trained with and without self-imitation
+        model.set_parameters(start)
+        model.imitation_weight = weight
+        model.train(gradient_steps=50, batch_size=64)
+        with th.no_grad():
+            actions = model.actor(batch.observations)
+        errors[weight] = (actions - batch.actions).pow(2).sum(dim=1)[imitated].mean().item()
+    assert errors[10.0] < 0.5 * errors[0.0]
+
+
+def test_self_imitation_needs_goals_of_later_in_the_episode():
+    env = make_vec_env("playground_env:Playground-v1", n_envs=2, seed=0)
+    with pytest.raises(ValueError, match="future_fraction > 0"):
+        ImagineDDPG("ImaginePolicy", env, imitation_weight=1.0, **SMALL)
+    with pytest.raises(ValueError, match="imitation_weight"):
+        ImagineDDPG("ImaginePolicy", env, imitation_weight=-1.0, replay_buffer_kwargs={"future_fraction": 0.5}, **SMALL)
 
 
 def test_oracle_reward_source_trains_without_a_reward_fit():
