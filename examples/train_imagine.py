@@ -91,6 +91,7 @@ def run(args: Args) -> dict:
             "sp_mode": args.social_partner.sp_mode,
             "held_supply_prob": args.departures.held_supply_prob,
             "near_supply_prob": args.departures.near_supply_prob,
+            "fetched_supply_prob": args.departures.fetched_supply_prob,
         },
         vec_env_cls=SubprocVecEnv if args.vec_env == "subproc" else DummyVecEnv,
         monitor_dir=str(args.run_folder.output_dir / "monitor"),

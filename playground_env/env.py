@@ -115,6 +115,11 @@ class PlaygroundEnv(gym.Env):
     - ``held_supply_prob``: probability that an episode whose goal is a ``grow`` goal starts with the scene's supply in
       the agent's closed gripper (default 0, the paper's Playground; a start-state curriculum for training envs, as
       HER's pick-and-place started half of its episodes with the object in hand; evaluate with 0).
+    - ``fetched_supply_prob``: probability that a grow episode not started by ``held_supply_prob`` starts as if the
+      agent had just fetched its supply: the agent stands on the supply's spot with the supply in its closed gripper,
+      and the changes since reset (``o_t - o_0``) are measured from the scene the social partner set (the agent at the
+      centre, the supply on the floor), as they are after a real fetch. ``held_supply_prob`` measures them from the
+      supply already in hand at the centre, a state no real fetch reaches (default 0; evaluate with 0).
     - ``near_supply_prob``: probability that a grow episode that does not start with the supply in hand starts with
       the agent beside it instead (within ``NEAR_SUPPLY_RADIUS``, three moves; gripper open, nothing held): a
       curriculum for fetching the supply (default 0; evaluate with 0).
@@ -133,12 +138,18 @@ class PlaygroundEnv(gym.Env):
         shuffle_objects: bool = False,
         held_supply_prob: float = 0.0,
         near_supply_prob: float = 0.0,
+        fetched_supply_prob: float = 0.0,
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"unknown render_mode {render_mode!r}; choose None or one of {self.metadata['render_modes']}")
         if sp_mode not in SP_MODES:
             raise ValueError(f"unknown sp_mode {sp_mode!r}; choose one of {SP_MODES}")
-        for name, value in (("held_supply_prob", held_supply_prob), ("near_supply_prob", near_supply_prob)):
+        curricula = (
+            ("held_supply_prob", held_supply_prob),
+            ("near_supply_prob", near_supply_prob),
+            ("fetched_supply_prob", fetched_supply_prob),
+        )
+        for name, value in curricula:
             if not 0.0 <= value <= 1.0:
                 raise ValueError(f"{name} must be a probability, got {value}")
         if render_mode is not None:
@@ -148,6 +159,7 @@ class PlaygroundEnv(gym.Env):
         self.render_mode = render_mode
         self.held_supply_prob = held_supply_prob
         self.near_supply_prob = near_supply_prob
+        self.fetched_supply_prob = fetched_supply_prob
         self.social_partner = SocialPartner(presence=sp_presence, mode=sp_mode, shuffle_objects=shuffle_objects)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
         # Every feature and every change since reset lies in [-2.4, 2.4] (positions in [-1.2, 1.2]).
@@ -191,9 +203,9 @@ class PlaygroundEnv(gym.Env):
         else:
             objects = self.social_partner.organise_scene(self.goal, self.np_random)
         self.world.reset(objects)
-        if "scene" not in options and self.goal.startswith("grow "):
-            self._curriculum_start(objects)
-        self._initial = self._body_and_objects()
+        scene = self._body_and_objects()
+        fetched = "scene" not in options and self.goal.startswith("grow ") and self._curriculum_start(objects)
+        self._initial = scene if fetched else self._body_and_objects()
         self._n_steps = 0
         self._descriptions = None
         obs = self._get_obs()
@@ -201,15 +213,21 @@ class PlaygroundEnv(gym.Env):
             self.render()
         return obs, self._get_info(obs)
 
-    def _curriculum_start(self, objects: list[SceneObject]) -> None:
-        """The start-state curricula of grow episodes: the supply in hand, or the agent beside it."""
+    def _curriculum_start(self, objects: list[SceneObject]) -> bool:
+        """The start-state curricula of grow episodes: the supply in hand, the fetch done, or the agent beside the
+        supply. True when the episode starts as after a fetch (its changes are measured from the scene before it)."""
         supply = next(i for i, obj in enumerate(objects) if obj.category == "supply")
         # Each draw only when its curriculum is on, so that a run without it replays the same episodes.
         if self.held_supply_prob and self.np_random.random() < self.held_supply_prob:
             self.world.hold(supply)
+        elif self.fetched_supply_prob and self.np_random.random() < self.fetched_supply_prob:
+            self.world.place_agent(objects[supply].position)
+            self.world.hold(supply)
+            return True
         elif self.near_supply_prob and self.np_random.random() < self.near_supply_prob:
             angle, radius = self.np_random.uniform(0.0, 2 * np.pi), NEAR_SUPPLY_RADIUS * np.sqrt(self.np_random.random())
             self.world.place_agent(objects[supply].position + radius * np.array([np.cos(angle), np.sin(angle)]))
+        return False
 
     def step(self, action: np.ndarray) -> tuple[dict[str, np.ndarray], float, bool, bool, dict]:
         self.world.step(_check_action(action))

@@ -129,6 +129,9 @@ class Departures:
     """weight of self-imitation in the actor loss (actions that led to a goal later; needs --future-fraction > 0)"""
     held_supply_prob: float = _ENV["held_supply_prob"]
     """probability that a training episode with a grow goal starts with its supply in hand (a curriculum)"""
+    fetched_supply_prob: float = _ENV["fetched_supply_prob"]
+    """probability that a training grow episode not started with its supply in hand starts as after a fetch: on the
+    supply's spot, holding it, its changes measured from the scene before (a curriculum)"""
     near_supply_prob: float = _ENV["near_supply_prob"]
     """probability that a training grow episode not started with its supply in hand starts with the agent beside it
     (a curriculum for fetching the supply)"""

@@ -3,7 +3,8 @@
     python scripts/expert_fetch.py --expert-fetch-share 0.5 --reward-source oracle --goal-family grow \\
         --imagination none --total-episodes 2400 --output-dir runs/expert_fetch
 
-Trains as ``examples/train_imagine.py`` with the same flags (all of them, resume included), except that in a share of
+Trains as ``examples/train_imagine.py`` with the same flags (all of them, resume included; ``args.json`` keeps the
+share), except that in a share of
 the grow episodes that start empty-handed the scripted expert (``playground_env.expert``) acts until a supply is in
 hand: it walks onto the supply and grasps it, without exploration noise; the policy acts from then on, as usual. The
 evaluations start every episode empty-handed, as always, so their grow success rate says whether the policy learned
@@ -15,6 +16,7 @@ from __future__ import annotations
 
 import importlib.util
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -23,7 +25,8 @@ import tyro
 from playground_env.expert import expert_action
 from playground_env.grammar import decode_goal
 from playground_env.objects import BODY_FEATURES, HELD_INDEX, N_OBJECTS, OBJECT_FEATURES, OBJECT_TYPES, TYPE_SLICE, category_of
-from sb3_imagine import ImagineDDPG
+from sb3_imagine import ImagineDDPG, run_settings
+from sb3_imagine.run_folder import fields_on_command_line, flat_settings
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 
@@ -71,6 +74,14 @@ class ExpertFetchDDPG(ImagineDDPG):
         self._episode_starts = np.asarray(dones, dtype=bool).copy()
 
 
+@dataclass
+class Args(run_settings.Args):
+    """examples/train_imagine.py's flags, and the share of the grow episodes whose fetch the expert does"""
+
+    expert_fetch_share: float = 0.5
+    """probability that a grow episode starting empty-handed has the expert fetch its supply"""
+
+
 def load_train_imagine():  # type: ignore[no-untyped-def]
     """``examples/train_imagine.py`` as a module (the examples are files, not a package)."""
     spec = importlib.util.spec_from_file_location("train_imagine", EXAMPLES / "train_imagine.py")
@@ -80,22 +91,20 @@ def load_train_imagine():  # type: ignore[no-untyped-def]
     return module
 
 
-def main(argv: list[str]) -> dict:
-    share, rest = 0.0, list(argv)
-    if "--expert-fetch-share" in rest:
-        at = rest.index("--expert-fetch-share")
-        share = float(rest[at + 1])
-        del rest[at : at + 2]
-    if not 0.0 <= share <= 1.0:
-        raise SystemExit(f"--expert-fetch-share must be a probability, got {share}")
+def main(args: Args, given: list[str] | None = None) -> dict:
+    if not 0.0 <= args.expert_fetch_share <= 1.0:
+        raise SystemExit(f"--expert-fetch-share must be a probability, got {args.expert_fetch_share}")
     train_imagine = load_train_imagine()
-    ExpertFetchDDPG.expert_fetch_share = share
+    train = train_imagine.run
+
+    def run(settings: Args) -> dict:  # the settings of the run, a resumed one's from its args.json
+        ExpertFetchDDPG.expert_fetch_share = settings.expert_fetch_share
+        return train(settings)
+
     train_imagine.ImagineDDPG = ExpertFetchDDPG  # the class train_imagine.py builds and resumes
-    settings = train_imagine.flat_settings(train_imagine.Args())
-    return train_imagine.main(
-        tyro.cli(train_imagine.Args, args=rest), given=train_imagine.fields_on_command_line(rest, list(settings))
-    )
+    train_imagine.run = run
+    return train_imagine.main(args, given=given)
 
 
 if __name__ == "__main__":
-    main(sys.argv[1:])
+    main(tyro.cli(Args), given=fields_on_command_line(sys.argv[1:], list(flat_settings(Args()))))

@@ -343,6 +343,30 @@ def test_held_supply_curriculum_starts_grow_episodes_with_the_supply_in_hand():
         PlaygroundEnv(held_supply_prob=2.0)
 
 
+@pytest.mark.parametrize("goal", ["grow any cat", "grow green plant", "grow any living_thing"])
+def test_fetched_supply_curriculum_starts_where_a_real_fetch_ends(goal):
+    for seed in range(5):
+        fetched = PlaygroundEnv(fetched_supply_prob=1.0)
+        start, _ = fetched.reset(seed=seed, options={"goal": goal})
+        # The same scene played by the expert from the usual start, up to its grasp of the supply.
+        env = PlaygroundEnv()
+        obs, _ = env.reset(seed=seed, options={"goal": goal})
+        while not any(obj.held for obj in env.world.objects):
+            obs, *_ = env.step(expert_action(obs["observation"], goal))
+        np.testing.assert_allclose(start["observation"], obs["observation"], atol=1e-6)
+    # The old held start measures the changes from the supply already in hand at the centre: all zero.
+    held, _ = PlaygroundEnv(held_supply_prob=1.0).reset(seed=0, options={"goal": goal})
+    assert not held["observation"][OBS_FEATURES:].any() and start["observation"][OBS_FEATURES:].any()
+    # Other goals start as usual; the held start comes first when both curricula are on.
+    fetched.reset(seed=0, options={"goal": "grasp any cat"})
+    assert not fetched.world.gripper_closed
+    both = PlaygroundEnv(held_supply_prob=1.0, fetched_supply_prob=1.0)
+    both.reset(seed=0, options={"goal": goal})
+    np.testing.assert_allclose(both.world.agent_position, 0.0)
+    with pytest.raises(ValueError, match="fetched_supply_prob"):
+        PlaygroundEnv(fetched_supply_prob=1.5)
+
+
 def test_near_supply_curriculum_starts_grow_episodes_beside_the_supply():
     env = PlaygroundEnv(near_supply_prob=1.0)
     for seed in range(20):

@@ -58,4 +58,4 @@ def test_the_expert_fetches_in_the_chosen_grow_episodes_and_the_policy_carries(e
 
 def test_the_share_must_be_a_probability(expert_fetch):
     with pytest.raises(SystemExit, match="probability"):
-        expert_fetch.main(["--expert-fetch-share", "1.5"])
+        expert_fetch.main(expert_fetch.Args(expert_fetch_share=1.5))
