@@ -10,9 +10,10 @@ recall on the expert's successes (does R see the goal reached?) and its false-po
 (does R reward what is not?). A family where R sees the expert's successes and the agent still fails is the
 policy's to learn; one where R misses them is R's. Success is the env's judgement (``is_success``).
 
-For the grow family, two more columns say which of its two stages fails: the agent's success rate on the same scenes
-started with the supply already in its gripper (only the carry is left), and the share of its ordinary episodes that
-end with a supply in hand (the fetch done).
+For the grow family, more columns say which of its two stages fails: the agent's success rate on the same scenes
+started with the supply already in its gripper (only the carry is left; ``held_supply_prob``) and started where a real
+fetch ends (``fetched_supply_prob``: the same carry, its observation's changes those of a fetch), and the share of its
+ordinary episodes that end with a supply in hand (the fetch done).
 """
 
 from __future__ import annotations
@@ -65,6 +66,7 @@ class FamilyDiagnosis:
     reward_recall: float  # R's verdict on the expert's successful final states
     reward_false_positives: float  # R's verdict on the agent's failed final states
     agent_success_supply_in_hand: float = math.nan  # grow goals: the same scenes started with the supply in hand
+    agent_success_after_fetch: float = math.nan  # grow goals: the same scenes started where a real fetch ends
     agent_ends_with_supply: float = math.nan  # grow goals: the agent's episodes that end with a supply in hand
 
 
@@ -92,7 +94,8 @@ def diagnose(
     """Per family (a goal's first word), the expert's and the agent's success on the same scenes, and R's verdicts.
 
     :param model: the agent, with its reward network (``model.policy.reward_network``)
-    :param env_fn: builds one Playground env; for grow goals it is also called with ``held_supply_prob=1.0``
+    :param env_fn: builds one Playground env; for grow goals it is also called with ``held_supply_prob=1.0`` and
+        with ``fetched_supply_prob=1.0``
     :param goals: the goals, each played ``n_episodes`` times by the expert and by the agent
     :param n_episodes: episodes per goal and actor
     :param seed: reset seed of the first episode
@@ -103,6 +106,7 @@ def diagnose(
     agent = goal_episodes(model, env_fn, goals, n_episodes, seed)
     grow_goals = [goal for goal in goals if goal.split()[0] == "grow"]
     in_hand = goal_episodes(model, lambda: env_fn(held_supply_prob=1.0), grow_goals, n_episodes, seed)
+    after_fetch = goal_episodes(model, lambda: env_fn(fetched_supply_prob=1.0), grow_goals, n_episodes, seed)
     expert_verdicts = _verdicts(model, encode, goals, expert, n_episodes)
     agent_verdicts = _verdicts(model, encode, goals, agent, n_episodes)
     families: dict[str, FamilyDiagnosis] = {}
@@ -114,6 +118,7 @@ def diagnose(
         if family == "grow":
             grow_stages = {
                 "agent_success_supply_in_hand": _rate([bool(end.info["is_success"]) for end in in_hand]),
+                "agent_success_after_fetch": _rate([bool(end.info["is_success"]) for end in after_fetch]),
                 "agent_ends_with_supply": _rate(["grasp any supply" in agent[j].info["oracle_descriptions"] for j in rows]),
             }
         families[family] = FamilyDiagnosis(
@@ -133,8 +138,8 @@ def table(families: dict[str, FamilyDiagnosis]) -> str:
     lines = [
         "| family | goals | episodes | expert SR | agent SR | R's recall on the expert's successes "
         "| R's false positives on the agent's failures | agent SR, supply in hand at the start "
-        "| agent's episodes ending with a supply in hand |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| agent SR, started where a real fetch ends | agent's episodes ending with a supply in hand |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for name, d in families.items():
         rates = (
@@ -143,6 +148,7 @@ def table(families: dict[str, FamilyDiagnosis]) -> str:
             d.reward_recall,
             d.reward_false_positives,
             d.agent_success_supply_in_hand,
+            d.agent_success_after_fetch,
             d.agent_ends_with_supply,
         )
         cells = ["-" if math.isnan(rate) else f"{rate:.2f}" for rate in rates]

@@ -48,6 +48,8 @@ def test_families_compare_the_expert_and_the_agent_on_the_same_scenes(diagnose_g
     # The grow stages: the same scenes with the supply in hand from the start, and the fetches of the plain episodes.
     in_hand = success_rates(model, lambda: make_env(held_supply_prob=1.0), ["grow any animal"], n_episodes=3, seed=7)
     assert families["grow"].agent_success_supply_in_hand == pytest.approx(in_hand["grow any animal"])
+    after_fetch = success_rates(model, lambda: make_env(fetched_supply_prob=1.0), ["grow any animal"], n_episodes=3, seed=7)
+    assert families["grow"].agent_success_after_fetch == pytest.approx(after_fetch["grow any animal"])
     ends = goal_episodes(model, make_env, ["grow any animal"], 3, 7)
     fetched = sum(holds_a_supply(end.observation["observation"]) for end in ends) / 3
     assert families["grow"].agent_ends_with_supply == pytest.approx(fetched)
