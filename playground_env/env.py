@@ -203,9 +203,9 @@ class PlaygroundEnv(gym.Env):
         else:
             objects = self.social_partner.organise_scene(self.goal, self.np_random)
         self.world.reset(objects)
-        scene = self._body_and_objects()
-        fetched = "scene" not in options and self.goal.startswith("grow ") and self._curriculum_start(objects)
-        self._initial = scene if fetched else self._body_and_objects()
+        self._initial = self._body_and_objects()
+        if "scene" not in options and self.goal.startswith("grow ") and self._curriculum_start(objects):
+            self._initial = self._body_and_objects()  # the held and near starts count their changes from themselves
         self._n_steps = 0
         self._descriptions = None
         obs = self._get_obs()
@@ -215,18 +215,21 @@ class PlaygroundEnv(gym.Env):
 
     def _curriculum_start(self, objects: list[SceneObject]) -> bool:
         """The start-state curricula of grow episodes: the supply in hand, the fetch done, or the agent beside the
-        supply. True when the episode starts as after a fetch (its changes are measured from the scene before it)."""
+        supply. True when the changes since reset count from the new start (held, near), False when from the scene
+        before it (the fetched start, or no curriculum)."""
         supply = next(i for i, obj in enumerate(objects) if obj.category == "supply")
         # Each draw only when its curriculum is on, so that a run without it replays the same episodes.
         if self.held_supply_prob and self.np_random.random() < self.held_supply_prob:
             self.world.hold(supply)
-        elif self.fetched_supply_prob and self.np_random.random() < self.fetched_supply_prob:
+            return True
+        if self.fetched_supply_prob and self.np_random.random() < self.fetched_supply_prob:
             self.world.place_agent(objects[supply].position)
             self.world.hold(supply)
-            return True
-        elif self.near_supply_prob and self.np_random.random() < self.near_supply_prob:
+            return False
+        if self.near_supply_prob and self.np_random.random() < self.near_supply_prob:
             angle, radius = self.np_random.uniform(0.0, 2 * np.pi), NEAR_SUPPLY_RADIUS * np.sqrt(self.np_random.random())
             self.world.place_agent(objects[supply].position + radius * np.array([np.cos(angle), np.sin(angle)]))
+            return True
         return False
 
     def step(self, action: np.ndarray) -> tuple[dict[str, np.ndarray], float, bool, bool, dict]:

@@ -23,21 +23,17 @@ import numpy as np
 import tyro
 
 from playground_env.expert import expert_action
-from playground_env.grammar import decode_goal
-from playground_env.objects import BODY_FEATURES, HELD_INDEX, N_OBJECTS, OBJECT_FEATURES, OBJECT_TYPES, TYPE_SLICE, category_of
+from playground_env.grammar import decode_goal, holds_one, sentence_index
 from sb3_imagine import ImagineDDPG, run_settings
 from sb3_imagine.run_folder import fields_on_command_line, flat_settings
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
+SUPPLY_IN_HAND = int(sentence_index(["grasp any supply"])[0])
 
 
 def holds_a_supply(state: np.ndarray) -> bool:
-    """Whether the object in the agent's gripper (read from a 240-value state's object slots) is a supply."""
-    for i in range(N_OBJECTS):
-        slot = state[BODY_FEATURES + i * OBJECT_FEATURES : BODY_FEATURES + (i + 1) * OBJECT_FEATURES]
-        if slot[HELD_INDEX] > 0 and category_of(OBJECT_TYPES[int(np.argmax(slot[TYPE_SLICE]))]) == "supply":
-            return True
-    return False
+    """Whether the agent holds a supply in a 240-value state (the grammar's ``grasp any supply``)."""
+    return holds_one(state, SUPPLY_IN_HAND)
 
 
 class ExpertFetchDDPG(ImagineDDPG):
@@ -58,11 +54,11 @@ class ExpertFetchDDPG(ImagineDDPG):
         assert self._last_obs is not None
         states, goal_ids = self._last_obs["observation"], self._last_obs["desired_goal"]  # type: ignore[index]
         for i in range(n_envs):
-            goal = decode_goal(goal_ids[i])
+            goal, held = decode_goal(goal_ids[i]), holds_a_supply(states[i])
             if self._episode_starts[i]:
-                fetch = goal.startswith("grow ") and not holds_a_supply(states[i])
+                fetch = goal.startswith("grow ") and not held
                 self._expert_fetches[i] = fetch and self._fetch_rng.random() < self.expert_fetch_share
-            if self._expert_fetches[i] and holds_a_supply(states[i]):
+            elif held:
                 self._expert_fetches[i] = False  # the fetch is done: the policy carries
             if self._expert_fetches[i]:
                 buffer_action[i] = expert_action(states[i], goal)
