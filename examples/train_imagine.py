@@ -132,6 +132,7 @@ def make_callbacks(args: Args, evaluated: dict[str, list[str]]) -> Callbacks:
         reward_fit=args.reward_fit.config(),
         allowed_goals=None if full else evaluated["train"],
         goal_selection=args.imagination.goal_selection,
+        subgoal_chaining=args.departures.subgoal_chaining,
         verbose=1,
     )
     feedback = args.social_partner.feedback_episodes

@@ -7,6 +7,7 @@ layout and the decision cache are measured in docs/benchmarks.md ("Replay buffer
 from __future__ import annotations
 
 import warnings
+from collections.abc import Iterator
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -390,6 +391,27 @@ class ImagineReplayBuffer(HerReplayBuffer):
             self._reached.setdefault(goal, []).append(episode)
             self._reached_start.setdefault(goal, 0)
         self._env_episode[env_index] = -1
+
+    @property
+    def candidate_ids(self) -> np.ndarray:
+        """(n_candidates, L) word ids of the candidate goals: the known, then the imagined ones of :meth:`set_goals`."""
+        return np.concatenate([self._known_ids, self._imagined_ids])
+
+    def candidate_bits(self, chunk_episodes: int = 256) -> Iterator[tuple[th.Tensor, th.Tensor]]:
+        """Whether each candidate goal (the known, then the imagined ones of :meth:`set_goals`) holds in each state of
+        the complete episodes, by the buffer's scorer (R or the oracle), ``chunk_episodes`` episodes at a time:
+        (bits (n, T + 1, n_candidates) bool, lengths (n,)) per chunk."""
+        if len(self._candidate_columns) == 0:
+            return
+        columns = th.as_tensor(self._candidate_columns, device=self.device)
+        complete = np.flatnonzero(self.lengths > 0)
+        for start in range(0, len(complete), chunk_episodes):
+            slots = complete[start : start + chunk_episodes]
+            self._refresh_decisions(slots)
+            yield (
+                self.decisions.holds(th.as_tensor(slots, device=self.device), None, columns),
+                th.as_tensor(self.lengths[slots], device=self.device),
+            )
 
     def episode_states(self, slot: int) -> np.ndarray:
         """The (T + 1, state_dim) states of the episode in ``slot``, as the env emitted them."""

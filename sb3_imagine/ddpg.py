@@ -29,6 +29,7 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_imagine.buffers import ImagineReplayBuffer
 from sb3_imagine.policies import ImaginePolicy
+from sb3_imagine.subgoals import SubgoalMap
 
 SelfImagineDDPG = TypeVar("SelfImagineDDPG", bound="ImagineDDPG")
 MIXED_PRECISION = ("auto", "bf16", "fp32")
@@ -204,6 +205,9 @@ class ImagineDDPG(DDPG):
         self.target_update_interval = target_update_interval
         self._stats_window_size = stats_window_size  # TD3 takes it; SB3's DDPG does not pass it on
         self._noise_free_round: bool | None = None  # drawn at a round's first action
+        # Goals acted on through a subgoal (sb3_imagine.subgoals), as plain lists so that they save with the model;
+        # the policy holds them as a SubgoalMap (set_subgoals, load).
+        self.subgoals: dict[str, list] | None = None
         if _init_setup_model:
             self._setup_model()
 
@@ -279,6 +283,15 @@ class ImagineDDPG(DDPG):
                 scaled[keep, -1] = gripper[keep]
         scaled = scaled.astype(np.float32)
         return self.policy.unscale_action(scaled), scaled
+
+    def set_subgoals(self, subgoals: SubgoalMap | None) -> None:
+        """Act on each goal of ``subgoals`` through its subgoal from now on (``ImaginePolicy.predict``, hence
+        :meth:`predict`); None or an empty map: on the goals themselves. Saved with the model."""
+        if subgoals is not None and len(subgoals) == 0:
+            subgoals = None
+        assert isinstance(self.policy, ImaginePolicy), "subgoals are acted on by ImaginePolicy"
+        self.policy.subgoals = subgoals
+        self.subgoals = None if subgoals is None else subgoals.to_json()
 
     def train(self, gradient_steps: int, batch_size: int = 256) -> None:
         self.policy.set_training_mode(True)
@@ -395,7 +408,11 @@ class ImagineDDPG(DDPG):
         saved = _saved_policy_kwargs(path, custom_objects)
         if saved is not None and not SAVED_WITHOUT_KEY.keys() <= saved.keys():
             custom_objects = {"policy_kwargs": {**SAVED_WITHOUT_KEY, **saved}, **(custom_objects or {})}
-        return super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)
+        model = super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)
+        if isinstance(model.policy, ImaginePolicy):
+            saved = getattr(model, "subgoals", None)  # absent from models saved before subgoals existed
+            model.set_subgoals(None if saved is None else SubgoalMap.from_json(saved))
+        return model
 
 
 def _saved_policy_kwargs(path: str | pathlib.Path | io.BufferedIOBase, custom_objects: dict[str, Any] | None) -> dict | None:

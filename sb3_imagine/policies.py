@@ -18,6 +18,7 @@ from torch.nn import functional as F
 
 from sb3_imagine.language import LanguageEncoder, check_word_ids, embed_goals
 from sb3_imagine.reward.network import RewardNetwork
+from sb3_imagine.subgoals import SubgoalMap
 from sb3_imagine.torch_layers import GatedDeepSet, GatedFlat, split_objects
 
 ARCHITECTURES = ("modular", "flat")
@@ -329,6 +330,7 @@ class ImaginePolicy(TD3Policy):
         self.body_features = body_features
         self.embedding_dim = embedding_dim
         self.reward_hidden_dim = reward_hidden_dim
+        self.subgoals: SubgoalMap | None = None  # goals acted on through a subgoal (ImagineDDPG.set_subgoals)
         super().__init__(
             observation_space,
             action_space,
@@ -397,6 +399,9 @@ class ImaginePolicy(TD3Policy):
     ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
         """SB3's ``predict``, refusing what the networks would turn into NaN or garbage actions: a state holding NaN
         or inf, goal word ids that are not whole numbers of the vocabulary (what the env's ``compute_reward`` refuses).
+
+        With :attr:`subgoals`, a goal whose subgoal does not hold yet, by the reward network's verdict, is acted on as
+        its subgoal (:mod:`sb3_imagine.subgoals`).
         """
         if isinstance(observation, dict):
             states = np.asarray(observation["observation"], dtype=np.float64)
@@ -407,7 +412,18 @@ class ImaginePolicy(TD3Policy):
                 )
             nvec = self.observation_space["desired_goal"].nvec  # type: ignore[index]
             check_word_ids(observation["desired_goal"], int(nvec.flat[0]), "observation['desired_goal'] (goal word ids)")
+            if self.subgoals is not None:
+                observation = self.subgoals.redirect(observation, self._reward_holds)
         return super().predict(observation, state, episode_start, deterministic)
+
+    def _reward_holds(self, states: np.ndarray, goal_ids: np.ndarray) -> np.ndarray:
+        """The reward network's verdict R(s, g) > 0.5 on aligned pairs: (n, state_dim), (n, L) -> (n,) bool."""
+        with th.no_grad():
+            probabilities = self.reward_network(
+                th.as_tensor(np.asarray(states, dtype=np.float32), device=self.device),
+                th.as_tensor(np.asarray(goal_ids, dtype=np.int64), device=self.device),
+            )
+        return (probabilities > 0.5).cpu().numpy()
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()

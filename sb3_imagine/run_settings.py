@@ -132,6 +132,9 @@ class Departures:
     fetched_supply_prob: float = _ENV["fetched_supply_prob"]
     """probability that a training grow episode not started with its supply in hand starts as after a fetch: on the
     supply's spot, holding it, its changes measured from the scene before (a curriculum)"""
+    subgoal_chaining: bool = _LOOP["subgoal_chaining"]
+    """act on a goal through the known goal the agent's own episodes show to come before it (grasp a supply before a
+    grow), until that holds by its reward function; the map is read from the replay memory after each reward fit"""
     near_supply_prob: float = _ENV["near_supply_prob"]
     """probability that a training grow episode not started with its supply in hand starts with the agent beside it
     (a curriculum for fetching the supply)"""

@@ -1,0 +1,205 @@
+"""Subgoals the agent reads off its own episodes, and acting on a goal's subgoal until it holds.
+
+A grow goal takes two skills in a row: grasp a supply, then bring it to the animal or plant. The agent learns both
+as goals of their own ("grasp any supply" is a train goal) but, in 7,200 episodes, not their composition
+(docs/defaults.md, "Two-step skills: grow goals"). Subgoal chaining lets it compose them from what it has seen:
+
+- **Which goal comes first** (:func:`learn_subgoals`): in the replay memory, for every goal ``g``, the first step of
+  each episode where ``g`` becomes true (false at the episode's start), and which goals held one step before. A goal
+  ``h`` that held before at least ``min_share`` of ``g``'s events (``min_events`` of them at least) is ``g``'s
+  subgoal; among several, the one true in the most stored states (the most general). A goal with too few events of its
+  own takes the subgoal that at least half of its predicate's goals with enough events have (a "grow" goal never
+  reached takes what reached grow goals need), so that imagined goals have one too.
+- **Acting on it** (:class:`SubgoalMap.redirect`): while a goal's subgoal does not hold, by the agent's own judgement
+  (its reward function), the policy is given the subgoal instead of the goal; once it holds, the goal. One redirection
+  per step, no chains of subgoals. What the replay memory stores, and what the critic learns, is the episode's goal.
+
+Whether ``h`` held is read from the replay buffer's decision cache: R's verdicts (or the env's oracle with
+``reward_source="oracle"``). Not in the paper (docs/departures.md).
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch as th
+
+
+@dataclass(frozen=True)
+class PreconditionCounts:
+    """What held one step before each goal first became true, summed over episodes.
+
+    :param before: (n_goals, n_goals): ``before[g, h]``, the events of goal g (first step it holds, false at step 0)
+        where goal h held one step earlier
+    :param events: (n_goals,) events of each goal
+    :param states_true: (n_goals,) stored states where each goal holds
+    """
+
+    before: np.ndarray
+    events: np.ndarray
+    states_true: np.ndarray
+
+    def __add__(self, other: PreconditionCounts) -> PreconditionCounts:
+        return PreconditionCounts(self.before + other.before, self.events + other.events, self.states_true + other.states_true)
+
+
+def precondition_counts(bits: th.Tensor, lengths: th.Tensor) -> PreconditionCounts:
+    """Count, in a batch of episodes, what held one step before each goal first became true.
+
+    :param bits: (n_episodes, T + 1, n_goals) bool: whether each goal holds in each state (step 0 the reset state)
+    :param lengths: (n_episodes,) steps of each episode (states after ``length`` are not read)
+    """
+    if bits.ndim != 3:
+        raise ValueError(f"bits must be (n_episodes, T + 1, n_goals), got shape {tuple(bits.shape)}")
+    n_rows = bits.shape[1]
+    valid = th.arange(n_rows, device=bits.device)[None, :] <= lengths[:, None]  # (n, T + 1)
+    held = bits & valid[:, :, None]
+    became = held[:, 1:] & ~held[:, :-1]  # (n, T, n_goals): false at t - 1, true at t
+    first = became & (th.cumsum(became.to(th.int32), dim=1) == 1) & ~held[:, :1]
+    n_goals = bits.shape[2]
+    # before[g, h] = sum over episodes and steps of first[., t, g] * held[., t - 1, h]
+    before = first.reshape(-1, n_goals).T.float() @ held[:, :-1].reshape(-1, n_goals).float()
+    return PreconditionCounts(
+        before=before.cpu().numpy().astype(np.int64),
+        events=first.sum(dim=(0, 1)).cpu().numpy().astype(np.int64),
+        states_true=held.sum(dim=(0, 1)).cpu().numpy().astype(np.int64),
+    )
+
+
+def learn_subgoals(
+    counts: PreconditionCounts, goals: list[str], min_events: int = 5, min_share: float = 0.9
+) -> dict[str, str]:
+    """Each goal's subgoal from :func:`precondition_counts` (the module's docstring says how it is chosen).
+
+    :param counts: the counts, their goal axes in the order of ``goals``
+    :param goals: the goals' sentences
+    :param min_events: events a goal needs for a subgoal of its own
+    :param min_share: share of a goal's events its subgoal must have held before
+    :return: goal -> subgoal, for the goals that have one
+    """
+    n_goals = len(goals)
+    if counts.before.shape != (n_goals, n_goals):
+        raise ValueError(f"counts are for {counts.before.shape[0]} goals, got {n_goals} sentences")
+    if min_events < 1 or not 0.0 < min_share <= 1.0:
+        raise ValueError(f"min_events must be >= 1 and min_share in (0, 1], got {min_events} and {min_share}")
+    subgoals: dict[str, str] = {}
+    for g in np.flatnonzero(counts.events >= min_events):
+        share = counts.before[g] / counts.events[g]
+        share[g] = -1.0
+        candidates = np.flatnonzero(share >= min_share - 1e-9)
+        if len(candidates):
+            # the largest share; among equal shares, the goal true in the most states (the most general)
+            best = max(candidates, key=lambda h: (share[h], counts.states_true[h]))
+            subgoals[goals[g]] = goals[best]
+    # A goal with too few events takes the subgoal of at least half of its predicate's goals that have enough events.
+    votes: dict[str, Counter[str]] = {}
+    reached: Counter[str] = Counter()
+    for g in np.flatnonzero(counts.events >= min_events):
+        predicate = goals[g].split()[0]
+        reached[predicate] += 1
+        if goals[g] in subgoals:
+            votes.setdefault(predicate, Counter())[subgoals[goals[g]]] += 1
+    for g in np.flatnonzero(counts.events < min_events):
+        predicate = goals[g].split()[0]
+        if predicate in votes:
+            subgoal, n = votes[predicate].most_common(1)[0]
+            if 2 * n >= reached[predicate] and subgoal != goals[g]:
+                subgoals[goals[g]] = subgoal
+    return subgoals
+
+
+Holds = Callable[[np.ndarray, np.ndarray], np.ndarray]
+"""(states (n, state_dim), goal ids (n, L)) -> (n,) bool: whether each goal holds in its state, by the agent's judge."""
+
+
+@dataclass(frozen=True)
+class SubgoalMap:
+    """Goals and their subgoals, as sentences and as word ids (the rows the policy reads).
+
+    :param goals: the goals that have a subgoal
+    :param subgoals: each one's subgoal
+    :param goal_ids: (n, L) word ids of ``goals``
+    :param subgoal_ids: (n, L) word ids of ``subgoals``
+    """
+
+    goals: tuple[str, ...]
+    subgoals: tuple[str, ...]
+    goal_ids: np.ndarray
+    subgoal_ids: np.ndarray
+
+    @classmethod
+    def from_sentences(cls, subgoals: dict[str, str], encode: Callable[[list[str]], np.ndarray]) -> SubgoalMap:
+        goals = tuple(subgoals)
+        firsts = tuple(subgoals[goal] for goal in goals)
+        return cls(
+            goals, firsts, np.asarray(encode(list(goals)), dtype=np.int64), np.asarray(encode(list(firsts)), dtype=np.int64)
+        )
+
+    def __post_init__(self) -> None:
+        if not (len(self.goals) == len(self.subgoals) == len(self.goal_ids) == len(self.subgoal_ids)):
+            raise ValueError("a SubgoalMap needs as many goals, subgoals and rows of word ids of each")
+
+    def __len__(self) -> int:
+        return len(self.goals)
+
+    def as_dict(self) -> dict[str, str]:
+        """goal -> subgoal"""
+        return dict(zip(self.goals, self.subgoals, strict=True))
+
+    def to_json(self) -> dict[str, list]:
+        """Plain lists, for a model's saved data (:meth:`from_json` reads them back)."""
+        return {
+            "goals": list(self.goals),
+            "subgoals": list(self.subgoals),
+            "goal_ids": self.goal_ids.tolist(),
+            "subgoal_ids": self.subgoal_ids.tolist(),
+        }
+
+    @classmethod
+    def from_json(cls, data: dict[str, list]) -> SubgoalMap:
+        length = len(data["goal_ids"][0]) if data["goal_ids"] else 0
+        return cls(
+            tuple(data["goals"]),
+            tuple(data["subgoals"]),
+            np.asarray(data["goal_ids"], dtype=np.int64).reshape(-1, length),
+            np.asarray(data["subgoal_ids"], dtype=np.int64).reshape(-1, length),
+        )
+
+    def redirect(self, observation: dict[str, Any], holds: Holds) -> dict[str, Any]:
+        """The observation with each goal replaced by its subgoal where that does not hold yet (a copy; the input
+        is not changed). Goals without a subgoal pass unchanged."""
+        goal_ids = np.asarray(observation["desired_goal"])
+        flat = goal_ids.reshape(-1, goal_ids.shape[-1]).astype(np.int64)
+        # (n, n_mapped): which mapped goal each row is
+        match = (flat[:, None, :] == self.goal_ids[None, :, :]).all(axis=2)
+        rows = np.flatnonzero(match.any(axis=1))
+        if len(rows) == 0 or len(self) == 0:
+            return observation
+        subgoal_ids = self.subgoal_ids[match[rows].argmax(axis=1)]
+        states = np.asarray(observation["observation"]).reshape(len(flat), -1)
+        pending = ~np.asarray(holds(states[rows], subgoal_ids), dtype=bool)
+        if not pending.any():
+            return observation
+        redirected = flat.copy()
+        redirected[rows[pending]] = subgoal_ids[pending]
+        return {**observation, "desired_goal": redirected.reshape(goal_ids.shape).astype(goal_ids.dtype)}
+
+
+def subgoals_from_episodes(
+    batches: Iterable[tuple[th.Tensor, th.Tensor]], goals: list[str], min_events: int = 5, min_share: float = 0.9
+) -> dict[str, str]:
+    """:func:`learn_subgoals` over batches of (bits, lengths) (e.g. :meth:`ImagineReplayBuffer.goal_bits`)."""
+    total: PreconditionCounts | None = None
+    for bits, lengths in batches:
+        counts = precondition_counts(bits, lengths)
+        total = counts if total is None else total + counts
+    if total is None:
+        return {}
+    return learn_subgoals(total, goals, min_events, min_share)
+
+
+__all__ = ["PreconditionCounts", "SubgoalMap", "learn_subgoals", "precondition_counts", "subgoals_from_episodes"]
