@@ -7,9 +7,11 @@ as goals of their own ("grasp any supply" is a train goal) but, in 7,200 episode
 - **Which goal comes first** (:func:`learn_subgoals`): in the replay memory, for every goal ``g``, the first step of
   each episode where ``g`` becomes true (false at the episode's start), and which goals held one step before. A goal
   ``h`` that held before at least ``min_share`` of ``g``'s events (``min_events`` of them at least) is ``g``'s
-  subgoal; among several, the one true in the most stored states (the most general). A goal with too few events of its
-  own takes the subgoal that at least half of its predicate's goals with enough events have (a "grow" goal never
-  reached takes what reached grow goals need), so that imagined goals have one too.
+  subgoal; among several, the one true in the most stored states (the most general), unless another is followed by
+  ``g`` in :data:`SHARPER` times as large a share of the episodes where it held, over at least ``2 * min_events``
+  events (to grow a plant, "grasp any water" rather than "grasp any supply": food never grows a plant). A goal with
+  too few events of its own takes the subgoal that at least half of its predicate's goals with enough events have (a
+  "grow" goal never reached takes what reached grow goals need), so that imagined goals have one too.
 - **Acting on it** (:class:`SubgoalMap.redirect`): while a goal's subgoal does not hold, by the agent's own judgement
   (its reward function), the policy is given the subgoal instead of the goal; once it holds, the goal. One redirection
   per step, no chains of subgoals. What the replay memory stores, and what the critic learns, is the episode's goal.
@@ -28,6 +30,9 @@ from typing import Any
 import numpy as np
 import torch as th
 
+SHARPER = 1.5
+"""How many times more often a narrower precondition must lead to the goal than the most general one to be chosen."""
+
 
 @dataclass(frozen=True)
 class PreconditionCounts:
@@ -37,14 +42,21 @@ class PreconditionCounts:
         where goal h held one step earlier
     :param events: (n_goals,) events of each goal
     :param states_true: (n_goals,) stored states where each goal holds
+    :param episodes_held: (n_goals,) episodes where each goal holds at some step
     """
 
     before: np.ndarray
     events: np.ndarray
     states_true: np.ndarray
+    episodes_held: np.ndarray
 
     def __add__(self, other: PreconditionCounts) -> PreconditionCounts:
-        return PreconditionCounts(self.before + other.before, self.events + other.events, self.states_true + other.states_true)
+        return PreconditionCounts(
+            self.before + other.before,
+            self.events + other.events,
+            self.states_true + other.states_true,
+            self.episodes_held + other.episodes_held,
+        )
 
 
 def precondition_counts(bits: th.Tensor, lengths: th.Tensor) -> PreconditionCounts:
@@ -67,6 +79,7 @@ def precondition_counts(bits: th.Tensor, lengths: th.Tensor) -> PreconditionCoun
         before=before.cpu().numpy().astype(np.int64),
         events=first.sum(dim=(0, 1)).cpu().numpy().astype(np.int64),
         states_true=held.sum(dim=(0, 1)).cpu().numpy().astype(np.int64),
+        episodes_held=held.any(dim=1).sum(dim=0).cpu().numpy().astype(np.int64),
     )
 
 
@@ -92,8 +105,14 @@ def learn_subgoals(
         share[g] = -1.0
         candidates = np.flatnonzero(share >= min_share - 1e-9)
         if len(candidates):
-            # the largest share; among equal shares, the goal true in the most states (the most general)
+            # the largest share; among equal shares, the goal true in the most states (the most general) ...
             best = max(candidates, key=lambda h: (share[h], counts.states_true[h]))
+            # ... unless a candidate leads to g far more often once it holds (water rather than any supply for a plant)
+            # (on at least twice min_events events, so that a few episodes with one supply do not narrow it)
+            lead = counts.before[g, candidates] / np.maximum(counts.episodes_held[candidates], 1)
+            lead[counts.before[g, candidates] < 2 * min_events] = 0.0
+            if lead.max() >= SHARPER * lead[candidates == best][0] > 0:
+                best = candidates[int(lead.argmax())]
             subgoals[goals[g]] = goals[best]
     # A goal with too few events takes the subgoal of at least half of its predicate's goals that have enough events.
     votes: dict[str, Counter[str]] = {}

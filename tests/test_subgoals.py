@@ -35,6 +35,7 @@ def test_counts_take_each_goal_s_first_event_and_what_held_one_step_before():
     # C's event: episode 0 step 3, after A and B at step 2
     np.testing.assert_array_equal(counts.before[2], [1, 1, 0])
     np.testing.assert_array_equal(counts.states_true, [4, 6, 2])
+    np.testing.assert_array_equal(counts.episodes_held, [2, 2, 1])
 
 
 def test_counts_ignore_states_past_an_episode_s_length():
@@ -47,8 +48,9 @@ def test_counts_ignore_states_past_an_episode_s_length():
 GOALS = ["grow any dog", "grow any cat", "grow any lamp", "grasp any supply", "grasp any water", "go left"]
 
 
-def counts_for(before, events, states_true):
-    return PreconditionCounts(np.array(before), np.array(events), np.array(states_true))
+def counts_for(before, events, states_true, episodes_held=None):
+    held = np.ones(len(events), dtype=np.int64) if episodes_held is None else np.array(episodes_held)
+    return PreconditionCounts(np.array(before), np.array(events), np.array(states_true), held)
 
 
 def test_the_subgoal_is_the_most_shared_precondition_and_the_most_general_among_equals():
@@ -79,6 +81,28 @@ def test_a_predicate_s_subgoal_passes_on_only_where_half_its_reached_goals_agree
     before[2, 0] = 10  # go left too: 2 of 4
     subgoals = learn_subgoals(counts_for(before, events, np.ones(n, dtype=np.int64)), goals, min_events=5)
     assert subgoals == {"go top left": "go top", "go left": "go top", "go right": "go top", "go center": "go top"}
+
+
+def test_a_narrower_precondition_wins_where_it_leads_to_the_goal_far_more_often():
+    goals = ["grow any cactus", "grow any dog", "grasp any supply", "grasp any water", "grasp any food"]
+    n = len(goals)
+    before = np.zeros((n, n), dtype=np.int64)
+    before[0, 2] = before[0, 3] = 10  # the cactus grew 10 times, always from water (so from a supply too)
+    before[1, 2], before[1, 3], before[1, 4] = 10, 9, 1  # the dog from water 9 times, from food once
+    events = np.array([10, 10, 0, 0, 0])
+    states_true = np.array([5, 5, 400, 200, 200])
+    episodes_held = np.array([10, 10, 200, 100, 100])  # water held in half the episodes that held a supply
+    subgoals = learn_subgoals(counts_for(before, events, states_true, episodes_held), goals, min_events=5)
+    # cactus: water leads to it in 10 of 100 episodes, any supply in 10 of 200: twice, above SHARPER
+    assert subgoals["grow any cactus"] == "grasp any water"
+    # dog: from water 6 times of 10, from food 4 times: only "grasp any supply" held before 90% of its events
+    before[1, 3], before[1, 4] = 6, 4
+    subgoals = learn_subgoals(counts_for(before, events, states_true, episodes_held), goals, min_events=5)
+    assert subgoals["grow any dog"] == "grasp any supply"
+    # too few events to narrow it: 8 cactus events, all from water, keep the general precondition
+    before[0, 2] = before[0, 3] = events[0] = 8
+    subgoals = learn_subgoals(counts_for(before, events, states_true, episodes_held), goals, min_events=5)
+    assert subgoals["grow any cactus"] == "grasp any supply"
 
 
 def test_a_goal_with_too_few_events_has_no_subgoal_of_its_own():
