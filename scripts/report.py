@@ -83,10 +83,17 @@ OTHER_METRICS = {
     "reward_f1_test_no_flower": "R F1 test (no flower)",
     "water_share": "water share",
     "food_share": "food share",
+    "water_of_brought": "water of supplies brought",
     "coverage": "imagined coverage",
     "precision": "imagined precision",
 }
-TESTED_METRICS = {"sr_test": "SR test", "sr_train": "SR train", "ic_test": "IC test", "ic_extra": "IC extra"}
+TESTED_METRICS = {
+    "sr_test": "SR test",
+    "sr_train": "SR train",
+    "ic_test": "IC test",
+    "ic_extra": "IC extra",
+    "water_of_brought": "water of supplies brought",
+}
 RUN_FACTS = ("episodes", "env_steps", "gradient_steps", "train_seconds", "train_cpu_seconds")
 CPU_BUDGETS = (15, 30, 45, 60)  # CPU-minutes at which the budget table reads SR on G_train
 SEED_DIR = re.compile(r"^seed_(\d+)$")
@@ -161,7 +168,12 @@ def final_metrics(final: dict) -> dict[str, float]:
     metrics.update({f"ic_{name}": value for name, value in (final.get("ic") or {}).items()})
     for name, scores in (final.get("reward_vs_oracle") or {}).items():
         metrics.update({f"reward_{key}_{name}": value for key, value in scores.items()})
-    metrics.update(final.get("behaviour") or {})
+    behaviour = final.get("behaviour") or {}
+    metrics.update(behaviour)
+    water, food = behaviour.get("water_share"), behaviour.get("food_share")
+    if isinstance(water, int | float) and isinstance(food, int | float) and water + food > 0:
+        # Fig. 3b's measure: of the supplies brought to the plant, the share that was water
+        metrics["water_of_brought"] = water / (water + food)
     metrics.update(final.get("imagination") or {})
     per_goal = final.get("sr_per_goal") or {}
     for key, goals in PREDICATE_GOALS.items():

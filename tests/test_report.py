@@ -122,6 +122,7 @@ def test_tables_and_welch_tests(report, runs, tmp_path):
     assert early_other[3] == "200 ± 100 †"
     assert never_other[3] == "10 ± 0" and never_other[8] == "—"  # no behaviour measured for the baseline
     assert early_other[8] == "0.60 ± 0.00" and early_other[7] == "—"  # R F1 on test: None everywhere
+    assert early_other[10] == "0.67 ± 0.00" and never_other[10] == "—"  # water 0.6 of the 0.6 + 0.3 brought
     p_value = stats.ttest_ind(early, never, equal_var=False).pvalue
     assert p_value < 0.05
     ttests = markdown.split("### Welch")[1]
@@ -292,3 +293,11 @@ def test_update_refuses_a_file_it_cannot_fill(report, runs, tmp_path):
         assert page.read_text() == text
     with pytest.raises(SystemExit, match="no such file"):
         report.main(report.Args(runs_dir=runs, output_dir=tmp_path / "out", update=tmp_path / "missing.md"))
+
+
+def test_the_water_share_of_supplies_brought_needs_a_supply_brought(report):
+    assert report.final_metrics({"behaviour": {"water_share": 0.3, "food_share": 0.1}})["water_of_brought"] == pytest.approx(
+        0.75
+    )
+    assert "water_of_brought" not in report.final_metrics({"behaviour": {"water_share": 0.0, "food_share": 0.0}})
+    assert "water_of_brought" not in report.final_metrics({})
