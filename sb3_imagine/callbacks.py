@@ -325,7 +325,8 @@ class LearnedRewardCallback(BaseCallback):
         buffer = getattr(self.model, "replay_buffer", None)
         assert isinstance(buffer, ImagineReplayBuffer)
         goals = [self.vocabulary.decode(ids) for ids in buffer.candidate_ids]
-        subgoals = subgoals_from_episodes(buffer.candidate_bits(), goals)
+        # known goals first: only they may be subgoals
+        subgoals = subgoals_from_episodes(buffer.candidate_bits(), goals, n_subgoal_candidates=len(self.known_goals))
         subgoal_map = SubgoalMap.from_sentences(subgoals, self.vocabulary.encode_batch) if subgoals else None
         self.model.set_subgoals(subgoal_map)  # type: ignore[attr-defined]
         self.logger.record("imagine/n_subgoals", len(subgoals))

@@ -5,13 +5,15 @@ as goals of their own ("grasp any supply" is a train goal) but, in 7,200 episode
 (docs/defaults.md, "Two-step skills: grow goals"). Subgoal chaining lets it compose them from what it has seen:
 
 - **Which goal comes first** (:func:`learn_subgoals`): in the replay memory, for every goal ``g``, the first step of
-  each episode where ``g`` becomes true (false at the episode's start), and which goals held one step before. A goal
-  ``h`` that held before at least ``min_share`` of ``g``'s events (``min_events`` of them at least) is ``g``'s
-  subgoal; among several, the one true in the most stored states (the most general), unless another is followed by
-  ``g`` in :data:`SHARPER` times as large a share of the episodes where it held, over at least ``2 * min_events``
-  events (to grow a plant, "grasp any water" rather than "grasp any supply": food never grows a plant). A goal with
-  too few events of its own takes the subgoal that at least half of its predicate's goals with enough events have (a
-  "grow" goal never reached takes what reached grow goals need), so that imagined goals have one too.
+  each episode where ``g`` becomes true (false at the episode's start), and which goals held one step before, having
+  been false at the start (reached on the way; a goal R says holds almost everywhere holds from the start too). A
+  goal ``h`` reached so before at least ``min_share`` of ``g``'s events (``min_events`` of them at least) is ``g``'s
+  subgoal; only known goals, those the partner said, are subgoals. Among several, the one true in the most stored
+  states (the most general), unless another is followed by ``g`` in :data:`SHARPER` times as large a share of the
+  episodes where it held, over at least ``2 * min_events`` events (to grow a plant, "grasp any water" rather than
+  "grasp any supply": food never grows a plant). A goal with too few events of its own takes the subgoal that at
+  least half of its predicate's goals with enough events have (a "grow" goal never reached takes what reached grow
+  goals need), so that imagined goals have one too.
 - **Acting on it** (:class:`SubgoalMap.redirect`): while a goal's subgoal does not hold, by the agent's own judgement
   (its reward function), the policy is given the subgoal instead of the goal; once it holds, the goal. One redirection
   per step, no chains of subgoals. What the replay memory stores, and what the critic learns, is the episode's goal.
@@ -39,7 +41,7 @@ class PreconditionCounts:
     """What held one step before each goal first became true, summed over episodes.
 
     :param before: (n_goals, n_goals): ``before[g, h]``, the events of goal g (first step it holds, false at step 0)
-        where goal h held one step earlier
+        where goal h held one step earlier, and not at step 0
     :param events: (n_goals,) events of each goal
     :param states_true: (n_goals,) stored states where each goal holds
     :param episodes_held: (n_goals,) episodes where each goal holds at some step
@@ -73,8 +75,10 @@ def precondition_counts(bits: th.Tensor, lengths: th.Tensor) -> PreconditionCoun
     became = held[:, 1:] & ~held[:, :-1]  # (n, T, n_goals): false at t - 1, true at t
     first = became & (th.cumsum(became.to(th.int32), dim=1) == 1) & ~held[:, :1]
     n_goals = bits.shape[2]
-    # before[g, h] = sum over episodes and steps of first[., t, g] * held[., t - 1, h]
-    before = first.reshape(-1, n_goals).T.float() @ held[:, :-1].reshape(-1, n_goals).float()
+    # before[g, h] = sum over episodes and steps of first[., t, g] * held[., t - 1, h] * (not held[., 0, h]): h reached
+    # on the way to g, not true from the start (as a goal R says holds almost everywhere is)
+    reached_before = held[:, :-1] & ~held[:, :1]
+    before = first.reshape(-1, n_goals).T.float() @ reached_before.reshape(-1, n_goals).float()
     return PreconditionCounts(
         before=before.cpu().numpy().astype(np.int64),
         events=first.sum(dim=(0, 1)).cpu().numpy().astype(np.int64),
@@ -84,7 +88,11 @@ def precondition_counts(bits: th.Tensor, lengths: th.Tensor) -> PreconditionCoun
 
 
 def learn_subgoals(
-    counts: PreconditionCounts, goals: list[str], min_events: int = 5, min_share: float = 0.9
+    counts: PreconditionCounts,
+    goals: list[str],
+    min_events: int = 5,
+    min_share: float = 0.9,
+    n_subgoal_candidates: int | None = None,
 ) -> dict[str, str]:
     """Each goal's subgoal from :func:`precondition_counts` (the module's docstring says how it is chosen).
 
@@ -92,6 +100,8 @@ def learn_subgoals(
     :param goals: the goals' sentences
     :param min_events: events a goal needs for a subgoal of its own
     :param min_share: share of a goal's events its subgoal must have held before
+    :param n_subgoal_candidates: only the first this-many goals may be subgoals (the known goals, before the imagined
+        ones; None: all)
     :return: goal -> subgoal, for the goals that have one
     """
     n_goals = len(goals)
@@ -103,6 +113,8 @@ def learn_subgoals(
     for g in np.flatnonzero(counts.events >= min_events):
         share = counts.before[g] / counts.events[g]
         share[g] = -1.0
+        if n_subgoal_candidates is not None:
+            share[n_subgoal_candidates:] = -1.0
         candidates = np.flatnonzero(share >= min_share - 1e-9)
         if len(candidates):
             # the largest share; among equal shares, the goal true in the most states (the most general) ...
@@ -209,7 +221,11 @@ class SubgoalMap:
 
 
 def subgoals_from_episodes(
-    batches: Iterable[tuple[th.Tensor, th.Tensor]], goals: list[str], min_events: int = 5, min_share: float = 0.9
+    batches: Iterable[tuple[th.Tensor, th.Tensor]],
+    goals: list[str],
+    min_events: int = 5,
+    min_share: float = 0.9,
+    n_subgoal_candidates: int | None = None,
 ) -> dict[str, str]:
     """:func:`learn_subgoals` over batches of (bits, lengths) (e.g. :meth:`ImagineReplayBuffer.goal_bits`)."""
     total: PreconditionCounts | None = None
@@ -218,7 +234,7 @@ def subgoals_from_episodes(
         total = counts if total is None else total + counts
     if total is None:
         return {}
-    return learn_subgoals(total, goals, min_events, min_share)
+    return learn_subgoals(total, goals, min_events, min_share, n_subgoal_candidates)
 
 
 __all__ = ["PreconditionCounts", "SubgoalMap", "learn_subgoals", "precondition_counts", "subgoals_from_episodes"]

@@ -30,8 +30,8 @@ def test_counts_take_each_goal_s_first_event_and_what_held_one_step_before():
     np.testing.assert_array_equal(counts.events, [1, 2, 1])
     # A's one event (episode 0, step 2): A false, B true, C false at step 1
     np.testing.assert_array_equal(counts.before[0], [0, 1, 0])
-    # B's events: episode 0 step 1 (nothing held at 0), episode 1 step 3 (A held at 2)
-    np.testing.assert_array_equal(counts.before[1], [1, 0, 0])
+    # B's events: episode 0 step 1 (nothing held at 0), episode 1 step 3 (A held at 2, but A held at the start too)
+    np.testing.assert_array_equal(counts.before[1], [0, 0, 0])
     # C's event: episode 0 step 3, after A and B at step 2
     np.testing.assert_array_equal(counts.before[2], [1, 1, 0])
     np.testing.assert_array_equal(counts.states_true, [4, 6, 2])
@@ -103,6 +103,25 @@ def test_a_narrower_precondition_wins_where_it_leads_to_the_goal_far_more_often(
     before[0, 2] = before[0, 3] = events[0] = 8
     subgoals = learn_subgoals(counts_for(before, events, states_true, episodes_held), goals, min_events=5)
     assert subgoals["grow any cactus"] == "grasp any supply"
+
+
+def test_a_goal_true_from_the_start_is_no_precondition():
+    # goals: A, B, C; B holds from the start (as a goal R says holds everywhere), C is reached on the way to A
+    episode = [[0, 1, 0], [0, 1, 1], [1, 1, 1]]
+    counts = precondition_counts(bits_of([episode, episode]), th.tensor([2, 2]))
+    np.testing.assert_array_equal(counts.before[0], [0, 0, 2])
+    assert learn_subgoals(counts, ["grow any dog", "go left", "grasp any supply"], min_events=2) == {
+        "grow any dog": "grasp any supply"
+    }
+
+
+def test_imagined_goals_are_no_subgoals():
+    n = len(GOALS)
+    before = np.zeros((n, n), dtype=np.int64)
+    before[0, 4] = 10  # grasp any water reached before each of grow dog's 10 events
+    counts = counts_for(before, np.array([10, 0, 0, 0, 0, 0]), np.ones(n, dtype=np.int64))
+    assert learn_subgoals(counts, GOALS)["grow any dog"] == "grasp any water"
+    assert learn_subgoals(counts, GOALS, n_subgoal_candidates=4) == {}  # the goals after the first 4 are imagined
 
 
 def test_a_goal_with_too_few_events_has_no_subgoal_of_its_own():
