@@ -397,10 +397,10 @@ class ImagineReplayBuffer(HerReplayBuffer):
         """(n_candidates, L) word ids of the candidate goals: the known, then the imagined ones of :meth:`set_goals`."""
         return np.concatenate([self._known_ids, self._imagined_ids])
 
-    def candidate_bits(self, chunk_episodes: int = 256) -> Iterator[tuple[th.Tensor, th.Tensor]]:
+    def candidate_bits(self, chunk_episodes: int = 256) -> Iterator[tuple[np.ndarray, th.Tensor, th.Tensor]]:
         """Whether each candidate goal (the known, then the imagined ones of :meth:`set_goals`) holds in each state of
         the complete episodes, by the buffer's scorer (R or the oracle), ``chunk_episodes`` episodes at a time:
-        (bits (n, T + 1, n_candidates) bool, lengths (n,)) per chunk."""
+        (slots (n,), bits (n, T + 1, n_candidates) bool, lengths (n,)) per chunk."""
         if len(self._candidate_columns) == 0:
             return
         columns = th.as_tensor(self._candidate_columns, device=self.device)
@@ -408,10 +408,19 @@ class ImagineReplayBuffer(HerReplayBuffer):
         for start in range(0, len(complete), chunk_episodes):
             slots = complete[start : start + chunk_episodes]
             self._refresh_decisions(slots)
-            yield (
-                self.decisions.holds(th.as_tensor(slots, device=self.device), None, columns),
-                th.as_tensor(self.lengths[slots], device=self.device),
-            )
+            bits = self.decisions.holds(th.as_tensor(slots, device=self.device), None, columns)
+            yield slots, bits, th.as_tensor(self.lengths[slots], device=self.device)
+
+    def described(self, sentences: list[str]) -> np.ndarray:
+        """(n_slots, len(sentences)) bool: whether the social partner said each sentence at the end of the episode
+        stored in each slot (what the episode reached, by the partner's word)."""
+        said = np.zeros((self.n_slots, len(sentences)), dtype=bool)
+        oldest_valid = self.n_allocated - self.n_slots
+        for column, sentence in enumerate(sentences):
+            episodes = np.asarray(self._reached.get(sentence, []), dtype=np.int64)
+            episodes = episodes[episodes >= oldest_valid]
+            said[episodes % self.n_slots, column] = True
+        return said
 
     def episode_states(self, slot: int) -> np.ndarray:
         """The (T + 1, state_dim) states of the episode in ``slot``, as the env emitted them."""

@@ -325,8 +325,11 @@ class LearnedRewardCallback(BaseCallback):
         buffer = getattr(self.model, "replay_buffer", None)
         assert isinstance(buffer, ImagineReplayBuffer)
         goals = [self.vocabulary.decode(ids) for ids in buffer.candidate_ids]
-        # known goals first: only they may be subgoals
-        subgoals = subgoals_from_episodes(buffer.candidate_bits(), goals, n_subgoal_candidates=len(self.known_goals))
+        # A goal's events are counted in the episodes the partner said it of (R alone mistakes where a goal holds early
+        # on); known goals first: only they may be subgoals.
+        said = buffer.described(goals)
+        batches = ((bits, lengths, said[slots]) for slots, bits, lengths in buffer.candidate_bits())
+        subgoals = subgoals_from_episodes(batches, goals, n_subgoal_candidates=len(self.known_goals))
         subgoal_map = SubgoalMap.from_sentences(subgoals, self.vocabulary.encode_batch) if subgoals else None
         self.model.set_subgoals(subgoal_map)  # type: ignore[attr-defined]
         self.logger.record("imagine/n_subgoals", len(subgoals))

@@ -5,7 +5,8 @@ as goals of their own ("grasp any supply" is a train goal) but, in 7,200 episode
 (docs/defaults.md, "Two-step skills: grow goals"). Subgoal chaining lets it compose them from what it has seen:
 
 - **Which goal comes first** (:func:`learn_subgoals`): in the replay memory, for every goal ``g``, the first step of
-  each episode where ``g`` becomes true (false at the episode's start), and which goals held one step before, having
+  each episode where ``g`` becomes true (false at the episode's start; in the episodes the social partner said ``g``
+  of, since R alone mistakes where a goal holds until it is well fitted), and which goals held one step before, having
   been false at the start (reached on the way; a goal R says holds almost everywhere holds from the start too). A
   goal ``h`` reached so before at least ``min_share`` of ``g``'s events (``min_events`` of them at least) is ``g``'s
   subgoal; only known goals, those the partner said, are subgoals. Among several, the one true in the most stored
@@ -61,11 +62,13 @@ class PreconditionCounts:
         )
 
 
-def precondition_counts(bits: th.Tensor, lengths: th.Tensor) -> PreconditionCounts:
+def precondition_counts(bits: th.Tensor, lengths: th.Tensor, confirmed: np.ndarray | None = None) -> PreconditionCounts:
     """Count, in a batch of episodes, what held one step before each goal first became true.
 
     :param bits: (n_episodes, T + 1, n_goals) bool: whether each goal holds in each state (step 0 the reset state)
     :param lengths: (n_episodes,) steps of each episode (states after ``length`` are not read)
+    :param confirmed: (n_episodes, n_goals) bool: count a goal's event only in the episodes where this is true (the
+        social partner said the goal at the end); None: in every episode
     """
     if bits.ndim != 3:
         raise ValueError(f"bits must be (n_episodes, T + 1, n_goals), got shape {tuple(bits.shape)}")
@@ -74,6 +77,8 @@ def precondition_counts(bits: th.Tensor, lengths: th.Tensor) -> PreconditionCoun
     held = bits & valid[:, :, None]
     became = held[:, 1:] & ~held[:, :-1]  # (n, T, n_goals): false at t - 1, true at t
     first = became & (th.cumsum(became.to(th.int32), dim=1) == 1) & ~held[:, :1]
+    if confirmed is not None:
+        first &= th.as_tensor(np.asarray(confirmed, dtype=bool), device=bits.device)[:, None, :]
     n_goals = bits.shape[2]
     # before[g, h] = sum over episodes and steps of first[., t, g] * held[., t - 1, h] * (not held[., 0, h]): h reached
     # on the way to g, not true from the start (as a goal R says holds almost everywhere is)
@@ -221,16 +226,16 @@ class SubgoalMap:
 
 
 def subgoals_from_episodes(
-    batches: Iterable[tuple[th.Tensor, th.Tensor]],
+    batches: Iterable[tuple[th.Tensor, th.Tensor, np.ndarray | None]],
     goals: list[str],
     min_events: int = 5,
     min_share: float = 0.9,
     n_subgoal_candidates: int | None = None,
 ) -> dict[str, str]:
-    """:func:`learn_subgoals` over batches of (bits, lengths) (e.g. :meth:`ImagineReplayBuffer.goal_bits`)."""
+    """:func:`learn_subgoals` over batches of (bits, lengths, confirmed) (:func:`precondition_counts`' arguments)."""
     total: PreconditionCounts | None = None
-    for bits, lengths in batches:
-        counts = precondition_counts(bits, lengths)
+    for bits, lengths, confirmed in batches:
+        counts = precondition_counts(bits, lengths, confirmed)
         total = counts if total is None else total + counts
     if total is None:
         return {}

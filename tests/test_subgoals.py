@@ -38,6 +38,14 @@ def test_counts_take_each_goal_s_first_event_and_what_held_one_step_before():
     np.testing.assert_array_equal(counts.episodes_held, [2, 2, 1])
 
 
+def test_confirmed_events_only_count_where_confirmed():
+    episode = [[0, 0], [0, 1], [1, 1]]  # goal 0 first at step 2, goal 1 before it
+    bits = bits_of([episode, episode])
+    counts = precondition_counts(bits, th.tensor([2, 2]), confirmed=np.array([[True, True], [False, True]]))
+    np.testing.assert_array_equal(counts.events, [1, 2])
+    np.testing.assert_array_equal(counts.before[0], [0, 1])
+
+
 def test_counts_ignore_states_past_an_episode_s_length():
     episode = [[0, 0], [0, 1], [1, 1], [1, 1]]
     counts = precondition_counts(bits_of([episode]), th.tensor([1]))  # only states 0 and 1 are the episode's
@@ -150,22 +158,27 @@ def test_counts_for_other_goals_than_the_sentences_are_refused():
         learn_subgoals(counts_for(np.zeros((n, n)), np.zeros(n), np.zeros(n)), GOALS[:3])
 
 
-def expert_episodes_in_a_buffer(goals, n_per_goal):
+def expert_episodes_in_a_buffer(goals, n_per_goal, partner_speaks=True):
     """The scripted expert's episodes (real Playground scenes and physics) in an oracle-scored replay buffer."""
     vec_env = make_vec_env(PlaygroundEnv, n_envs=1)
     env = PlaygroundEnv()
     buffer = ImagineReplayBuffer(
         100_000, env.observation_space, env.action_space, env=vec_env, device="cpu", reward_source="oracle", seed=0
     )
+    heard = []
     for i, goal in enumerate(goal for goal in goals for _ in range(n_per_goal)):
         obs, _ = env.reset(seed=100 + i, options={"goal": goal})
         for t in range(EPISODE_LENGTH):
             action = expert_action(obs["observation"], goal)
             next_obs, _, _, _, info = env.step(action)
+            if not partner_speaks:
+                info = {**info, "descriptions": []}
             batch = {key: value[None] for key, value in obs.items()}
             next_batch = {key: value[None] for key, value in next_obs.items()}
             buffer.add(batch, next_batch, action[None], np.array([-1.0]), np.array([t == EPISODE_LENGTH - 1]), [info])
             obs = next_obs
+        heard.append(list(info["descriptions"]))
+    buffer.test_descriptions = heard  # what the partner said at the end of each episode, in order
     return buffer
 
 
@@ -175,9 +188,19 @@ def test_the_expert_s_grow_episodes_teach_grasp_a_supply_first():
     buffer = expert_episodes_in_a_buffer(grow, n_per_goal=4)
     buffer.set_goals(VOCAB.encode_batch(candidates[:6]), VOCAB.encode_batch(candidates[6:]))
     assert VOCAB.decode_batch(buffer.candidate_ids) == candidates
-    subgoals = subgoals_from_episodes(buffer.candidate_bits(chunk_episodes=5), candidates, min_events=3)
+    batches = ((bits, lengths, None) for _, bits, lengths in buffer.candidate_bits(chunk_episodes=5))
+    subgoals = subgoals_from_episodes(batches, candidates, min_events=3)
     assert {goal: subgoals.get(goal) for goal in grow} == dict.fromkeys(grow, "grasp any supply")
     assert set(subgoals) == set(grow)  # nothing comes before a grasp or a go in these episodes
+
+
+def test_the_buffer_says_what_the_partner_said_of_each_stored_episode():
+    buffer = expert_episodes_in_a_buffer(["grow any dog", "go left"], n_per_goal=2)
+    sentences = ["grow any dog", "go left", "grasp any supply", "grow any cat"]
+    said = buffer.described(sentences)
+    assert said[:4].tolist() == [[s in heard for s in sentences] for heard in buffer.test_descriptions]
+    assert said[:2, 0].all() and said[2:4, 1].all()  # the expert reached its goals, and the partner said so
+    assert not said[4:].any()  # slots never written
 
 
 def test_redirect_gives_the_subgoal_until_it_holds_and_leaves_other_goals():
@@ -235,9 +258,10 @@ def test_the_model_acts_on_the_subgoal_and_keeps_its_map_through_save_and_load(t
     np.testing.assert_allclose(loaded.predict(obs, deterministic=True)[0], plain, rtol=1e-6)
 
 
-def test_the_callback_learns_the_map_from_the_replay_memory_after_a_reward_fit():
+@pytest.mark.parametrize("partner_speaks", [True, False])
+def test_the_callback_learns_the_map_from_the_episodes_the_partner_described(partner_speaks):
     grow = ["grow any animal", "grow any dog", "grow any cat"]
-    buffer = expert_episodes_in_a_buffer(grow, n_per_goal=4)
+    buffer = expert_episodes_in_a_buffer(grow, n_per_goal=4, partner_speaks=partner_speaks)
     env = make_vec_env(PlaygroundEnv, n_envs=1)
     model = ImagineDDPG("ImaginePolicy", env, buffer_size=100_000, batch_size=32, seed=0, device="cpu")
     model.replay_buffer = buffer
@@ -247,10 +271,12 @@ def test_the_callback_learns_the_map_from_the_replay_memory_after_a_reward_fit()
     callback.repertoire.hear([*grow, "grasp any supply", "grasp any water", "grasp any food", "go center"])
     callback._publish_goals()
     callback._learn_subgoals()
-    # the oracle scores this buffer, so the map is the expert's episodes' (R is not fitted here)
-    assert model.policy.subgoals is not None
-    learned = model.policy.subgoals.as_dict()
-    assert {goal: learned.get(goal) for goal in grow} == dict.fromkeys(grow, "grasp any supply")
+    # the oracle scores this buffer, so the verdicts are the expert's episodes' (R is not fitted here)
+    if partner_speaks:
+        learned = model.policy.subgoals.as_dict()
+        assert {goal: learned.get(goal) for goal in grow} == dict.fromkeys(grow, "grasp any supply")
+    else:  # the same episodes, never described: nothing confirms the grows, nothing is learned
+        assert model.policy.subgoals is None and model.subgoals is None
 
 
 def test_subgoal_chaining_needs_imagine_ddpg():
