@@ -393,6 +393,11 @@ class ImagineReplayBuffer(HerReplayBuffer):
         self._env_episode[env_index] = -1
 
     @property
+    def n_known(self) -> int:
+        """Known goals among the candidates (the first of :attr:`candidate_ids`)."""
+        return len(self._known_ids)
+
+    @property
     def candidate_ids(self) -> np.ndarray:
         """(n_candidates, L) word ids of the candidate goals: the known, then the imagined ones of :meth:`set_goals`."""
         return np.concatenate([self._known_ids, self._imagined_ids])

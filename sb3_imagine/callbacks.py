@@ -20,7 +20,7 @@ from sb3_imagine.language import Vocabulary
 from sb3_imagine.policies import ImaginePolicy
 from sb3_imagine.reward.memory import MEMORY_CAPACITY, RewardMemory
 from sb3_imagine.reward.trainer import RewardFitConfig, RewardMetrics, RewardTrainer
-from sb3_imagine.subgoals import SubgoalMap, subgoals_from_episodes
+from sb3_imagine.subgoals import SubgoalMap, subgoals_of_replay
 
 GOAL_SELECTIONS = ("uniform", "learning_progress")
 
@@ -324,12 +324,7 @@ class LearnedRewardCallback(BaseCallback):
         """Each candidate goal's subgoal, read from the replay memory as R (or the oracle) now judges it, on the model."""
         buffer = getattr(self.model, "replay_buffer", None)
         assert isinstance(buffer, ImagineReplayBuffer)
-        goals = [self.vocabulary.decode(ids) for ids in buffer.candidate_ids]
-        # A goal's events are counted in the episodes the partner said it of (R alone mistakes where a goal holds early
-        # on); known goals first: only they may be subgoals.
-        said = buffer.described(goals)
-        batches = ((bits, lengths, said[slots]) for slots, bits, lengths in buffer.candidate_bits())
-        subgoals = subgoals_from_episodes(batches, goals, n_subgoal_candidates=len(self.known_goals))
+        subgoals = subgoals_of_replay(buffer, self.vocabulary.decode)
         subgoal_map = SubgoalMap.from_sentences(subgoals, self.vocabulary.encode_batch) if subgoals else None
         self.model.set_subgoals(subgoal_map)  # type: ignore[attr-defined]
         self.logger.record("imagine/n_subgoals", len(subgoals))

@@ -28,10 +28,13 @@ from __future__ import annotations
 from collections import Counter
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch as th
+
+if TYPE_CHECKING:
+    from sb3_imagine.buffers import ImagineReplayBuffer
 
 SHARPER = 1.5
 """How many times more often a narrower precondition must lead to the goal than the most general one to be chosen."""
@@ -242,4 +245,26 @@ def subgoals_from_episodes(
     return learn_subgoals(total, goals, min_events, min_share, n_subgoal_candidates)
 
 
-__all__ = ["PreconditionCounts", "SubgoalMap", "learn_subgoals", "precondition_counts", "subgoals_from_episodes"]
+def subgoals_of_replay(
+    buffer: ImagineReplayBuffer, decode: Callable[[np.ndarray], str], min_events: int = 5, min_share: float = 0.9
+) -> dict[str, str]:
+    """:func:`learn_subgoals` over a replay buffer's episodes, for its candidate goals (known and imagined), as its
+    scorer judges them; a goal's events are counted in the episodes the partner said it of, and only known goals may
+    be subgoals.
+
+    :param decode: word ids (L,) -> sentence (``Vocabulary.decode``)
+    """
+    goals = [decode(ids) for ids in buffer.candidate_ids]
+    said = buffer.described(goals)
+    batches = ((bits, lengths, said[slots]) for slots, bits, lengths in buffer.candidate_bits())
+    return subgoals_from_episodes(batches, goals, min_events, min_share, n_subgoal_candidates=buffer.n_known)
+
+
+__all__ = [
+    "PreconditionCounts",
+    "SubgoalMap",
+    "learn_subgoals",
+    "precondition_counts",
+    "subgoals_from_episodes",
+    "subgoals_of_replay",
+]
