@@ -9,7 +9,9 @@ reset seeds from ``--seed`` on, success by the env's oracle) three ways, with no
 - **as trained**: the model as saved (with its own subgoals if it learned some, ``--subgoal-chaining``);
 - **goals only**: acting on every goal directly (the paper's agent);
 - **given subgoal**: every grow goal acted on through ``--subgoal`` until the agent's reward function says it holds
-  (``sb3_imagine.subgoals``), the other goals directly.
+  (``sb3_imagine.subgoals``), the other goals directly;
+- with ``--replay CHECKPOINT/replay_buffer.pkl`` (a checkpoint of the same run), **relearned**: through the subgoals
+  ``--subgoal-chaining``'s rule reads now from that replay memory, as the model's R judges it.
 
 The third is a probe, not a learned behaviour: it tells how far the agent's grasp and carry skills would go if it
 chained them, the ceiling of what subgoal chaining can learn from its own episodes.
@@ -24,12 +26,14 @@ import gymnasium as gym
 import numpy as np
 import torch as th
 import tyro
+from stable_baselines3.common.env_util import make_vec_env
 
 import playground_env
-from sb3_imagine import ImagineDDPG
+from playground_env import PlaygroundEnv
+from sb3_imagine import ImagineDDPG, ImagineReplayBuffer
 from sb3_imagine.evaluation import evaluate_agent, goal_sets
 from sb3_imagine.language import Vocabulary
-from sb3_imagine.subgoals import SubgoalMap
+from sb3_imagine.subgoals import SubgoalMap, subgoals_of_replay
 
 PRETRAINED = Path(__file__).resolve().parent.parent / "pretrained" / "imagine.zip"
 
@@ -44,6 +48,8 @@ class Args:
     """episodes per goal"""
     seed: int = 1
     """reset seed of the first episode (1: the final evaluation's)"""
+    replay: Path | None = None
+    """a checkpoint's replay_buffer.pkl of the same run: also act through the subgoals relearned from it"""
     torch_threads: int = 1
     """torch threads"""
 
@@ -57,8 +63,25 @@ def success_by_family(success_rates: dict[str, float]) -> dict[str, float]:
     return {family: float(np.mean(rates)) for family, rates in sorted(families.items())}
 
 
-def compose(model: ImagineDDPG, subgoal: str, n_episodes: int, seed: int) -> dict[str, dict[str, float]]:
-    """Success rates per goal set and per (set, predicate): as trained, goals only, and through ``subgoal``."""
+def relearned_subgoals(model: ImagineDDPG, replay: Path) -> SubgoalMap | None:
+    """The subgoals ``--subgoal-chaining``'s rule reads from a saved replay buffer, scored by the model's R (or the
+    env's oracle, for a buffer of ``reward_source="oracle"``); the model's own buffer is replaced by it."""
+    vocabulary = Vocabulary(playground_env.VOCABULARY)
+    if model.get_env() is None:
+        model.set_env(make_vec_env(PlaygroundEnv, n_envs=model.n_envs))
+    model.load_replay_buffer(replay)
+    buffer = model.replay_buffer
+    assert isinstance(buffer, ImagineReplayBuffer), f"{replay} holds no ImagineReplayBuffer"
+    buffer.attach_reward_network(model.policy.reward_network)
+    subgoals = subgoals_of_replay(buffer, vocabulary.decode)
+    return SubgoalMap.from_sentences(subgoals, vocabulary.encode_batch) if subgoals else None
+
+
+def compose(
+    model: ImagineDDPG, subgoal: str, n_episodes: int, seed: int, relearned: SubgoalMap | None = None
+) -> dict[str, dict[str, float]]:
+    """Success rates per goal set and per (set, predicate): as trained, goals only, through ``subgoal`` and, when
+    given, through ``relearned``."""
     vocabulary = Vocabulary(playground_env.VOCABULARY)
     vocabulary.encode(subgoal)  # an unknown word raises, naming it
     sets = goal_sets(playground_env.TRAIN_GOALS, playground_env.TEST_GOALS, playground_env.TEST_FAMILIES)
@@ -69,6 +92,8 @@ def compose(model: ImagineDDPG, subgoal: str, n_episodes: int, seed: int) -> dic
         "goals only": None,
         f"grow through '{subgoal}'": SubgoalMap.from_sentences(dict.fromkeys(grow, subgoal), vocabulary.encode_batch),
     }
+    if relearned is not None:
+        ways["relearned from the replay memory"] = relearned
     results = {}
     try:
         for name, subgoals in ways.items():
@@ -92,7 +117,17 @@ def table(results: dict[str, dict[str, float]]) -> str:
 def main(args: Args) -> None:
     th.set_num_threads(args.torch_threads)
     model = ImagineDDPG.load(args.model, device="cpu")
-    print(table(compose(model, args.subgoal, args.episodes, args.seed)))
+    relearned = None
+    if args.replay is not None:
+        own = model.policy.subgoals
+        relearned = relearned_subgoals(model, args.replay)
+        model.set_subgoals(own)
+        grow = {goal: first for goal, first in (relearned.as_dict() if relearned else {}).items() if goal.startswith("grow")}
+        print(
+            f"relearned: {len(relearned or [])} goals with a subgoal, {len(grow)} grow goals, acting first on "
+            f"{sorted(set(grow.values()))}"
+        )
+    print(table(compose(model, args.subgoal, args.episodes, args.seed, relearned)))
 
 
 if __name__ == "__main__":

@@ -36,3 +36,19 @@ def test_an_unknown_word_in_the_subgoal_is_named(compose_skills):
     model = ImagineDDPG.load(compose_skills.PRETRAINED, device="cpu")
     with pytest.raises(ValueError, match="unicorn"):
         compose_skills.compose(model, "grasp any unicorn", n_episodes=1, seed=1)
+
+
+def test_subgoals_are_relearned_from_a_saved_replay_buffer(compose_skills, tmp_path):
+    from stable_baselines3.common.save_util import save_to_pkl
+    from test_subgoals import expert_episodes_in_a_buffer
+
+    grow = ["grow any animal", "grow any dog", "grow any cat"]
+    buffer = expert_episodes_in_a_buffer(grow, n_per_goal=4)
+    vocabulary = Vocabulary(VOCABULARY)
+    buffer.set_goals(vocabulary.encode_batch([*grow, "grasp any supply", "go center"]), vocabulary.encode_batch([]))
+    buffer.env = None  # as SB3 pickles it
+    save_to_pkl(tmp_path / "replay_buffer.pkl", buffer)
+    model = ImagineDDPG.load(compose_skills.PRETRAINED, device="cpu")
+    relearned = compose_skills.relearned_subgoals(model, tmp_path / "replay_buffer.pkl")
+    # the buffer is the oracle's (reward_source="oracle"): the verdicts are the expert's episodes', the map theirs
+    assert relearned.as_dict() == dict.fromkeys(grow, "grasp any supply")
