@@ -33,7 +33,7 @@ from playground_env import PlaygroundEnv
 from sb3_imagine import ImagineDDPG, ImagineReplayBuffer
 from sb3_imagine.evaluation import evaluate_agent, goal_sets
 from sb3_imagine.language import Vocabulary
-from sb3_imagine.subgoals import SubgoalMap, subgoals_of_replay
+from sb3_imagine.subgoals import SubgoalMap, precondition_counts, subgoals_of_replay
 
 PRETRAINED = Path(__file__).resolve().parent.parent / "pretrained" / "imagine.zip"
 
@@ -50,6 +50,8 @@ class Args:
     """reset seed of the first episode (1: the final evaluation's)"""
     replay: Path | None = None
     """a checkpoint's replay_buffer.pkl of the same run: also act through the subgoals relearned from it"""
+    explain: tuple[str, ...] = ("grow any animal",)
+    """with --replay, the goals whose events and most frequent preconditions to print"""
     torch_threads: int = 1
     """torch threads"""
 
@@ -63,18 +65,46 @@ def success_by_family(success_rates: dict[str, float]) -> dict[str, float]:
     return {family: float(np.mean(rates)) for family, rates in sorted(families.items())}
 
 
-def relearned_subgoals(model: ImagineDDPG, replay: Path) -> SubgoalMap | None:
-    """The subgoals ``--subgoal-chaining``'s rule reads from a saved replay buffer, scored by the model's R (or the
-    env's oracle, for a buffer of ``reward_source="oracle"``); the model's own buffer is replaced by it."""
-    vocabulary = Vocabulary(playground_env.VOCABULARY)
+def load_replay(model: ImagineDDPG, replay: Path) -> ImagineReplayBuffer:
+    """A saved replay buffer in place of the model's, scored by the model's R (or the env's oracle, for a buffer of
+    ``reward_source="oracle"``)."""
     if model.get_env() is None:
         model.set_env(make_vec_env(PlaygroundEnv, n_envs=model.n_envs))
     model.load_replay_buffer(replay)
     buffer = model.replay_buffer
     assert isinstance(buffer, ImagineReplayBuffer), f"{replay} holds no ImagineReplayBuffer"
     buffer.attach_reward_network(model.policy.reward_network)
-    subgoals = subgoals_of_replay(buffer, vocabulary.decode)
+    return buffer
+
+
+def relearned_subgoals(model: ImagineDDPG, replay: Path) -> SubgoalMap | None:
+    """The subgoals ``--subgoal-chaining``'s rule reads from a saved replay buffer (:func:`load_replay`)."""
+    vocabulary = Vocabulary(playground_env.VOCABULARY)
+    subgoals = subgoals_of_replay(load_replay(model, replay), vocabulary.decode)
     return SubgoalMap.from_sentences(subgoals, vocabulary.encode_batch) if subgoals else None
+
+
+def preconditions(buffer: ImagineReplayBuffer, goals: tuple[str, ...], top: int = 4) -> dict[str, tuple[int, dict]]:
+    """For each of ``goals`` among the buffer's candidates: its events (counted as the rule counts them) and the known
+    goals most often reached on the way, with the share of the events each held before."""
+    vocabulary = Vocabulary(playground_env.VOCABULARY)
+    candidates = [vocabulary.decode(ids) for ids in buffer.candidate_ids]
+    said = buffer.described(candidates)
+    counts = None
+    for slots, bits, lengths in buffer.candidate_bits():
+        batch = precondition_counts(bits, lengths, said[slots])
+        counts = batch if counts is None else counts + batch
+    result = {}
+    for goal in goals:
+        if counts is None or goal not in candidates:
+            continue
+        g = candidates.index(goal)
+        share = counts.before[g, : buffer.n_known] / max(int(counts.events[g]), 1)
+        if g < buffer.n_known:
+            share[g] = -1.0  # not its own precondition
+        best = np.argsort(-share)[:top]
+        result[goal] = (int(counts.events[g]), {candidates[h]: float(share[h]) for h in best if share[h] > 0})
+    return result
 
 
 def compose(
@@ -122,6 +152,9 @@ def main(args: Args) -> None:
         own = model.policy.subgoals
         relearned = relearned_subgoals(model, args.replay)
         model.set_subgoals(own)
+        for goal, (events, shares) in preconditions(model.replay_buffer, args.explain).items():
+            listed = ", ".join(f"{first} {share:.2f}" for first, share in shares.items())
+            print(f"{goal}: {events} events; reached on the way before them: {listed}")
         grow = {goal: first for goal, first in (relearned.as_dict() if relearned else {}).items() if goal.startswith("grow")}
         print(
             f"relearned: {len(relearned or [])} goals with a subgoal, {len(grow)} grow goals, acting first on "

@@ -52,3 +52,5 @@ def test_subgoals_are_relearned_from_a_saved_replay_buffer(compose_skills, tmp_p
     relearned = compose_skills.relearned_subgoals(model, tmp_path / "replay_buffer.pkl")
     # the buffer is the oracle's (reward_source="oracle"): the verdicts are the expert's episodes', the map theirs
     assert relearned.as_dict() == dict.fromkeys(grow, "grasp any supply")
+    events, shares = compose_skills.preconditions(model.replay_buffer, ("grow any dog", "not a candidate"))["grow any dog"]
+    assert events == 4 and next(iter(shares)) == "grasp any supply" and shares["grasp any supply"] == 1.0
