@@ -50,6 +50,9 @@ class Args:
     """reset seed of the first episode (1: the final evaluation's)"""
     replay: Path | None = None
     """a checkpoint's replay_buffer.pkl of the same run: also act through the subgoals relearned from it"""
+    min_share: float = 0.9
+    """with --replay, the share of a goal's events its relearned subgoal must have been reached before
+    (``learn_subgoals``' ``min_share``; ``--subgoal-chaining`` uses 0.9)"""
     explain: tuple[str, ...] = ("grow any animal",)
     """with --replay, the goals whose events and most frequent preconditions to print"""
     torch_threads: int = 1
@@ -77,10 +80,10 @@ def load_replay(model: ImagineDDPG, replay: Path) -> ImagineReplayBuffer:
     return buffer
 
 
-def relearned_subgoals(model: ImagineDDPG, replay: Path) -> SubgoalMap | None:
+def relearned_subgoals(model: ImagineDDPG, replay: Path, min_share: float = 0.9) -> SubgoalMap | None:
     """The subgoals ``--subgoal-chaining``'s rule reads from a saved replay buffer (:func:`load_replay`)."""
     vocabulary = Vocabulary(playground_env.VOCABULARY)
-    subgoals = subgoals_of_replay(load_replay(model, replay), vocabulary.decode)
+    subgoals = subgoals_of_replay(load_replay(model, replay), vocabulary.decode, min_share=min_share)
     return SubgoalMap.from_sentences(subgoals, vocabulary.encode_batch) if subgoals else None
 
 
@@ -150,7 +153,7 @@ def main(args: Args) -> None:
     relearned = None
     if args.replay is not None:
         own = model.policy.subgoals
-        relearned = relearned_subgoals(model, args.replay)
+        relearned = relearned_subgoals(model, args.replay, args.min_share)
         model.set_subgoals(own)
         for goal, (events, shares) in preconditions(model.replay_buffer, args.explain).items():
             listed = ", ".join(f"{first} {share:.2f}" for first, share in shares.items())
