@@ -216,7 +216,7 @@ class SubgoalMap:
         # (n, n_mapped): which mapped goal each row is
         match = (flat[:, None, :] == self.goal_ids[None, :, :]).all(axis=2)
         rows = np.flatnonzero(match.any(axis=1))
-        if len(rows) == 0 or len(self) == 0:
+        if len(rows) == 0:
             return observation
         subgoal_ids = self.subgoal_ids[match[rows].argmax(axis=1)]
         states = np.asarray(observation["observation"]).reshape(len(flat), -1)
@@ -228,6 +228,15 @@ class SubgoalMap:
         return {**observation, "desired_goal": redirected.reshape(goal_ids.shape).astype(goal_ids.dtype)}
 
 
+def total_counts(batches: Iterable[tuple[th.Tensor, th.Tensor, np.ndarray | None]]) -> PreconditionCounts | None:
+    """:func:`precondition_counts` summed over batches of (bits, lengths, confirmed); None without a batch."""
+    total: PreconditionCounts | None = None
+    for bits, lengths, confirmed in batches:
+        counts = precondition_counts(bits, lengths, confirmed)
+        total = counts if total is None else total + counts
+    return total
+
+
 def subgoals_from_episodes(
     batches: Iterable[tuple[th.Tensor, th.Tensor, np.ndarray | None]],
     goals: list[str],
@@ -236,28 +245,37 @@ def subgoals_from_episodes(
     n_subgoal_candidates: int | None = None,
 ) -> dict[str, str]:
     """:func:`learn_subgoals` over batches of (bits, lengths, confirmed) (:func:`precondition_counts`' arguments)."""
-    total: PreconditionCounts | None = None
-    for bits, lengths, confirmed in batches:
-        counts = precondition_counts(bits, lengths, confirmed)
-        total = counts if total is None else total + counts
+    total = total_counts(batches)
     if total is None:
         return {}
     return learn_subgoals(total, goals, min_events, min_share, n_subgoal_candidates)
 
 
-def subgoals_of_replay(
-    buffer: ImagineReplayBuffer, decode: Callable[[np.ndarray], str], min_events: int = 5, min_share: float = 0.9
-) -> dict[str, str]:
-    """:func:`learn_subgoals` over a replay buffer's episodes, for its candidate goals (known and imagined), as its
-    scorer judges them; a goal's events are counted in the episodes the partner said it of, and only known goals may
-    be subgoals.
+def replay_counts(
+    buffer: ImagineReplayBuffer, decode: Callable[[np.ndarray], str]
+) -> tuple[list[str], PreconditionCounts | None]:
+    """A replay buffer's candidate goals (known, then imagined) and their :class:`PreconditionCounts` over its
+    episodes, as its scorer judges them, a goal's events counted in the episodes the partner said it of.
 
     :param decode: word ids (L,) -> sentence (``Vocabulary.decode``)
     """
     goals = [decode(ids) for ids in buffer.candidate_ids]
     said = buffer.described(goals)
-    batches = ((bits, lengths, said[slots]) for slots, bits, lengths in buffer.candidate_bits())
-    return subgoals_from_episodes(batches, goals, min_events, min_share, n_subgoal_candidates=buffer.n_known)
+    return goals, total_counts((bits, lengths, said[slots]) for slots, bits, lengths in buffer.candidate_bits())
+
+
+def subgoals_of_replay(
+    buffer: ImagineReplayBuffer, decode: Callable[[np.ndarray], str], min_events: int = 5, min_share: float = 0.9
+) -> dict[str, str]:
+    """:func:`learn_subgoals` over a replay buffer's episodes (:func:`replay_counts`); only known goals may be
+    subgoals.
+
+    :param decode: word ids (L,) -> sentence (``Vocabulary.decode``)
+    """
+    goals, counts = replay_counts(buffer, decode)
+    if counts is None:
+        return {}
+    return learn_subgoals(counts, goals, min_events, min_share, n_subgoal_candidates=buffer.n_known)
 
 
 __all__ = [
@@ -265,6 +283,8 @@ __all__ = [
     "SubgoalMap",
     "learn_subgoals",
     "precondition_counts",
+    "replay_counts",
     "subgoals_from_episodes",
     "subgoals_of_replay",
+    "total_counts",
 ]

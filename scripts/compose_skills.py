@@ -33,7 +33,7 @@ from playground_env import PlaygroundEnv
 from sb3_imagine import ImagineDDPG, ImagineReplayBuffer
 from sb3_imagine.evaluation import evaluate_agent, goal_sets
 from sb3_imagine.language import Vocabulary
-from sb3_imagine.subgoals import SubgoalMap, precondition_counts, subgoals_of_replay
+from sb3_imagine.subgoals import SubgoalMap, replay_counts, subgoals_of_replay
 
 PRETRAINED = Path(__file__).resolve().parent.parent / "pretrained" / "imagine.zip"
 
@@ -90,13 +90,7 @@ def relearned_subgoals(model: ImagineDDPG, replay: Path, min_share: float = 0.9)
 def preconditions(buffer: ImagineReplayBuffer, goals: tuple[str, ...], top: int = 4) -> dict[str, tuple[int, dict]]:
     """For each of ``goals`` among the buffer's candidates: its events (counted as the rule counts them) and the known
     goals most often reached on the way, with the share of the events each held before."""
-    vocabulary = Vocabulary(playground_env.VOCABULARY)
-    candidates = [vocabulary.decode(ids) for ids in buffer.candidate_ids]
-    said = buffer.described(candidates)
-    counts = None
-    for slots, bits, lengths in buffer.candidate_bits():
-        batch = precondition_counts(bits, lengths, said[slots])
-        counts = batch if counts is None else counts + batch
+    candidates, counts = replay_counts(buffer, Vocabulary(playground_env.VOCABULARY).decode)
     result = {}
     for goal in goals:
         if counts is None or goal not in candidates:
@@ -152,9 +146,7 @@ def main(args: Args) -> None:
     model = ImagineDDPG.load(args.model, device="cpu")
     relearned = None
     if args.replay is not None:
-        own = model.policy.subgoals
-        relearned = relearned_subgoals(model, args.replay, args.min_share)
-        model.set_subgoals(own)
+        relearned = relearned_subgoals(model, args.replay, args.min_share)  # the model's own subgoals stay
         for goal, (events, shares) in preconditions(model.replay_buffer, args.explain).items():
             listed = ", ".join(f"{first} {share:.2f}" for first, share in shares.items())
             print(f"{goal}: {events} events; reached on the way before them: {listed}")
