@@ -43,6 +43,7 @@ from sb3_imagine import (
 )
 from sb3_imagine.checkpoint import save_atomically
 from sb3_imagine.evaluation import evaluate_agent, goal_sets
+from sb3_imagine.policies import ImaginePolicy
 from sb3_imagine.run_folder import (
     fields_on_command_line,
     flat_settings,
@@ -115,10 +116,26 @@ class Callbacks(NamedTuple):
 
 
 def goals_evaluated(args: Args) -> dict[str, list[str]]:
-    """The goal sets evaluated: train, test and the test families T1-T5, or with --goal-family the allowed goals only."""
-    if args.imagination.goal_family == "all":
+    """The goal sets evaluated: train, test and the test families T1-T5, or with --goal-family (or --target-family)
+    that family's train goals only."""
+    family = args.imagination.goal_family if args.imagination.target_family == "all" else args.imagination.target_family
+    if family == "all":
         return goal_sets(playground_env.TRAIN_GOALS, playground_env.TEST_GOALS, playground_env.TEST_FAMILIES)
-    return {"train": [g for g in playground_env.TRAIN_GOALS if g.split()[0] == args.imagination.goal_family]}
+    return {"train": [g for g in playground_env.TRAIN_GOALS if g.split()[0] == family]}
+
+
+def allowed_goals(args: Args) -> list[str] | None:
+    """The goals that may become known: with --goal-family that family's train goals, else any."""
+    family = args.imagination.goal_family
+    return None if family == "all" else [g for g in playground_env.TRAIN_GOALS if g.split()[0] == family]
+
+
+def target_goals(args: Args) -> list[str] | None:
+    """The goals episodes may target: with --target-family one family's train and test goals, else any."""
+    family = args.imagination.target_family
+    if family == "all":
+        return None
+    return [g for g in playground_env.TRAIN_GOALS + playground_env.TEST_GOALS if g.split()[0] == family]
 
 
 def make_callbacks(args: Args, evaluated: dict[str, list[str]]) -> Callbacks:
@@ -130,7 +147,8 @@ def make_callbacks(args: Args, evaluated: dict[str, list[str]]) -> Callbacks:
         reward_update_freq=args.reward_fit.reward_update_freq,
         first_reward_update=args.reward_fit.first_reward_update,
         reward_fit=args.reward_fit.config(),
-        allowed_goals=None if full else evaluated["train"],
+        allowed_goals=allowed_goals(args),
+        target_goals=target_goals(args),
         goal_selection=args.imagination.goal_selection,
         subgoal_chaining=args.departures.subgoal_chaining,
         verbose=1,
@@ -173,6 +191,7 @@ def new_model(args: Args, env: VecEnv) -> ImagineDDPG:
         tau=args.departures.tau,
         random_gripper_prob=args.departures.random_gripper_prob,
         imitation_weight=args.departures.imitation_weight,
+        stepping_stones=args.departures.stepping_stones,
         replay_buffer_kwargs={
             "reward_source": args.reward_fit.reward_source,
             "positive_choice": args.ablations.positive_choice,
@@ -247,6 +266,12 @@ def train(args: Args, env: VecEnv) -> dict:
         imagined_goals=reward.imagined_goals if full else None,
     )
     summary = run_summary(model, final, reward, callbacks.interactions, checkpoints, resumed_from=checkpoint)
+    if isinstance(model.policy, ImaginePolicy) and model.policy.subgoals is not None:
+        # The paper's measure as well: the flat policy, acting on every goal itself, on the same scenes.
+        model.policy.use_subgoals = False
+        flat = evaluate_agent(model, lambda: gym.make("Playground-v1"), evaluated, n_episodes=n_episodes, seed=1)
+        model.policy.use_subgoals = True
+        summary["flat"] = {"sr": flat.sr, "sr_per_goal": flat.success_rates}
     write_json(folder / "final.json", summary)
     print_summary(summary)
     return summary

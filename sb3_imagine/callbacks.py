@@ -66,6 +66,8 @@ class LearnedRewardCallback(BaseCallback):
     :param train_goals: G_train for the ``oracle`` variant (default: the env's ``train_goals``)
     :param allowed_goals: if given, only these sentences can become known goals (e.g. the 9 ``go`` goals
         for a sanity check); the reward memory still hears every description
+    :param target_goals: if given, only these sentences are drawn as the episodes' goals (every heard sentence is
+        still a known goal, a candidate for hindsight and a stepping stone)
     :param goal_selection: ``"uniform"`` (the paper: targets drawn uniformly among known goals, and among imagined
         ones) or ``"learning_progress"``: each half spread over the goal families by absolute learning progress
         (:mod:`sb3_imagine.goal_selection`; not in the paper). Competence is the agent's own judgement of the
@@ -91,6 +93,7 @@ class LearnedRewardCallback(BaseCallback):
         test_goals: list[str] | None = None,
         train_goals: list[str] | None = None,
         allowed_goals: list[str] | None = None,
+        target_goals: list[str] | None = None,
         goal_selection: str = "uniform",
         learning_progress_kwargs: dict[str, Any] | None = None,
         subgoal_chaining: bool = False,
@@ -112,7 +115,7 @@ class LearnedRewardCallback(BaseCallback):
         ):
             if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < smallest:
                 raise ValueError(f"{name} must be an integer >= {smallest} (a number of episodes or states), got {value!r}")
-        self.repertoire = GoalRepertoire(allowed_goals)
+        self.repertoire = GoalRepertoire(allowed_goals, target_goals)
         self.imagination = imagination
         self.imagination_onset = imagination_onset
         self.reward_update_freq = reward_update_freq
@@ -274,6 +277,8 @@ class LearnedRewardCallback(BaseCallback):
             self._next_reward_update = self._first_update_after(self.n_episodes)
             if self.subgoal_chaining:
                 self._learn_subgoals()
+            if getattr(self.model, "stepping_stones", None) is not None:
+                self.model.propose_stones()  # type: ignore[attr-defined]
         return True
 
     def _end_of_episode(self, info: dict[str, Any]) -> bool:
@@ -372,6 +377,14 @@ class LearnedRewardCallback(BaseCallback):
                 self.logger.record(f"imagine/learning_progress_{family}", progress[family])
         for family, share in self._target_shares.items():
             self.logger.record(f"imagine/target_share_{family}", share)
+        stones = getattr(self.model, "stepping_stones", None)
+        if stones is not None:
+            table = stones.table()
+            self.logger.record("stones/n_goals_through_a_stone", len(table))
+            self.logger.record("stones/n_distinct_stones", len({stone for stone, _, _ in table.values()}))
+            if table:
+                self.logger.record("stones/estimated_success", float(np.mean([s for _, s, _ in table.values()])))
+                self.logger.record("stones/estimated_success_without", float(np.mean([s for _, _, s in table.values()])))
 
 
 class FeedbackScheduleCallback(BaseCallback):

@@ -28,8 +28,10 @@ from stable_baselines3.common.utils import polyak_update
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_imagine.buffers import ImagineReplayBuffer
+from sb3_imagine.language import Vocabulary
 from sb3_imagine.policies import ImaginePolicy
-from sb3_imagine.subgoals import SubgoalMap
+from sb3_imagine.stepping_stones import NO_STONE, SteppingStones, propose_stones
+from sb3_imagine.subgoals import SubgoalMap, act_on, replay_counts
 
 SelfImagineDDPG = TypeVar("SelfImagineDDPG", bound="ImagineDDPG")
 MIXED_PRECISION = ("auto", "bf16", "fp32")
@@ -92,6 +94,10 @@ class ImagineDDPG(DDPG):
     :param random_gripper_prob: probability that a uniform random action redraws the gripper (the action's last
         dimension, Playground-v1's a[2]) with the movement; otherwise it keeps the noisy policy's gripper, so that
         exploring does not drop what the agent carries. 1.0 is the reference (not in the paper; docs/departures.md)
+    :param stepping_stones: learn by trial which known goal to reach first on the way to each goal, and act through it
+        (:mod:`sb3_imagine.stepping_stones`): each episode's stone is drawn by Thompson sampling once R has been fitted,
+        its outcome judged by R on the final state; ``predict`` acts through each goal's best stone
+        (``policy.use_subgoals = False``: the flat policy). False: the paper's agent, acting on its goals only
     :param clip_target: clip critic targets to [-1 / (1 - gamma), 0] (rewards are in {-1, 0})
     :param mixed_precision: ``"auto"`` (bf16 autocast of the updates' matrix products where the device
         runs bf16 fast: a GPU with bf16, or a CPU with AMX or AVX512-BF16; fp32 elsewhere), ``"bf16"``
@@ -132,6 +138,7 @@ class ImagineDDPG(DDPG):
         noise_free_fraction: float = 0.1,
         random_gripper_prob: float = 1.0,
         imitation_weight: float = 0.0,
+        stepping_stones: bool = False,
         clip_target: bool = True,
         mixed_precision: str = "auto",
         target_update_interval: int | None = None,
@@ -208,6 +215,9 @@ class ImagineDDPG(DDPG):
         # Goals acted on through a subgoal (sb3_imagine.subgoals), as plain lists so that they save with the model;
         # the policy holds them as a SubgoalMap (set_subgoals, load).
         self.subgoals: dict[str, list] | None = None
+        # The stones' table and trials (saved with the model), and each env's stone for its episode (zeros: none).
+        self.stepping_stones = SteppingStones(seed=seed or 0) if stepping_stones else None
+        self._episode_stones: np.ndarray | None = None
         if _init_setup_model:
             self._setup_model()
 
@@ -269,7 +279,14 @@ class ImagineDDPG(DDPG):
         if self.num_timesteps < learning_starts:
             return super()._sample_action(learning_starts, action_noise, n_envs)
         assert self._last_obs is not None
-        action, _ = self.predict(self._last_obs, deterministic=True)
+        if self._episode_stones is not None and self._episode_stones.any():
+            assert isinstance(self.policy, ImaginePolicy) and isinstance(self._last_obs, dict)
+            acted = act_on(
+                self._last_obs["observation"], self._last_obs["desired_goal"], self._episode_stones, self.policy.reward_holds
+            )
+            action, _ = self.policy.predict({**self._last_obs, "desired_goal": acted}, deterministic=True, subgoals=False)
+        else:
+            action, _ = self.predict(self._last_obs, deterministic=True)
         scaled = self.policy.scale_action(action)
         if not self._noise_free_round:
             # The reference's exploration: Gaussian noise, then a share of uniform random actions.
@@ -283,6 +300,60 @@ class ImagineDDPG(DDPG):
                 scaled[keep, -1] = gripper[keep]
         scaled = scaled.astype(np.float32)
         return self.policy.unscale_action(scaled), scaled
+
+    def _store_transition(
+        self,
+        replay_buffer: ReplayBuffer,
+        buffer_action: np.ndarray,
+        new_obs: np.ndarray | dict[str, np.ndarray],
+        reward: np.ndarray,
+        dones: np.ndarray,
+        infos: list[dict[str, Any]],
+    ) -> None:
+        if self.stepping_stones is not None and np.any(dones):
+            self._end_stone_trials(new_obs, dones, infos)  # type: ignore[arg-type]
+        super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
+
+    def _end_stone_trials(self, new_obs: dict[str, np.ndarray], dones: np.ndarray, infos: list[dict[str, Any]]) -> None:
+        """Record the ended episodes' trials, judged by R on their final states, and draw the next episodes' stones."""
+        assert self.stepping_stones is not None and isinstance(self.policy, ImaginePolicy)
+        vocabulary = self._stone_vocabulary()
+        ended = np.flatnonzero(dones)
+        if self._episode_stones is None:
+            self._episode_stones = np.zeros_like(np.asarray(new_obs["desired_goal"], dtype=np.int64))
+        finals = np.stack([infos[i]["terminal_observation"]["observation"] for i in ended])
+        goal_ids = np.stack([infos[i]["terminal_observation"]["desired_goal"] for i in ended]).astype(np.int64)
+        reached = self.policy.reward_holds(finals, goal_ids)
+        for index, goal_row, success in zip(ended, goal_ids, reached, strict=True):
+            goal = vocabulary.decode(goal_row)
+            if goal and self.policy.reward_network.version > 0:
+                self.stepping_stones.record(goal, vocabulary.decode(self._episode_stones[index]), bool(success))
+        for index in ended:
+            goal = vocabulary.decode(new_obs["desired_goal"][index])
+            stone = self.stepping_stones.choose(goal) if goal and self.policy.reward_network.version > 0 else NO_STONE
+            self._episode_stones[index] = vocabulary.encode(stone) if stone else 0
+        self.act_through_stones()
+
+    def _stone_vocabulary(self) -> Vocabulary:
+        assert self.env is not None, "stepping stones need the env (its vocabulary): train with an env"
+        return Vocabulary(self.env.get_attr("vocabulary", indices=[0])[0])
+
+    def propose_stones(self) -> None:
+        """Each goal's candidate stones from the replay memory as R now judges it (:func:`propose_stones`); the
+        callback calls it after every reward fit."""
+        assert self.stepping_stones is not None, "build the model with stepping_stones=True"
+        assert isinstance(self.replay_buffer, ImagineReplayBuffer)
+        goals, counts = replay_counts(self.replay_buffer, self._stone_vocabulary().decode)
+        if counts is not None:
+            self.stepping_stones.propose(propose_stones(counts, goals, self.replay_buffer.n_known))
+        self.act_through_stones()
+
+    def act_through_stones(self) -> None:
+        """Make each goal's best stone (the stones' :meth:`~SteppingStones.table`) what ``predict`` acts through."""
+        assert self.stepping_stones is not None
+        table = {goal: stone for goal, (stone, _, _) in self.stepping_stones.table().items()}
+        encode = self._stone_vocabulary().encode_batch
+        self.set_subgoals(SubgoalMap.from_sentences(table, encode) if table else None)
 
     def set_subgoals(self, subgoals: SubgoalMap | None) -> None:
         """Act on each goal of ``subgoals`` through its subgoal from now on (``ImaginePolicy.predict``, hence

@@ -48,15 +48,18 @@ class GoalRepertoire:
 
     :param allowed_goals: if given, only these sentences can become known goals (e.g. the 9 ``go`` goals
         for a sanity check)
+    :param target_goals: if given, only these sentences are in the goal pool (known goals all the same)
     """
 
     #: The model attribute that keeps the repertoire (as :meth:`to_dict`), so that ``model.save`` / ``load`` keep it.
     ATTRIBUTE = "imagine_state"
 
-    def __init__(self, allowed_goals: Iterable[str] | None = None) -> None:
-        if isinstance(allowed_goals, str):
-            raise ValueError(f"allowed_goals must be a list of sentences, got the string {allowed_goals!r}; wrap it in a list")
+    def __init__(self, allowed_goals: Iterable[str] | None = None, target_goals: Iterable[str] | None = None) -> None:
+        for name, goals in (("allowed_goals", allowed_goals), ("target_goals", target_goals)):
+            if isinstance(goals, str):
+                raise ValueError(f"{name} must be a list of sentences, got the string {goals!r}; wrap it in a list")
         self.allowed_goals = None if allowed_goals is None else frozenset(allowed_goals)
+        self.target_goals = None if target_goals is None else frozenset(target_goals)
         self.known_goals: list[str] = []
         self._known_set: set[str] = set()
         self.imagined_goals: list[str] = []
@@ -80,17 +83,21 @@ class GoalRepertoire:
         (the empty goal) while no goal is known. With ``progress``, each half is spread over the goal families by
         their learning progress (:class:`sb3_imagine.goal_selection.LearningProgress`) instead of uniformly.
         """
-        if not self.known_goals:
+        known, imagined = self.known_goals, self.imagined_goals
+        if self.target_goals is not None:
+            known = [goal for goal in known if goal in self.target_goals]
+            imagined = [goal for goal in imagined if goal in self.target_goals]
+        if not known:
             return [], None
-        if progress is None and not self.imagined_goals:
-            return list(self.known_goals), None
-        halves = [self.known_goals, self.imagined_goals] if self.imagined_goals else [self.known_goals]
+        if progress is None and not imagined:
+            return list(known), None
+        halves = [known, imagined] if imagined else [known]
         weights = [
             weight / len(halves)
             for goals in halves
             for weight in (progress.goal_weights(goals) if progress is not None else [1.0 / len(goals)] * len(goals))
         ]
-        return self.known_goals + self.imagined_goals, weights
+        return known + imagined, weights
 
     def to_dict(self) -> dict[str, Any]:
         """The repertoire as plain data (``known_goals``, ``imagined_goals``, ``n_episodes``), as a model keeps it."""

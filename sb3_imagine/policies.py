@@ -331,6 +331,7 @@ class ImaginePolicy(TD3Policy):
         self.embedding_dim = embedding_dim
         self.reward_hidden_dim = reward_hidden_dim
         self.subgoals: SubgoalMap | None = None  # goals acted on through a subgoal (ImagineDDPG.set_subgoals)
+        self.use_subgoals = True  # False: predict acts on every goal itself (the flat policy)
         super().__init__(
             observation_space,
             action_space,
@@ -396,12 +397,14 @@ class ImaginePolicy(TD3Policy):
         state: tuple[np.ndarray, ...] | None = None,
         episode_start: np.ndarray | None = None,
         deterministic: bool = False,
+        subgoals: bool = True,
     ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
         """SB3's ``predict``, refusing what the networks would turn into NaN or garbage actions: a state holding NaN
         or inf, goal word ids that are not whole numbers of the vocabulary (what the env's ``compute_reward`` refuses).
 
-        With :attr:`subgoals`, a goal whose subgoal does not hold yet, by the reward network's verdict, is acted on as
-        its subgoal (:mod:`sb3_imagine.subgoals`).
+        With :attr:`subgoals` (and :attr:`use_subgoals`, True unless set otherwise), a goal whose subgoal (a stepping
+        stone) and itself do not hold yet, by the reward network's verdict, is acted on as its subgoal
+        (:func:`sb3_imagine.subgoals.act_on`); ``subgoals=False`` or ``use_subgoals = False``: the flat policy.
         """
         if isinstance(observation, dict):
             states = np.asarray(observation["observation"], dtype=np.float64)
@@ -412,11 +415,11 @@ class ImaginePolicy(TD3Policy):
                 )
             nvec = self.observation_space["desired_goal"].nvec  # type: ignore[index]
             check_word_ids(observation["desired_goal"], int(nvec.flat[0]), "observation['desired_goal'] (goal word ids)")
-            if self.subgoals is not None:
-                observation = self.subgoals.redirect(observation, self._reward_holds)
+            if subgoals and self.use_subgoals and self.subgoals is not None:
+                observation = self.subgoals.redirect(observation, self.reward_holds)
         return super().predict(observation, state, episode_start, deterministic)
 
-    def _reward_holds(self, states: np.ndarray, goal_ids: np.ndarray) -> np.ndarray:
+    def reward_holds(self, states: np.ndarray, goal_ids: np.ndarray) -> np.ndarray:
         """The reward network's verdict R(s, g) > 0.5 on aligned pairs: (n, state_dim), (n, L) -> (n,) bool."""
         with th.no_grad():
             probabilities = self.reward_network(

@@ -74,8 +74,12 @@ def print_summary(summary: dict[str, Any]) -> None:
         f"known goals: {summary['n_known']}, imagined goals: {summary['n_imagined']}, reward F1 (held-out): "
         f"{f1 if f1 is None else round(f1, 3)}"
     )
+    flat = summary.get("flat", {}).get("sr", {})
     for name, rate in summary["sr"].items():
-        print(f"  success rate on {name:15s} {rate:.2f}")
+        print(
+            f"  success rate on {name:15s} {rate:.2f}"
+            + (f" (flat policy, no stones: {flat[name]:.2f})" if name in flat else "")
+        )
     print("interesting interactions (last 600 episodes): " + ", ".join(f"{k} {v}" for k, v in summary["ic"].items()))
     for name, scores in summary["reward_vs_oracle"].items():
         print(f"  reward vs oracle on {name:15s} " + ", ".join(f"{k} {_shown(v)}" for k, v in scores.items()))

@@ -52,6 +52,8 @@ class Imagination:
     """targets drawn uniformly (the paper) or over the goal families by learning progress (not in the paper)"""
     goal_family: Literal["all", "go", "grasp", "grow"] = "all"
     """restrict the goals the agent can learn to one family (e.g. go, with the oracle, as a sanity check)"""
+    target_family: Literal["all", "go", "grasp", "grow"] = "all"
+    """draw the episodes' goals from one family only, every heard goal still known (the grow check with stones)"""
 
 
 @dataclass
@@ -135,6 +137,8 @@ class Departures:
     subgoal_chaining: bool = _LOOP["subgoal_chaining"]
     """act on a goal through the known goal the agent's own episodes show to come before it (grasp a supply before a
     grow), until that holds by its reward function; the map is read from the replay memory after each reward fit"""
+    stepping_stones: bool = _DDPG["stepping_stones"]
+    """learn by trial, judged by R, which known goal to reach first on the way to each goal, and act through it"""
     near_supply_prob: float = _ENV["near_supply_prob"]
     """probability that a training grow episode not started with its supply in hand starts with the agent beside it
     (a curriculum for fetching the supply)"""

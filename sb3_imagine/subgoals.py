@@ -49,12 +49,14 @@ class PreconditionCounts:
     :param events: (n_goals,) events of each goal
     :param states_true: (n_goals,) stored states where each goal holds
     :param episodes_held: (n_goals,) episodes where each goal holds at some step
+    :param n_episodes: episodes counted
     """
 
     before: np.ndarray
     events: np.ndarray
     states_true: np.ndarray
     episodes_held: np.ndarray
+    n_episodes: int = 0
 
     def __add__(self, other: PreconditionCounts) -> PreconditionCounts:
         return PreconditionCounts(
@@ -62,6 +64,7 @@ class PreconditionCounts:
             self.events + other.events,
             self.states_true + other.states_true,
             self.episodes_held + other.episodes_held,
+            self.n_episodes + other.n_episodes,
         )
 
 
@@ -92,6 +95,7 @@ def precondition_counts(bits: th.Tensor, lengths: th.Tensor, confirmed: np.ndarr
         events=first.sum(dim=(0, 1)).cpu().numpy().astype(np.int64),
         states_true=held.sum(dim=(0, 1)).cpu().numpy().astype(np.int64),
         episodes_held=held.any(dim=1).sum(dim=0).cpu().numpy().astype(np.int64),
+        n_episodes=int(bits.shape[0]),
     )
 
 
@@ -209,23 +213,39 @@ class SubgoalMap:
         )
 
     def redirect(self, observation: dict[str, Any], holds: Holds) -> dict[str, Any]:
-        """The observation with each goal replaced by its subgoal where that does not hold yet (a copy; the input
-        is not changed). Goals without a subgoal pass unchanged."""
+        """The observation with each goal replaced by its subgoal where neither holds yet (:func:`act_on`; a copy, the
+        input is not changed). Goals without a subgoal pass unchanged."""
         goal_ids = np.asarray(observation["desired_goal"])
         flat = goal_ids.reshape(-1, goal_ids.shape[-1]).astype(np.int64)
         # (n, n_mapped): which mapped goal each row is
         match = (flat[:, None, :] == self.goal_ids[None, :, :]).all(axis=2)
-        rows = np.flatnonzero(match.any(axis=1))
-        if len(rows) == 0:
+        if not match.any():
             return observation
-        subgoal_ids = self.subgoal_ids[match[rows].argmax(axis=1)]
+        stone_ids = np.where(match.any(axis=1)[:, None], self.subgoal_ids[match.argmax(axis=1)], 0)
         states = np.asarray(observation["observation"]).reshape(len(flat), -1)
-        pending = ~np.asarray(holds(states[rows], subgoal_ids), dtype=bool)
-        if not pending.any():
-            return observation
-        redirected = flat.copy()
-        redirected[rows[pending]] = subgoal_ids[pending]
-        return {**observation, "desired_goal": redirected.reshape(goal_ids.shape).astype(goal_ids.dtype)}
+        acted = act_on(states, flat, stone_ids, holds)
+        return {**observation, "desired_goal": acted.reshape(goal_ids.shape).astype(goal_ids.dtype)}
+
+
+def act_on(states: np.ndarray, goal_ids: np.ndarray, stone_ids: np.ndarray, holds: Holds) -> np.ndarray:
+    """The goal each row is acted on: its stone while neither the stone nor the goal holds, by ``holds``; else its goal.
+
+    :param states: (n, state_dim)
+    :param goal_ids: (n, L) word ids of the episodes' goals
+    :param stone_ids: (n, L) word ids of their stones, all padding (zeros) for no stone
+    :return: (n, L) word ids
+    """
+    rows = np.flatnonzero(np.any(stone_ids != 0, axis=1))
+    acted = np.array(goal_ids, dtype=np.int64, copy=True)
+    if len(rows) == 0:
+        return acted
+    # one call for both: (2 * n_rows, state_dim), (2 * n_rows, L) -> (2 * n_rows,)
+    verdicts = np.asarray(
+        holds(np.concatenate([states[rows], states[rows]]), np.concatenate([stone_ids[rows], goal_ids[rows]])), dtype=bool
+    )
+    pending = ~verdicts[: len(rows)] & ~verdicts[len(rows) :]
+    acted[rows[pending]] = stone_ids[rows[pending]]
+    return acted
 
 
 def total_counts(batches: Iterable[tuple[th.Tensor, th.Tensor, np.ndarray | None]]) -> PreconditionCounts | None:
@@ -281,6 +301,7 @@ def subgoals_of_replay(
 __all__ = [
     "PreconditionCounts",
     "SubgoalMap",
+    "act_on",
     "learn_subgoals",
     "precondition_counts",
     "replay_counts",

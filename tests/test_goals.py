@@ -40,3 +40,16 @@ def test_the_repertoire_hears_new_allowed_goals_in_order_and_draws_half_imagined
     assert GoalRepertoire().hear(["grasp red cat"]) == ["grasp red cat"]  # no allowed_goals: every goal
     with pytest.raises(ValueError, match="wrap it in a list"):
         GoalRepertoire(allowed_goals="go left")
+
+
+def test_target_goals_limit_the_pool_but_not_what_is_known():
+    repertoire = GoalRepertoire(target_goals=["grow any dog", "grow any cat"])
+    assert repertoire.hear(["go left", "grasp any food"]) == ["go left", "grasp any food"]
+    assert repertoire.goal_pool() == ([], None)  # known goals, none of them a target: the empty goal
+    repertoire.hear(["grow any dog"])
+    repertoire.imagined_goals = ["grow any cat", "grow any lamp"]
+    goals, weights = repertoire.goal_pool()
+    assert repertoire.known_goals == ["go left", "grasp any food", "grow any dog"]
+    assert goals == ["grow any dog", "grow any cat"] and weights == [0.5, 0.5]
+    with pytest.raises(ValueError, match="target_goals"):
+        GoalRepertoire(target_goals="grow any dog")

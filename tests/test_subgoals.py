@@ -203,24 +203,27 @@ def test_the_buffer_says_what_the_partner_said_of_each_stored_episode():
     assert not said[4:].any()  # slots never written
 
 
-def test_redirect_gives_the_subgoal_until_it_holds_and_leaves_other_goals():
+def test_redirect_gives_the_subgoal_until_it_or_the_goal_holds_and_leaves_other_goals():
     subgoals = SubgoalMap.from_sentences({"grow any dog": "grasp any supply"}, VOCAB.encode_batch)
-    goals = VOCAB.encode_batch(["grow any dog", "grow any dog", "go left"])
-    states = np.arange(3 * 4, dtype=np.float32).reshape(3, 4)
+    goals = VOCAB.encode_batch(["grow any dog", "grow any dog", "grow any dog", "go left"])
+    states = np.arange(4 * 4, dtype=np.float32).reshape(4, 4)
+    stone, goal = VOCAB.encode_batch(["grasp any supply", "grow any dog"])
     seen = []
 
-    def holds_when_first_feature_is_4(states, goal_ids):
+    def holds(states, goal_ids):
+        # the stone holds in the second state, the goal in the third
         seen.append((states.copy(), goal_ids.copy()))
-        return states[:, 0] == 4
+        is_stone, is_goal = (goal_ids == stone).all(axis=1), (goal_ids == goal).all(axis=1)
+        return (is_stone & (states[:, 0] == 4)) | (is_goal & (states[:, 0] == 8))
 
     observation = {"observation": states, "desired_goal": goals.copy()}
-    redirected = subgoals.redirect(observation, holds_when_first_feature_is_4)
-    expected = VOCAB.encode_batch(["grasp any supply", "grow any dog", "go left"])
+    redirected = subgoals.redirect(observation, holds)
+    expected = VOCAB.encode_batch(["grasp any supply", "grow any dog", "grow any dog", "go left"])
     np.testing.assert_array_equal(redirected["desired_goal"], expected)
     np.testing.assert_array_equal(observation["desired_goal"], goals)  # the input is left as it was
-    ((judged_states, judged_goals),) = seen  # judged once, on the two mapped rows only, against the subgoal
-    np.testing.assert_array_equal(judged_states, states[:2])
-    np.testing.assert_array_equal(judged_goals, VOCAB.encode_batch(["grasp any supply"] * 2))
+    ((judged_states, judged_goals),) = seen  # judged once, on the three mapped rows only, against stone and goal
+    np.testing.assert_array_equal(judged_states, np.concatenate([states[:3], states[:3]]))
+    np.testing.assert_array_equal(judged_goals, VOCAB.encode_batch(["grasp any supply"] * 3 + ["grow any dog"] * 3))
 
 
 def test_a_map_round_trips_through_plain_lists():
@@ -245,7 +248,7 @@ def test_the_model_acts_on_the_subgoal_and_keeps_its_map_through_save_and_load(t
     assert not np.allclose(plain[0], expected[0])
 
     model.set_subgoals(SubgoalMap.from_sentences({"grow any dog": "grasp any supply"}, VOCAB.encode_batch))
-    pending = ~model.policy._reward_holds(obs["observation"][:1], encode_goal("grasp any supply")[None])
+    pending = ~model.policy.reward_holds(obs["observation"][:1], encode_goal("grasp any supply")[None])
     chained, _ = model.predict(obs, deterministic=True)
     np.testing.assert_allclose(chained, expected if pending[0] else plain, rtol=1e-6)
 

@@ -1,0 +1,172 @@
+"""Stepping stones: candidates from the agent's episodes, the choice by trial, acting through the best, and saving."""
+
+import numpy as np
+import pytest
+import torch as th
+from stable_baselines3.common.env_util import make_vec_env
+
+from playground_env import PlaygroundEnv
+from playground_env.grammar import VOCABULARY
+from sb3_imagine import ImagineDDPG
+from sb3_imagine.language import Vocabulary
+from sb3_imagine.stepping_stones import NO_STONE, SteppingStones, propose_stones, word_overlap
+from sb3_imagine.subgoals import PreconditionCounts, replay_counts
+from tests.test_ddpg import NoisyOracle, parameters, small_run
+from tests.test_subgoals import expert_episodes_in_a_buffer
+
+VOCAB = Vocabulary(VOCABULARY)
+
+
+def play(stones, goal, success_rate, n_episodes, seed=0):
+    """``n_episodes`` trials of ``goal``: the stone drawn by ``stones``, the outcome drawn at ``success_rate[stone]``;
+    returns the stones chosen."""
+    rng = np.random.default_rng(seed)
+    chosen = []
+    for _ in range(n_episodes):
+        stone = stones.choose(goal)
+        stones.record(goal, stone, bool(rng.random() < success_rate[stone]))
+        chosen.append(stone)
+    return chosen
+
+
+def test_a_goal_reached_only_through_a_stone_gets_that_stone_and_the_others_are_still_tried():
+    stones = SteppingStones(seed=0)
+    stones.propose({"grow any dog": ["grasp any food", "go left"]})
+    chosen = play(stones, "grow any dog", {NO_STONE: 0.02, "grasp any food": 0.8, "go left": 0.02}, 200)
+    stone, estimate, without = stones.table()["grow any dog"]
+    assert stone == "grasp any food" and estimate > 0.6 and without < 0.2
+    late = chosen[100:]
+    assert late.count("grasp any food") > 80
+    assert late.count(NO_STONE) + late.count("go left") >= 1  # exploration keeps trying the alternatives
+
+
+def test_a_goal_reached_directly_gets_no_stone():
+    stones = SteppingStones(seed=0)
+    stones.propose({"go left": ["grasp any food"], "grow any dog": ["grasp any food"]})
+    play(stones, "go left", {NO_STONE: 0.95, "grasp any food": 0.5}, 100)
+    assert "go left" not in stones.table()
+    assert "grow any dog" not in stones.table()  # never tried, and no goal sharing its words was: no stone
+
+
+def test_the_best_stone_follows_the_outcomes_as_they_change():
+    stones = SteppingStones(seed=1)
+    stones.propose({"grow any dog": ["grasp any food"]})
+    play(stones, "grow any dog", {NO_STONE: 0.05, "grasp any food": 0.8}, 400)
+    assert stones.table()["grow any dog"][0] == "grasp any food"
+    # the flat policy learned it: 80 trials overturn 400 older ones
+    play(stones, "grow any dog", {NO_STONE: 0.95, "grasp any food": 0.3}, 80, seed=1)
+    assert "grow any dog" not in stones.table()
+
+
+def test_goals_that_share_words_lend_their_outcomes_to_a_goal_never_tried():
+    stones = SteppingStones(seed=0)
+    stones.propose(
+        {"grow red cat": ["grasp any food", "grasp any water"], "grow blue cat": ["grasp any food", "grasp any water"]}
+    )
+    play(stones, "grow red cat", {NO_STONE: 0.0, "grasp any food": 0.9, "grasp any water": 0.1}, 60)
+    stone, _, _ = stones.table()["grow blue cat"]  # "cat" and "grow" shared: the food is its best guess
+    assert stone == "grasp any food"
+    # its own trials overrule the neighbours' (for a plant, water)
+    play(stones, "grow blue cat", {NO_STONE: 0.0, "grasp any food": 0.0, "grasp any water": 0.9}, 60)
+    assert stones.table()["grow blue cat"][0] == "grasp any water"
+    assert stones.table()["grow red cat"][0] == "grasp any food"
+
+
+def test_word_overlap_is_the_jaccard_index_of_the_word_sets():
+    overlap = word_overlap(["grow red cat", "grow blue cat", "go left"])
+    np.testing.assert_allclose(overlap, [[1, 0.5, 0], [0.5, 1, 0], [0, 0, 1]])
+    np.testing.assert_allclose(word_overlap(["grow red cat"], ["grow any cat", "go left"]), [[0.5, 0]])
+
+
+def counts(before, events, episodes_held, n_episodes):
+    n = len(events)
+    return PreconditionCounts(
+        np.array(before), np.array(events), np.zeros(n, dtype=np.int64), np.array(episodes_held), n_episodes
+    )
+
+
+def test_candidates_are_what_precedes_a_goal_more_often_than_it_happens_anyway():
+    goals = ["grow any dog", "grasp any food", "go left", "grow any cat", "grasp any cat"]
+    before = np.zeros((5, 5), dtype=np.int64)
+    before[0, 1], before[0, 2] = 8, 10  # the dog grew 10 times: food grasped before 8, "go left" reached before all
+    before[0, 4] = 3  # the cat grasped before 3 (an imagined goal: never a stone)
+    episodes_held = [10, 20, 100, 0, 30]  # "go left" is reached in every episode
+    proposed = propose_stones(counts(before, [10, 0, 0, 0, 0], episodes_held, 100), goals, n_known=3)
+    assert proposed["grow any dog"] == ["grasp any food"]  # go left precedes it no more than it precedes anything
+    # "grow any cat", never reached, shares "grow any" with the dog: it gets the dog's candidates
+    assert proposed["grow any cat"] == ["grasp any food"]
+    assert "grasp any food" not in proposed and "go left" not in proposed
+    assert propose_stones(counts(before, [10, 0, 0, 0, 0], episodes_held, 100), goals, n_known=3, min_support=9) == {}
+
+
+def test_counts_of_other_goals_are_refused():
+    with pytest.raises(ValueError, match="3 goals"):
+        propose_stones(counts(np.zeros((3, 3)), np.zeros(3), np.zeros(3), 1), ["go left"], n_known=1)
+    with pytest.raises(ValueError, match="decay"):
+        SteppingStones(decay=0.0)
+
+
+def test_the_expert_s_grow_episodes_propose_grasping_a_supply():
+    grow = ["grow any animal", "grow any dog", "grow any cat"]
+    known = [*grow, "grasp any supply", "grasp any water", "grasp any food", "grasp any animal", "go center", "go left"]
+    buffer = expert_episodes_in_a_buffer([*grow, "go left", "go center"], n_per_goal=4)
+    buffer.set_goals(VOCAB.encode_batch(known), VOCAB.encode_batch(["grow any cow"]))
+    goals, replay = replay_counts(buffer, VOCAB.decode)
+    proposed = propose_stones(replay, goals, buffer.n_known)
+    for goal in [*grow, "grow any cow"]:  # the imagined cow from its neighbours
+        assert proposed[goal][0] in ("grasp any supply", "grasp any water", "grasp any food"), (goal, proposed[goal])
+        assert not {"go center", "go left"} & set(proposed[goal])
+
+
+def test_the_table_and_trials_survive_a_state_dict_and_the_generator_goes_on_where_it_was():
+    stones = SteppingStones(seed=3)
+    stones.propose({"grow any dog": ["grasp any food", "go left"]})
+    play(stones, "grow any dog", {NO_STONE: 0.1, "grasp any food": 0.7, "go left": 0.1}, 30)
+    again = SteppingStones.from_state_dict(stones.state_dict())
+    assert again.table() == stones.table()
+    np.testing.assert_array_equal(again.trials, stones.trials)
+    assert [again.choose("grow any dog") for _ in range(20)] == [stones.choose("grow any dog") for _ in range(20)]
+
+
+def test_the_model_acts_through_its_best_stone_saves_it_and_gives_the_flat_policy_on_request(tmp_path):
+    env = make_vec_env(PlaygroundEnv, n_envs=2, seed=0)
+    model = ImagineDDPG("ImaginePolicy", env, buffer_size=10_000, batch_size=32, seed=0, device="cpu", stepping_stones=True)
+    assert model.stepping_stones is not None
+    model.stepping_stones.propose({"grow any dog": ["grasp any supply"]})
+    play(model.stepping_stones, "grow any dog", {NO_STONE: 0.0, "grasp any supply": 0.9}, 40)
+    model.act_through_stones()
+    obs = env.reset()
+    obs["desired_goal"][:] = VOCAB.encode("grow any dog")
+    with th.no_grad():  # R says nothing holds (every object's score 0), so that the stone is pending
+        model.policy.reward_network.object_mlp[-2].bias.fill_(-30.0)
+    holds = model.policy.reward_holds(
+        np.concatenate([obs["observation"]] * 2), VOCAB.encode_batch(["grasp any supply"] * 2 + ["grow any dog"] * 2)
+    )
+    assert not holds.any()
+    through_stone = {**obs, "desired_goal": VOCAB.encode_batch(["grasp any supply"] * 2)}
+    with th.no_grad():
+        acted, _ = model.predict(obs, deterministic=True)
+        on_stone, _ = model.predict(through_stone, deterministic=True)
+        model.policy.use_subgoals = False
+        flat, _ = model.predict(obs, deterministic=True)
+        model.policy.use_subgoals = True
+    np.testing.assert_array_equal(acted, on_stone)
+    assert not np.allclose(flat, on_stone)
+    model.save(tmp_path / "model")
+    loaded = ImagineDDPG.load(tmp_path / "model", env=env, device="cpu")
+    assert loaded.stepping_stones is not None and loaded.stepping_stones.table() == model.stepping_stones.table()
+    assert loaded.policy.subgoals is not None and loaded.policy.subgoals.as_dict() == {"grow any dog": "grasp any supply"}
+    np.testing.assert_array_equal(loaded.predict(obs, deterministic=True)[0], acted)
+    env.close()
+
+
+def test_stone_trials_follow_r_s_verdicts_not_the_env_s_oracle():
+    model, _ = small_run(n_episodes=24, seed=3, imagination=None, stepping_stones=True)
+    noisy, _ = small_run(n_episodes=24, seed=3, imagination=None, stepping_stones=True, wrapper=NoisyOracle)
+    assert model.stepping_stones is not None and noisy.stepping_stones is not None
+    assert model.stepping_stones.trials.sum() > 0  # trials ran, judged by R after its first fit
+    np.testing.assert_array_equal(model.stepping_stones.trials, noisy.stepping_stones.trials)
+    np.testing.assert_array_equal(model.stepping_stones.successes, noisy.stepping_stones.successes)
+    reference = parameters(model)
+    for name, value in parameters(noisy).items():
+        assert th.equal(value, reference[name]), name
