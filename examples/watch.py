@@ -19,12 +19,12 @@ import gymnasium as gym
 import numpy as np
 import tyro
 from gymnasium.error import DependencyNotInstalled
-from PIL import Image
+from PIL import Image, ImageDraw
 
 import playground_env  # registers Playground-v1
 from sb3_imagine import ImagineDDPG
 from sb3_imagine.language import Vocabulary
-from sb3_imagine.play import play
+from sb3_imagine.play import Episode, play
 
 SHIPPED_MODEL = Path(__file__).resolve().parent.parent / "pretrained" / "imagine.zip"
 
@@ -45,6 +45,20 @@ class Args:
     """seed of the first scene (the next ones use seed + 1, ...)"""
     fps: int = 10
     """frames per second of the GIF"""
+
+
+def with_stones(episode: Episode) -> list[np.ndarray]:
+    """The episode's frames, those where the agent acts on a stepping stone captioned with it."""
+    frames = []
+    for step, frame in enumerate(episode.frames):
+        acted = episode.acted_goals[step] if step < len(episode.acted_goals) else episode.goal
+        if acted == episode.goal:
+            frames.append(frame)
+            continue
+        image = Image.fromarray(frame)
+        ImageDraw.Draw(image).text((8, image.height - 18), f"on the way: {acted}", fill=(200, 40, 40))
+        frames.append(np.asarray(image))
+    return frames
 
 
 def main(args: Args) -> list[bool]:
@@ -74,9 +88,13 @@ def main(args: Args) -> list[bool]:
         episode = play(model, env, goal, seed=args.seed + index)
         successes.append(episode.success)
         if not args.human:  # a window keeps no frames
-            frames += episode.frames + [episode.frames[-1]] * args.fps  # hold the last frame for a second
+            shown = with_stones(episode)
+            frames += shown + [shown[-1]] * args.fps  # hold the last frame for a second
         said = ", ".join(episode.descriptions) or "nothing"
         print(f"episode {index + 1}: {'success' if episode.success else 'failure'}; the social partner said: {said}")
+        stones = [acted for acted in episode.acted_goals if acted != goal]
+        if stones:
+            print(f"  acted on the stepping stone '{stones[0]}' for {len(stones)} of {len(episode.acted_goals)} steps")
     env.close()
     if not args.human:
         output = args.output_dir / (goal.replace(" ", "_") + ".gif")

@@ -16,6 +16,8 @@ import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.base_class import BaseAlgorithm
 
+from sb3_imagine.language import Vocabulary
+
 
 @dataclass
 class Episode:
@@ -26,6 +28,8 @@ class Episode:
     actions: list[np.ndarray] = field(default_factory=list)
     frames: list[np.ndarray] = field(default_factory=list)  # rgb frames, when the env renders rgb_array
     final_info: dict[str, Any] = field(default_factory=dict)
+    # the goal the policy acted on at each step: ``goal``, or a stepping stone (``ImaginePolicy.subgoals``) on the way
+    acted_goals: list[str] = field(default_factory=list)
 
     @property
     def success(self) -> bool:
@@ -56,8 +60,16 @@ def play(model: BaseAlgorithm, env: gym.Env, goal: str, seed: int | None = None,
     keep_frames = env.render_mode == "rgb_array"
     if keep_frames:
         episode.frames.append(np.asarray(env.render()))
+    policy = model.policy
+    subgoals = getattr(policy, "subgoals", None) if getattr(policy, "use_subgoals", False) else None
+    vocabulary = Vocabulary(env.get_wrapper_attr("vocabulary")) if subgoals is not None else None
     done = False
     while not done:
+        if subgoals is not None and vocabulary is not None:
+            acted = subgoals.redirect({key: value[None] for key, value in obs.items()}, policy.reward_holds)  # type: ignore[attr-defined]
+            episode.acted_goals.append(vocabulary.decode(acted["desired_goal"][0]))
+        else:
+            episode.acted_goals.append(goal)
         action, _ = model.predict(obs, deterministic=deterministic)
         obs, _, terminated, truncated, info = env.step(action)
         episode.observations.append(obs)

@@ -30,8 +30,10 @@ from stable_baselines3.common.env_util import make_vec_env
 
 import playground_env
 from playground_env import PlaygroundEnv
+from playground_env.objects import EPISODE_LENGTH
 from sb3_imagine import ImagineDDPG, ImagineReplayBuffer
 from sb3_imagine.evaluation import evaluate_agent, goal_sets
+from sb3_imagine.goals import GoalRepertoire
 from sb3_imagine.language import Vocabulary
 from sb3_imagine.subgoals import SubgoalMap, replay_counts, subgoals_of_replay
 
@@ -55,6 +57,10 @@ class Args:
     (``learn_subgoals``' ``min_share``; ``--subgoal-chaining`` uses 0.9)"""
     explain: tuple[str, ...] = ("grow any animal",)
     """with --replay, the goals whose events and most frequent preconditions to print"""
+    stone_episodes: int = 0
+    """if positive, also learn stepping stones by trial on the agent as it is (no updates): this many exploring
+    episodes on its known and imagined goals, the first third on the goals alone (the stones' candidates are read
+    from them), then with stones drawn by Thompson sampling and judged by the agent's R"""
     torch_threads: int = 1
     """torch threads"""
 
@@ -104,11 +110,67 @@ def preconditions(buffer: ImagineReplayBuffer, goals: tuple[str, ...], top: int 
     return result
 
 
+def stones_by_trial(model: ImagineDDPG, n_episodes: int, seed: int, n_envs: int = 6) -> ImagineDDPG:
+    """A copy of ``model``'s networks that learned stepping stones by trial, exploring as in training with no updates:
+    the first third of ``n_episodes`` on its goals alone, then through stones (its ``stepping_stones`` and
+    ``policy.subgoals``, the table it acts through)."""
+    repertoire = GoalRepertoire.of(model)
+    goals = repertoire.known_goals + repertoire.imagined_goals
+    if not goals:
+        raise SystemExit("the model keeps no known goals (imagine_state): stones are chosen among them")
+    env = make_vec_env("playground_env:Playground-v1", n_envs=n_envs, seed=seed)
+    env.env_method("set_goal_pool", *repertoire.goal_pool())
+    trial = ImagineDDPG(
+        "ImaginePolicy",
+        env,
+        buffer_size=(n_episodes + n_envs) * EPISODE_LENGTH,
+        gradient_steps=0,
+        stepping_stones=True,
+        policy_kwargs={key: getattr(model.policy, key) for key in ("architecture", "critic_layer_norm")},
+        seed=seed,
+        device="cpu",
+    )
+    trial.policy.load_state_dict(model.policy.state_dict())  # loading bumps R's version: its verdicts count
+    assert isinstance(trial.replay_buffer, ImagineReplayBuffer)
+    trial.replay_buffer.attach_reward_network(trial.policy.reward_network)
+    vocabulary = Vocabulary(playground_env.VOCABULARY)
+    known = repertoire.known_goals
+    imagined = repertoire.imagined_goals
+    trial.replay_buffer.set_goals(
+        vocabulary.encode_batch(known),
+        vocabulary.encode_batch(imagined) if imagined else np.zeros((0, vocabulary.max_length), dtype=np.int64),
+    )
+    first = n_episodes // 3
+    trial.learn(first * EPISODE_LENGTH)
+    trial.propose_stones()
+    trial.learn((n_episodes - first) * EPISODE_LENGTH, reset_num_timesteps=False)
+    env.close()
+    return trial
+
+
+def print_stones(model: ImagineDDPG, goals: tuple[str, ...]) -> None:
+    """The goal -> stone table a model acts through, with each stone's estimated success and no stone's."""
+    assert model.stepping_stones is not None
+    table = model.stepping_stones.table()
+    print(f"{len(table)} goals act through a stone: {sorted({stone for stone, _, _ in table.values()})}")
+    for goal in goals or sorted(table):
+        if goal in table:
+            stone, estimate, without = table[goal]
+            print(f"  {goal}: through '{stone}' (estimated success {estimate:.2f}, without a stone {without:.2f})")
+        else:
+            print(f"  {goal}: no stone")
+
+
 def compose(
-    model: ImagineDDPG, subgoal: str, n_episodes: int, seed: int, relearned: SubgoalMap | None = None
+    model: ImagineDDPG,
+    subgoal: str,
+    n_episodes: int,
+    seed: int,
+    relearned: SubgoalMap | None = None,
+    by_trial: SubgoalMap | None = None,
 ) -> dict[str, dict[str, float]]:
     """Success rates per goal set and per (set, predicate): as trained, goals only, through ``subgoal`` and, when
-    given, through ``relearned``."""
+    given, through ``relearned`` and through the stones learned ``by_trial``."""
     vocabulary = Vocabulary(playground_env.VOCABULARY)
     vocabulary.encode(subgoal)  # an unknown word raises, naming it
     sets = goal_sets(playground_env.TRAIN_GOALS, playground_env.TEST_GOALS, playground_env.TEST_FAMILIES)
@@ -121,6 +183,8 @@ def compose(
     }
     if relearned is not None:
         ways["relearned from the replay memory"] = relearned
+    if by_trial is not None:
+        ways["through stones learned by trial"] = by_trial
     results = {}
     try:
         for name, subgoals in ways.items():
@@ -155,7 +219,14 @@ def main(args: Args) -> None:
             f"relearned: {len(relearned or [])} goals with a subgoal, {len(grow)} grow goals, acting first on "
             f"{sorted(set(grow.values()))}"
         )
-    print(table(compose(model, args.subgoal, args.episodes, args.seed, relearned)))
+    by_trial = None
+    if args.stone_episodes > 0:
+        trial = stones_by_trial(model, args.stone_episodes, args.seed)
+        print_stones(trial, args.explain)
+        by_trial = trial.policy.subgoals
+    elif model.stepping_stones is not None:
+        print_stones(model, args.explain)
+    print(table(compose(model, args.subgoal, args.episodes, args.seed, relearned, by_trial)))
 
 
 if __name__ == "__main__":

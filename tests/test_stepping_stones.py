@@ -9,6 +9,7 @@ from playground_env import PlaygroundEnv
 from playground_env.grammar import VOCABULARY
 from sb3_imagine import ImagineDDPG
 from sb3_imagine.language import Vocabulary
+from sb3_imagine.play import play
 from sb3_imagine.stepping_stones import NO_STONE, SteppingStones, propose_stones, word_overlap
 from sb3_imagine.subgoals import PreconditionCounts, replay_counts
 from tests.test_ddpg import NoisyOracle, parameters, small_run
@@ -17,7 +18,7 @@ from tests.test_subgoals import expert_episodes_in_a_buffer
 VOCAB = Vocabulary(VOCABULARY)
 
 
-def play(stones, goal, success_rate, n_episodes, seed=0):
+def play_stones(stones, goal, success_rate, n_episodes, seed=0):
     """``n_episodes`` trials of ``goal``: the stone drawn by ``stones``, the outcome drawn at ``success_rate[stone]``;
     returns the stones chosen."""
     rng = np.random.default_rng(seed)
@@ -32,7 +33,7 @@ def play(stones, goal, success_rate, n_episodes, seed=0):
 def test_a_goal_reached_only_through_a_stone_gets_that_stone_and_the_others_are_still_tried():
     stones = SteppingStones(seed=0)
     stones.propose({"grow any dog": ["grasp any food", "go left"]})
-    chosen = play(stones, "grow any dog", {NO_STONE: 0.02, "grasp any food": 0.8, "go left": 0.02}, 200)
+    chosen = play_stones(stones, "grow any dog", {NO_STONE: 0.02, "grasp any food": 0.8, "go left": 0.02}, 200)
     stone, estimate, without = stones.table()["grow any dog"]
     assert stone == "grasp any food" and estimate > 0.6 and without < 0.2
     late = chosen[100:]
@@ -43,7 +44,7 @@ def test_a_goal_reached_only_through_a_stone_gets_that_stone_and_the_others_are_
 def test_a_goal_reached_directly_gets_no_stone():
     stones = SteppingStones(seed=0)
     stones.propose({"go left": ["grasp any food"], "grow any dog": ["grasp any food"]})
-    play(stones, "go left", {NO_STONE: 0.95, "grasp any food": 0.5}, 100)
+    play_stones(stones, "go left", {NO_STONE: 0.95, "grasp any food": 0.5}, 100)
     assert "go left" not in stones.table()
     assert "grow any dog" not in stones.table()  # never tried, and no goal sharing its words was: no stone
 
@@ -51,10 +52,10 @@ def test_a_goal_reached_directly_gets_no_stone():
 def test_the_best_stone_follows_the_outcomes_as_they_change():
     stones = SteppingStones(seed=1)
     stones.propose({"grow any dog": ["grasp any food"]})
-    play(stones, "grow any dog", {NO_STONE: 0.05, "grasp any food": 0.8}, 400)
+    play_stones(stones, "grow any dog", {NO_STONE: 0.05, "grasp any food": 0.8}, 400)
     assert stones.table()["grow any dog"][0] == "grasp any food"
     # the flat policy learned it: 80 trials overturn 400 older ones
-    play(stones, "grow any dog", {NO_STONE: 0.95, "grasp any food": 0.3}, 80, seed=1)
+    play_stones(stones, "grow any dog", {NO_STONE: 0.95, "grasp any food": 0.3}, 80, seed=1)
     assert "grow any dog" not in stones.table()
 
 
@@ -63,11 +64,11 @@ def test_goals_that_share_words_lend_their_outcomes_to_a_goal_never_tried():
     stones.propose(
         {"grow red cat": ["grasp any food", "grasp any water"], "grow blue cat": ["grasp any food", "grasp any water"]}
     )
-    play(stones, "grow red cat", {NO_STONE: 0.0, "grasp any food": 0.9, "grasp any water": 0.1}, 60)
+    play_stones(stones, "grow red cat", {NO_STONE: 0.0, "grasp any food": 0.9, "grasp any water": 0.1}, 60)
     stone, _, _ = stones.table()["grow blue cat"]  # "cat" and "grow" shared: the food is its best guess
     assert stone == "grasp any food"
     # its own trials overrule the neighbours' (for a plant, water)
-    play(stones, "grow blue cat", {NO_STONE: 0.0, "grasp any food": 0.0, "grasp any water": 0.9}, 60)
+    play_stones(stones, "grow blue cat", {NO_STONE: 0.0, "grasp any food": 0.0, "grasp any water": 0.9}, 60)
     assert stones.table()["grow blue cat"][0] == "grasp any water"
     assert stones.table()["grow red cat"][0] == "grasp any food"
 
@@ -121,7 +122,7 @@ def test_the_expert_s_grow_episodes_propose_grasping_a_supply():
 def test_the_table_and_trials_survive_a_state_dict_and_the_generator_goes_on_where_it_was():
     stones = SteppingStones(seed=3)
     stones.propose({"grow any dog": ["grasp any food", "go left"]})
-    play(stones, "grow any dog", {NO_STONE: 0.1, "grasp any food": 0.7, "go left": 0.1}, 30)
+    play_stones(stones, "grow any dog", {NO_STONE: 0.1, "grasp any food": 0.7, "go left": 0.1}, 30)
     again = SteppingStones.from_state_dict(stones.state_dict())
     assert again.table() == stones.table()
     np.testing.assert_array_equal(again.trials, stones.trials)
@@ -133,7 +134,7 @@ def test_the_model_acts_through_its_best_stone_saves_it_and_gives_the_flat_polic
     model = ImagineDDPG("ImaginePolicy", env, buffer_size=10_000, batch_size=32, seed=0, device="cpu", stepping_stones=True)
     assert model.stepping_stones is not None
     model.stepping_stones.propose({"grow any dog": ["grasp any supply"]})
-    play(model.stepping_stones, "grow any dog", {NO_STONE: 0.0, "grasp any supply": 0.9}, 40)
+    play_stones(model.stepping_stones, "grow any dog", {NO_STONE: 0.0, "grasp any supply": 0.9}, 40)
     model.act_through_stones()
     obs = env.reset()
     obs["desired_goal"][:] = VOCAB.encode("grow any dog")
@@ -170,3 +171,25 @@ def test_stone_trials_follow_r_s_verdicts_not_the_env_s_oracle():
     reference = parameters(model)
     for name, value in parameters(noisy).items():
         assert th.equal(value, reference[name]), name
+
+
+def test_play_says_which_goal_the_agent_acted_on_at_each_step():
+    env = make_vec_env(PlaygroundEnv, n_envs=1, seed=0)
+    model = ImagineDDPG("ImaginePolicy", env, buffer_size=1_000, batch_size=32, seed=0, device="cpu", stepping_stones=True)
+    assert model.stepping_stones is not None
+    model.stepping_stones.propose({"grow any dog": ["grasp any supply"]})
+    play_trials(model.stepping_stones)
+    model.act_through_stones()
+    single = PlaygroundEnv()
+    with th.no_grad():  # R says nothing holds: the stone stays pending all episode
+        model.policy.reward_network.object_mlp[-2].bias.fill_(-30.0)
+    episode = play(model, single, "grow any dog", seed=0)
+    assert episode.acted_goals == ["grasp any supply"] * 50
+    assert play(model, single, "go left", seed=0).acted_goals == ["go left"] * 50  # no stone of its own
+    model.policy.use_subgoals = False
+    assert play(model, single, "grow any dog", seed=0).acted_goals == ["grow any dog"] * 50
+    env.close()
+
+
+def play_trials(stones):
+    play_stones(stones, "grow any dog", {NO_STONE: 0.0, "grasp any supply": 0.9}, 40)
