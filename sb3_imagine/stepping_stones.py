@@ -6,11 +6,12 @@ reward function R says the stone holds, then on the goal itself; which stone, if
 its own episodes, as R judges their final states (Help Me Explore, Akakzia et al. 2022, chains known goals the same
 way; HAL, Jiang et al. 2019, uses language goals as a high level's actions).
 
-- **Candidates** (:func:`propose_stones`, after every reward fit): for each goal, the known goals reached on the way
-  to it in the replay memory (true one step before the goal first became true, false at the episode's start), ranked
-  by how much more often they precede the goal than they are reached in any episode (a goal reached in every episode,
-  such as a place the agent passes, precedes everything and says nothing). Counts are pooled over goals that share
-  words, so that a goal never reached yet (an imagined one) gets the candidates of its neighbours.
+- **Candidates** (:func:`propose_stones`, after every reward fit): for each goal, the known goals most often reached
+  on the way to it in the replay memory (true one step before the goal first became true, false at the episode's
+  start), among those that precede it 1.5 times as often as they hold in the episodes where it does not happen
+  (a goal reached in most episodes, such as a place the agent passes, precedes everything and says nothing). A goal
+  reached too rarely (an imagined one) is read through its nearest neighbours, the reached goals that share the most
+  words with it.
 - **Choice** (:meth:`SteppingStones.choose`): Thompson sampling per goal over its candidates and *no stone*, each
   arm's success a Beta posterior over its discounted trials (recent trials weigh more: the best stone changes as the
   policy learns), with a prior from the same stone's trials on goals that share words.
@@ -46,36 +47,58 @@ def word_overlap(sentences: list[str], others: list[str] | None = None) -> np.nd
 
 
 def propose_stones(
-    counts: PreconditionCounts, goals: list[str], n_known: int, n_candidates: int = 4, min_support: float = 2.0
+    counts: PreconditionCounts,
+    goals: list[str],
+    n_known: int,
+    n_candidates: int = 4,
+    min_events: int = 3,
+    min_support: int = 2,
+    min_lift: float = 1.5,
+    min_overlap: float = 0.5,
 ) -> dict[str, list[str]]:
-    """Each goal's candidate stones from what its replay memory reached on the way (the module's docstring).
+    """Each goal's candidate stones from what its replay memory reached on the way (the module's docstring): the known
+    goals most often reached just before the goal first held, among those at least ``min_lift`` times as often there
+    as in the episodes without the goal. A goal with fewer than ``min_events`` events is read through its nearest
+    neighbours instead: the goals with enough events that share the most words with it (at least ``min_overlap`` of
+    their words together, the Jaccard index), their counts summed.
 
     :param counts: :func:`~sb3_imagine.subgoals.precondition_counts` over the replay memory, goal axes as ``goals``
     :param goals: the goals' sentences, the ``n_known`` known goals first (only they may be stones)
     :param n_known: how many of ``goals`` are known goals
     :param n_candidates: stones proposed per goal at most
-    :param min_support: pooled events a stone must have preceded
-    :return: goal -> its candidates, the most telling first (goals without candidates are left out)
+    :param min_events: events a goal needs to be read from its own
+    :param min_support: events a stone must have preceded
+    :param min_lift: how many times more often a stone must precede the goal than hold in an episode where the goal
+        does not happen (a goal reached in most episodes, such as a place the agent passes, precedes everything and
+        tells nothing)
+    :param min_overlap: the word overlap a neighbour needs
+    :return: goal -> its candidates, the most frequent first (goals without candidates are left out)
     """
     n_goals = len(goals)
     if counts.before.shape != (n_goals, n_goals) or not 0 <= n_known <= n_goals:
         raise ValueError(f"counts are for {counts.before.shape[0]} goals, got {n_goals} sentences and n_known={n_known}")
-    if counts.n_episodes == 0:
+    reached = counts.events >= min_events
+    if counts.n_episodes == 0 or not reached.any():
         return {}
     overlap = word_overlap(goals)
-    # Pooled over goals that share words: (n_goals, n_goals) @ (n_goals, n_goals) -> before[g, h] of g's neighbours
-    before = overlap @ counts.before
-    events = overlap @ counts.events
-    base = counts.episodes_held / counts.n_episodes  # (n_goals,) share of episodes where each goal holds at some step
-    with np.errstate(divide="ignore", invalid="ignore"):
-        lift = (before / np.maximum(events, 1e-9)[:, None]) / base[None, :]
-    lift[:, n_known:] = 0.0
-    lift[before < min_support] = 0.0
-    np.fill_diagonal(lift, 0.0)
-    lift = np.nan_to_num(lift, nan=0.0, posinf=0.0)
+    # (n_goals, n_goals): whose counts each goal is read from, itself if reached, else its nearest reached neighbours
+    nearest = np.where(reached[None, :], overlap, 0.0)
+    np.fill_diagonal(nearest, 0.0)
+    sources = (nearest == nearest.max(axis=1, keepdims=True)) & (nearest >= min_overlap)
+    sources[reached] = np.eye(n_goals, dtype=bool)[reached]
+    before = sources.astype(np.float64) @ counts.before  # (n_goals, n_goals) summed over each goal's sources
+    events = sources.astype(np.float64) @ counts.events  # (n_goals,)
+    share = before / np.maximum(events, 1)[:, None]  # of the events, the share each known goal preceded
+    # The share of the episodes without those events where h holds at some step (an episode has one first event of a
+    # goal at most, so before[g, h] of the episodes where h held had g's event too).
+    base = np.maximum(counts.episodes_held[None, :] - before, 0) / np.maximum(counts.n_episodes - events, 1)[:, None]
+    telling = (share >= min_lift * base) & (before >= min_support)
+    telling[:, n_known:] = False
+    np.fill_diagonal(telling, False)
+    share = np.where(telling, share, 0.0)
     proposed: dict[str, list[str]] = {}
     for g in range(n_goals):
-        ranked = [h for h in np.argsort(-lift[g], kind="stable")[:n_candidates] if lift[g, h] > 1.0]
+        ranked = [h for h in np.argsort(-share[g], kind="stable")[:n_candidates] if share[g, h] > 0]
         if ranked:
             proposed[goals[g]] = [goals[h] for h in ranked]
     return proposed
@@ -174,6 +197,20 @@ class SteppingStones:
         self.trials[row, column] *= self.decay
         self.successes[row, column] += float(success)
         self.trials[row, column] += 1.0
+
+    def arms(self, goal: str) -> dict[str, tuple[float, float]]:
+        """A goal's arms (:data:`NO_STONE` first) -> (estimated success, discounted trials of its own)."""
+        row = self._goal_row.get(goal)
+        if row is None:
+            return {}
+        alpha, beta = self.posterior()
+        return {
+            self.stones[column]: (
+                float(alpha[row, column] / (alpha[row, column] + beta[row, column])),
+                float(self.trials[row, column]),
+            )
+            for column in np.flatnonzero(self.candidates[row])
+        }
 
     def table(self) -> dict[str, tuple[str, float, float]]:
         """goal -> (its best stone, that stone's estimated success, no stone's), for the goals whose best arm is a

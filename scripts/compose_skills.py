@@ -149,16 +149,14 @@ def stones_by_trial(model: ImagineDDPG, n_episodes: int, seed: int, n_envs: int 
 
 
 def print_stones(model: ImagineDDPG, goals: tuple[str, ...]) -> None:
-    """The goal -> stone table a model acts through, with each stone's estimated success and no stone's."""
+    """The goal -> stone table a model acts through, and for ``goals`` every arm's estimated success and trials."""
     assert model.stepping_stones is not None
     table = model.stepping_stones.table()
     print(f"{len(table)} goals act through a stone: {sorted({stone for stone, _, _ in table.values()})}")
-    for goal in goals or sorted(table):
-        if goal in table:
-            stone, estimate, without = table[goal]
-            print(f"  {goal}: through '{stone}' (estimated success {estimate:.2f}, without a stone {without:.2f})")
-        else:
-            print(f"  {goal}: no stone")
+    for goal in goals:
+        arms = model.stepping_stones.arms(goal)
+        listed = ", ".join(f"{stone or 'no stone'} {mean:.2f} ({trials:.1f} trials)" for stone, (mean, trials) in arms.items())
+        print(f"  {goal}: {'through ' + repr(table[goal][0]) if goal in table else 'no stone'}; {listed or 'never tried'}")
 
 
 def compose(

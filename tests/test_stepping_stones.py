@@ -86,18 +86,22 @@ def counts(before, events, episodes_held, n_episodes):
     )
 
 
-def test_candidates_are_what_precedes_a_goal_more_often_than_it_happens_anyway():
-    goals = ["grow any dog", "grasp any food", "go left", "grow any cat", "grasp any cat"]
-    before = np.zeros((5, 5), dtype=np.int64)
-    before[0, 1], before[0, 2] = 8, 10  # the dog grew 10 times: food grasped before 8, "go left" reached before all
-    before[0, 4] = 3  # the cat grasped before 3 (an imagined goal: never a stone)
-    episodes_held = [10, 20, 100, 0, 30]  # "go left" is reached in every episode
-    proposed = propose_stones(counts(before, [10, 0, 0, 0, 0], episodes_held, 100), goals, n_known=3)
-    assert proposed["grow any dog"] == ["grasp any food"]  # go left precedes it no more than it precedes anything
+def test_candidates_are_what_most_often_precedes_a_goal_among_what_precedes_it_more_often_than_it_happens_anyway():
+    goals = ["grow any dog", "grasp any food", "go left", "grasp blue dog", "grow any cat", "grasp any cat"]
+    before = np.zeros((6, 6), dtype=np.int64)
+    before[0, 1], before[0, 2], before[0, 3] = 8, 10, 2  # the dog grew 10 times: food grasped before 8, "go left"
+    before[0, 5] = 3  # reached before all, the blue dog grasped (and carried) before 2; the cat (imagined) before 3
+    episodes_held = [10, 20, 100, 1, 0, 30]  # "go left" is reached in every episode, the blue dog grasped in one
+    replay = counts(before, [10, 0, 0, 0, 0, 0], episodes_held, 100)
+    proposed = propose_stones(replay, goals, n_known=4)
+    # go left precedes it no more than it precedes anything; the blue dog far more, but less often than the food
+    assert proposed["grow any dog"] == ["grasp any food", "grasp blue dog"]
+    assert propose_stones(replay, goals, n_known=4, n_candidates=1)["grow any dog"] == ["grasp any food"]
     # "grow any cat", never reached, shares "grow any" with the dog: it gets the dog's candidates
-    assert proposed["grow any cat"] == ["grasp any food"]
+    assert proposed["grow any cat"] == ["grasp any food", "grasp blue dog"]
     assert "grasp any food" not in proposed and "go left" not in proposed
-    assert propose_stones(counts(before, [10, 0, 0, 0, 0], episodes_held, 100), goals, n_known=3, min_support=9) == {}
+    assert propose_stones(replay, goals, n_known=4, min_support=9) == {}
+    assert propose_stones(replay, goals, n_known=4, min_events=11) == {}  # no goal reached often enough
 
 
 def test_counts_of_other_goals_are_refused():
