@@ -9,9 +9,9 @@ way; HAL, Jiang et al. 2019, uses language goals as a high level's actions).
 - **Candidates** (:func:`propose_stones`, after every reward fit): for each goal, the known goals most often reached
   on the way to it in the replay memory (true one step before the goal first became true, false at the episode's
   start), among those that precede it 1.5 times as often as they hold in the episodes where it does not happen
-  (a goal reached in most episodes, such as a place the agent passes, precedes everything and says nothing). A goal
-  reached too rarely (an imagined one) is read through its nearest neighbours, the reached goals that share the most
-  words with it.
+  (a goal reached in most episodes, such as a place the agent passes, precedes everything and says nothing). Each goal
+  is read together with the goals that share half its words, so that an imagined goal gets candidates and a stone
+  that leads to many similar goals outranks one that leads to one.
 - **Choice** (:meth:`SteppingStones.choose`): Thompson sampling per goal over its candidates and *no stone*, each
   arm's success a Beta posterior over its discounted trials (recent trials weigh more: the best stone changes as the
   policy learns), with a prior from the same stone's trials on goals that share words.
@@ -51,22 +51,20 @@ def propose_stones(
     goals: list[str],
     n_known: int,
     n_candidates: int = 4,
-    min_events: int = 3,
     min_support: int = 2,
     min_lift: float = 1.5,
     min_overlap: float = 0.5,
 ) -> dict[str, list[str]]:
     """Each goal's candidate stones from what its replay memory reached on the way (the module's docstring): the known
     goals most often reached just before the goal first held, among those at least ``min_lift`` times as often there
-    as in the episodes without the goal. A goal with fewer than ``min_events`` events is read through its nearest
-    neighbours instead: the goals with enough events that share the most words with it (at least ``min_overlap`` of
-    their words together, the Jaccard index), their counts summed.
+    as in the episodes without the goal. Each goal is read together with its neighbours, the goals that share at least
+    ``min_overlap`` of their words with it (the Jaccard index), their counts summed: a goal never reached (an imagined
+    one) gets its neighbours' candidates, and a stone that leads to many similar goals outranks one that leads to one.
 
     :param counts: :func:`~sb3_imagine.subgoals.precondition_counts` over the replay memory, goal axes as ``goals``
     :param goals: the goals' sentences, the ``n_known`` known goals first (only they may be stones)
     :param n_known: how many of ``goals`` are known goals
     :param n_candidates: stones proposed per goal at most
-    :param min_events: events a goal needs to be read from its own
     :param min_support: events a stone must have preceded
     :param min_lift: how many times more often a stone must precede the goal than hold in an episode where the goal
         does not happen (a goal reached in most episodes, such as a place the agent passes, precedes everything and
@@ -77,15 +75,11 @@ def propose_stones(
     n_goals = len(goals)
     if counts.before.shape != (n_goals, n_goals) or not 0 <= n_known <= n_goals:
         raise ValueError(f"counts are for {counts.before.shape[0]} goals, got {n_goals} sentences and n_known={n_known}")
-    reached = counts.events >= min_events
-    if counts.n_episodes == 0 or not reached.any():
+    if counts.n_episodes == 0:
         return {}
-    overlap = word_overlap(goals)
-    # (n_goals, n_goals): whose counts each goal is read from, itself if reached, else its nearest reached neighbours
-    nearest = np.where(reached[None, :], overlap, 0.0)
-    np.fill_diagonal(nearest, 0.0)
-    sources = (nearest == nearest.max(axis=1, keepdims=True)) & (nearest >= min_overlap)
-    sources[reached] = np.eye(n_goals, dtype=bool)[reached]
+    # (n_goals, n_goals): whose counts each goal is read from: itself and the goals sharing at least min_overlap of
+    # their words with it, so that a stone that leads to many similar goals outranks one that leads to one
+    sources = word_overlap(goals) >= min_overlap
     before = sources.astype(np.float64) @ counts.before  # (n_goals, n_goals) summed over each goal's sources
     events = sources.astype(np.float64) @ counts.events  # (n_goals,)
     share = before / np.maximum(events, 1)[:, None]  # of the events, the share each known goal preceded
@@ -110,11 +104,12 @@ class SteppingStones:
     :param n_candidates: stones proposed per goal at most (besides no stone)
     :param decay: each trial of a goal through a stone multiplies the earlier trials of that pair by this (recent
         outcomes weigh more; about ``1 / (1 - decay)`` trials count)
-    :param prior_strength: trials at most that the same stone's outcomes on goals sharing words weigh as a prior
+    :param prior_strength: trials at most that the same stone's outcomes on goals sharing words weigh as a prior (before
+        the goal has trials of its own with it)
     :param seed: seed of the choices' generator
     """
 
-    def __init__(self, n_candidates: int = 4, decay: float = 0.95, prior_strength: float = 4.0, seed: int = 0) -> None:
+    def __init__(self, n_candidates: int = 4, decay: float = 0.95, prior_strength: float = 10.0, seed: int = 0) -> None:
         if n_candidates < 1 or not 0.0 < decay <= 1.0 or prior_strength < 0.0:
             raise ValueError(
                 f"n_candidates must be >= 1, decay in (0, 1] and prior_strength >= 0, got {n_candidates}, {decay} and "
@@ -170,11 +165,13 @@ class SteppingStones:
 
     def posterior(self) -> tuple[np.ndarray, np.ndarray]:
         """Beta parameters (alpha, beta), each (n_goals, n_stones): a goal's own discounted trials, plus up to
-        ``prior_strength`` trials at the rate the same stone had on goals that share words (weighted by the overlap)."""
+        ``prior_strength`` trials at the rate the same stone had on goals that share words (weighted by the overlap),
+        fewer as the pair's own trials grow (``prior_strength / (prior_strength + own trials)`` of them)."""
         shared_successes = self._overlap @ self.successes  # (n_goals, n_goals) @ (n_goals, n_stones)
         shared_trials = self._overlap @ self.trials
         rate = np.where(shared_trials > 0, shared_successes / np.maximum(shared_trials, 1e-9), 0.5)
-        weight = np.minimum(shared_trials, self.prior_strength)
+        # the neighbours' weight fades as the pair's own trials grow: (n_goals, n_stones)
+        weight = np.minimum(shared_trials, self.prior_strength) * self.prior_strength / (self.prior_strength + self.trials)
         alpha = 1.0 + self.successes + weight * rate
         beta = 1.0 + (self.trials - self.successes) + weight * (1.0 - rate)
         return alpha, beta

@@ -101,7 +101,6 @@ def test_candidates_are_what_most_often_precedes_a_goal_among_what_precedes_it_m
     assert proposed["grow any cat"] == ["grasp any food", "grasp blue dog"]
     assert "grasp any food" not in proposed and "go left" not in proposed
     assert propose_stones(replay, goals, n_known=4, min_support=9) == {}
-    assert propose_stones(replay, goals, n_known=4, min_events=11) == {}  # no goal reached often enough
 
 
 def test_counts_of_other_goals_are_refused():
