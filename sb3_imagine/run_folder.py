@@ -61,6 +61,7 @@ from sb3_imagine.checkpoint import (
 # What a run writes into its folder (run_experiments.py adds train.log beside them); run.lock while it runs.
 RUN_FILES = ("args.json", "progress.csv", "eval.csv", "final.json", "model.zip", "checkpoints", "monitor")
 LOCK_FILE = "run.lock"
+_TIMESTEPS_KEY = "time/total_timesteps"  # progress.csv's column of env steps, as SB3's logger names it
 _LOCK_TRIES = 20  # a lock held for an instant (lock_owner's look) is tried again, 50 ms apart
 _LOCK_RETRY_SECONDS = 0.05
 SettingsT = TypeVar("SettingsT")
@@ -490,8 +491,10 @@ class RunCSVOutputFormat(CSVOutputFormat):
     """SB3's CSV log, whose rows are only ever appended whole: a file that stops mid-row has lost that row only.
 
     SB3's own format rewrites the file in place when a new column appears (a crash then tears every row).
-    This one rewrites it with :func:`write_text_atomically`, then appends. Continuing a file (``max_timesteps``),
-    it keeps the rows up to the checkpoint and drops later ones, which the resumed run writes again.
+    This one rewrites it with :func:`write_text_atomically`, then appends. Every row carries its env steps in
+    ``time/total_timesteps``: a dump that does not record them (an evaluation's ``logger.dump(step)``, between SB3's
+    own rows) gets the step it was dumped at. Continuing a file (``max_timesteps``), it keeps the rows up to the
+    checkpoint and drops later ones, which the resumed run writes again.
 
     :param filename: the CSV file (e.g. ``progress.csv``), which may not exist yet
     :param max_timesteps: continue the file, keeping its rows whose ``time/total_timesteps`` is at most this
@@ -504,8 +507,8 @@ class RunCSVOutputFormat(CSVOutputFormat):
         rows: list[list[str]] = []
         if max_timesteps is not None and self.path.exists():
             keys, rows = _read_csv_rows(self.path)
-            if "time/total_timesteps" in keys:
-                column = keys.index("time/total_timesteps")
+            if _TIMESTEPS_KEY in keys:
+                column = keys.index(_TIMESTEPS_KEY)
                 rows = [row for row in rows if _number(row[column]) <= max_timesteps]
         write_text_atomically(self.path, _csv_text(keys, rows))
         self.file = self.path.open("a")
@@ -514,6 +517,8 @@ class RunCSVOutputFormat(CSVOutputFormat):
         self.quotechar = '"'
 
     def write(self, key_values: dict[str, Any], key_excluded: dict[str, tuple[str, ...]], step: int = 0) -> None:
+        if _TIMESTEPS_KEY not in key_values:
+            key_values = {**key_values, _TIMESTEPS_KEY: step}
         extra_keys = sorted(filter_excluded_keys(key_values, key_excluded, "csv").keys() - set(self.keys))
         if extra_keys:
             self.file.flush()

@@ -22,6 +22,7 @@ from sb3_imagine.run_folder import (
     RunLock,
     fields_on_command_line,
     lock_owner,
+    make_logger,
     read_final,
     write_json,
 )
@@ -393,3 +394,65 @@ def test_a_new_column_rewrites_the_log_whole_or_not_at_all(tmp_path, monkeypatch
     with pytest.raises(OSError, match="No space left"):
         output.write({"time/total_timesteps": 200, "train/loss": 0.4, "eval/sr_train": 0.1}, {})
     assert log.read_text() == before
+
+
+def test_a_row_dumped_without_its_timesteps_is_placed_at_its_step_and_kept_up_to_the_checkpoint(tmp_path):
+    logger = make_logger(tmp_path)
+    logger.record("eval/sr_train", 0.25)
+    logger.dump(1000)  # an evaluation's row: no time/total_timesteps recorded
+    logger.record("time/total_timesteps", 1500)
+    logger.record("train/critic_loss", 0.5)
+    logger.dump(1500)  # SB3's own row
+    logger.record("eval/sr_train", 0.5)
+    logger.dump(2000)  # an evaluation after the checkpoint at 1500
+    logger.close()
+    make_logger(tmp_path, continue_from=1500).close()
+    with (tmp_path / "progress.csv").open() as file:
+        rows = [(row["time/total_timesteps"], row["eval/sr_train"]) for row in csv.DictReader(file)]
+    assert rows == [("1000", "0.25"), ("1500", "")]
+
+
+# Evaluations every 20 episodes, checkpoints every 32; SB3's logger writes its own row every 120 episodes.
+PROGRESS = ["--n-envs", "2", "--eval-freq", "20", "--eval-episodes", "1", "--final-eval-episodes", "1"]
+PROGRESS += ["--checkpoint-freq", "32", "--batch-size", "32", "--gradient-steps", "2", "--imagination-onset", "4"]
+PROGRESS += ["--first-reward-update", "16", "--reward-batches-per-epoch", "4", "--reward-max-epochs", "2"]
+PROGRESS += ["--no-progress-bar", "--torch-threads", "1"]
+
+
+def progress_rows(out):
+    """(env steps, IC episodes) of each evaluation's row of progress.csv, and the env steps of every row."""
+    path = out / "progress.csv"
+    rows = list(csv.DictReader(path.open())) if path.exists() else []
+    evaluations = [
+        (row.get("time/total_timesteps"), row["eval/ic_n_episodes"]) for row in rows if row.get("eval/ic_n_episodes")
+    ]
+    return evaluations, [row.get("time/total_timesteps") for row in rows]
+
+
+@pytest.fixture(scope="module")
+def logged(tmp_path_factory):
+    """A run of 128 episodes, past SB3's first row of progress.csv."""
+    out = tmp_path_factory.mktemp("logged") / "run"
+    trained(out, *PROGRESS, "--total-episodes", "128")
+    return out
+
+
+def test_progress_csv_keeps_every_evaluation_of_a_run_resumed_to_a_larger_budget(logged, tmp_path):
+    out = copy_of(logged, tmp_path)
+    trained(out, "--resume", "--total-episodes", "136")
+    evaluations, steps = progress_rows(out)
+    assert evaluations == progress_rows(logged)[0]
+    assert [float(n) for _, n in evaluations] == [20, 40, 60, 80, 100, 120]
+    assert steps == sorted(steps, key=float)
+
+
+def test_progress_csv_after_a_kill_between_an_evaluation_and_a_checkpoint_holds_each_evaluation_once(logged, tmp_path):
+    out = tmp_path / "run"
+    # Killed after the evaluation at 40 episodes, before the checkpoint at 64: the run resumes from 32.
+    run_until_killed(out, [*PROGRESS, "--total-episodes", "64"], lambda _: len(progress_rows(out)[0]) >= 2)
+    assert (out / "checkpoints" / "latest").read_text() == "model_32_episodes\n"
+    trained(out, "--resume")
+    evaluations, steps = progress_rows(out)
+    assert [float(n) for _, n in evaluations] == [20, 40, 60]
+    assert evaluations == progress_rows(logged)[0][:3]  # as a run never stopped logs them
+    assert steps == sorted(steps, key=float)
