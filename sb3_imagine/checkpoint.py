@@ -51,6 +51,7 @@ CHECKPOINT_FILES = ("model.zip", "replay_buffer.pkl", "state.pkl")
 SETTINGS_FILE = "settings.json"  # optional, beside CHECKPOINT_FILES
 LATEST = "latest"  # the file naming the newest checkpoint folder
 _FORMAT = 1  # of state.pkl
+_STATE_KEYS = ("algorithm", "callbacks", "random", "envs", "decision_cache")  # what state.pkl holds beside its format
 _TEMP_SUFFIX = ".tmp"  # every temporary name in a checkpoint folder ends so; stale ones are removed
 
 
@@ -263,8 +264,32 @@ def read_checkpoint_state(path: str | os.PathLike) -> dict[str, Any]:
         if not isinstance(state, dict):
             raise TypeError(f"it holds a {type(state).__name__}, not a checkpoint's state")
     if state.get("format") != _FORMAT:
-        raise ValueError(f"{path} was written in checkpoint format {state.get('format')}; this version reads {_FORMAT}")
+        if "format" not in state:
+            raise CorruptCheckpointError(path / "state.pkl", "a dict without 'format'")
+        raise ValueError(f"{path} was written in checkpoint format {state['format']}; this version reads {_FORMAT}")
+    problem = _state_problem(state)
+    if problem is not None:
+        raise CorruptCheckpointError(path / "state.pkl", problem)
     return state
+
+
+def _state_problem(state: dict[str, Any]) -> str | None:
+    """What makes a dict of this format's number not a checkpoint's state (garbled, or written by something else)."""
+    missing = [key for key in _STATE_KEYS if key not in state]
+    if missing:
+        return f"a dict without {', '.join(map(repr, missing))}"
+    if not (isinstance(state["algorithm"], type) and issubclass(state["algorithm"], BaseAlgorithm)):
+        return f"its 'algorithm' is {state['algorithm']!r}, not an SB3 algorithm class"
+    callbacks = state["callbacks"]
+    if not isinstance(callbacks, list) or not all(
+        isinstance(entry, tuple) and len(entry) == 2 and isinstance(entry[0], str) for entry in callbacks
+    ):
+        return "its 'callbacks' are not (class name, state) pairs"
+    if not isinstance(state["envs"], list):
+        return "its 'envs' are not a list of env snapshots"
+    if not isinstance(state["random"], dict):
+        return "its 'random' is not a dict of generator states"
+    return None
 
 
 def load_checkpoint(

@@ -20,11 +20,13 @@ from sb3_imagine.behaviour import InteractionCountCallback
 from sb3_imagine.callbacks import FeedbackScheduleCallback
 from sb3_imagine.checkpoint import (
     CHECKPOINT_FILES,
+    CorruptCheckpointError,
     EpisodeCheckpointCallback,
     _StateUnpickler,
     latest_checkpoint,
     load_checkpoint,
     load_checkpoint_model,
+    read_checkpoint_state,
     save_atomically,
     save_checkpoint,
 )
@@ -295,3 +297,32 @@ def test_a_state_file_naming_a_class_by_its_old_module_still_loads(old_module):
     memory = RewardMemory(10)
     old = pickle.dumps(memory, protocol=0).replace(b"sb3_imagine.reward.memory\n", b"sb3_imagine.reward_memory\n")
     assert b"sb3_imagine.reward_memory\n" in old and type(_StateUnpickler(io.BytesIO(old)).load()) is RewardMemory
+
+
+WHOLE_STATE = {"format": 1, "algorithm": ImagineDDPG, "callbacks": [], "random": {}, "envs": [], "decision_cache": None}
+
+
+@pytest.mark.parametrize(
+    "state, problem",
+    [
+        ({"format": 1}, "a dict without 'algorithm', 'callbacks', 'random', 'envs', 'decision_cache'"),
+        ({"callbacks": []}, "a dict without 'format'"),
+        ({**WHOLE_STATE, "algorithm": "ImagineDDPG"}, "its 'algorithm' is 'ImagineDDPG', not an SB3 algorithm class"),
+        ({**WHOLE_STATE, "callbacks": [("LearnedRewardCallback",)]}, "its 'callbacks' are not (class name, state) pairs"),
+        ({**WHOLE_STATE, "envs": None}, "its 'envs' are not a list of env snapshots"),
+        ({**WHOLE_STATE, "random": []}, "its 'random' is not a dict of generator states"),
+    ],
+    ids=["format-only", "no-format", "algorithm", "callbacks", "envs", "random"],
+)
+def test_a_state_file_that_is_not_a_checkpoints_state_is_named_as_corrupt(tmp_path, state, problem):
+    for name in CHECKPOINT_FILES:
+        (tmp_path / name).write_bytes(b"")
+    (tmp_path / "state.pkl").write_bytes(pickle.dumps(state))
+    with pytest.raises(CorruptCheckpointError) as corrupt:
+        read_checkpoint_state(tmp_path)
+    assert corrupt.value.file == tmp_path / "state.pkl" and corrupt.value.reason == problem
+    (tmp_path / "state.pkl").write_bytes(pickle.dumps({**WHOLE_STATE, "format": 2}))  # another version's: not corrupt
+    with pytest.raises(ValueError, match="written in checkpoint format 2; this version reads 1"):
+        read_checkpoint_state(tmp_path)
+    (tmp_path / "state.pkl").write_bytes(pickle.dumps(WHOLE_STATE))
+    assert read_checkpoint_state(tmp_path) == WHOLE_STATE

@@ -2,6 +2,7 @@ import csv
 import json
 import multiprocessing
 import os
+import pickle
 import random
 import shutil
 import signal
@@ -241,10 +242,20 @@ def truncate(path):
     path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
 
 
-@pytest.mark.parametrize("file", ["model.zip", "replay_buffer.pkl", "state.pkl"])
-def test_a_checkpoint_that_does_not_load_is_named_and_an_older_one_resumes(finished, tmp_path, file):
+def other_state(path):
+    """A whole pickle of this format's number that is not a checkpoint's state."""
+    with path.open("wb") as file:
+        pickle.dump({"format": 1}, file)
+
+
+@pytest.mark.parametrize(
+    "file, damage",
+    [("model.zip", truncate), ("replay_buffer.pkl", truncate), ("state.pkl", truncate), ("state.pkl", other_state)],
+    ids=["torn-model", "torn-buffer", "torn-state", "other-state"],
+)
+def test_a_checkpoint_that_does_not_load_is_named_and_an_older_one_resumes(finished, tmp_path, file, damage):
     out = copy_of(finished, tmp_path)
-    truncate(out / "checkpoints" / "model_24_episodes" / file)
+    damage(out / "checkpoints" / "model_24_episodes" / file)
     strict = train(out, "--resume", "--strict-resume")
     assert strict.returncode != 0 and "Traceback" not in strict.stderr
     assert (
