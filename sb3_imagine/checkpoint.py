@@ -355,13 +355,20 @@ def _load_model(path: Path, state: dict[str, Any], env: GymEnv, device: th.devic
 
 
 def latest_checkpoint(folder: str | os.PathLike) -> Path | None:
-    """The checkpoint that ``<folder>/latest`` names, or None if there is none."""
+    """The checkpoint that ``<folder>/latest`` names, or None if there is none.
+
+    :raises FileNotFoundError: if ``latest`` is garbled or names no complete checkpoint of ``folder``
+    """
     pointer = Path(folder) / LATEST
     if not pointer.exists():
         return None
-    path = Path(folder) / pointer.read_text().strip()
-    if not is_complete(path):
-        raise FileNotFoundError(f"{pointer} names {path.name}, which is not a complete checkpoint")
+    try:
+        name = pointer.read_text().strip()
+    except UnicodeDecodeError:
+        raise FileNotFoundError(f"{pointer} is garbled (not a checkpoint folder's name)") from None
+    path = Path(folder) / name
+    if Path(name).name != name or not is_complete(path):  # a name, not a path out of folder
+        raise FileNotFoundError(f"{pointer} names {name!r}, which is not a complete checkpoint of {folder}")
     return path
 
 

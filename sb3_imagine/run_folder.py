@@ -49,6 +49,8 @@ from stable_baselines3.common.utils import get_latest_run_id
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_imagine.checkpoint import (
+    CHECKPOINT_FILES,
+    LATEST,
     SETTINGS_FILE,
     CorruptCheckpointError,
     EpisodeCheckpointCallback,
@@ -391,10 +393,12 @@ def load_resumable(
     device: str = "auto",
     fallback: bool = True,
 ) -> tuple[OffPolicyAlgorithm, Path]:
-    """The model of the newest complete checkpoint that loads (:func:`load_checkpoint`), and that checkpoint.
+    """The model of the newest complete checkpoint that loads (:func:`load_checkpoint`), and that checkpoint, which
+    ``<save_path>/latest`` is pointed at.
 
-    Each newer one that does not load is reported by file and reason, and moved aside to
-    ``<name>.unloadable-<n>`` (kept for inspection; the resumed run writes it again).
+    Each newer one that does not load, or lacks one of its files, is reported by file and reason, and moved aside to
+    ``<name>.unloadable-<n>`` (kept for inspection; the resumed run writes it again). Older checkpoints than the
+    newest complete one keep ``model.zip`` only (:class:`EpisodeCheckpointCallback` prunes them).
 
     :param checkpoints: the run's checkpoint callback (its folder and name prefix), last of ``callbacks``
     :param env: the run's envs
@@ -403,32 +407,44 @@ def load_resumable(
     :param fallback: go back past a checkpoint that does not load (False: refuse it)
     :raises RunFolderError: if no complete checkpoint loads (or, without ``fallback``, the newest does not)
     """
-    found = list_checkpoints(checkpoints.save_path, checkpoints.name_prefix)
-    complete = [path for _, path in reversed(found) if is_complete(path)]
-    failures: list[CorruptCheckpointError] = []
+    found = [path for _, path in reversed(list_checkpoints(checkpoints.save_path, checkpoints.name_prefix))]
+    complete = [path for path in found if is_complete(path)]
+    n_newer = found.index(complete[0]) if complete else 0  # incomplete, yet newer than every complete one: lost files
+    failures = [_lacking(path) for path in found[:n_newer]]
     for path in complete:
+        if failures and not fallback:
+            break
         try:
             model = load_checkpoint(path, env, callbacks, device=device)
         except CorruptCheckpointError as error:
             failures.append(error)
-            if not fallback:
-                raise RunFolderError(
-                    f"checkpoint {path.name} does not load: {error}; without --strict-resume the run resumes "
-                    "from the newest checkpoint that loads"
-                ) from None
             continue
         for failure in failures:
             aside = _move_aside(failure.file.parent, "unloadable")
             warnings.warn(f"{failure}: moved aside to {aside.name}; resuming from {path.name}, an older checkpoint")
+        write_text_atomically(checkpoints.save_path / LATEST, path.name + "\n")
         return model, path
+    if failures and not fallback:
+        raise RunFolderError(
+            f"checkpoint {failures[0].file.parent.name} does not load: {failures[0]}; without --strict-resume the run "
+            "resumes from the newest checkpoint that loads"
+        )
     reasons = "; ".join(str(failure) for failure in failures)
-    partial = len(found) - len(complete)
+    partial = len(found) - len(complete) - n_newer
     raise RunFolderError(
         f"{checkpoints.save_path} holds no checkpoint to resume from"
         + (f": {reasons}" if reasons else " (a run writes one every --checkpoint-freq episodes, at its end and on SIGTERM)")
         + (f"; {partial} older ones keep model.zip only" if partial else "")
         + ": start the run afresh in another --output-dir, or here with --overwrite (which deletes this one)"
     )
+
+
+def _lacking(path: Path) -> CorruptCheckpointError:
+    """The error of a checkpoint folder that lacks some of :data:`CHECKPOINT_FILES`, naming the first one it lacks."""
+    missing = [name for name in CHECKPOINT_FILES if not (path / name).is_file()]
+    rest = missing[1:]
+    also = f", as {'is' if len(rest) == 1 else 'are'} {' and '.join(rest)}" if rest else ""
+    return CorruptCheckpointError(path / missing[0], f"it is missing{also}")
 
 
 def _move_aside(path: Path, why: str) -> Path:

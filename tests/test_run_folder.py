@@ -14,6 +14,7 @@ import time
 import pytest
 from runs import SCRIPT, TIMEOUT, assert_same_model, train, trained
 
+from sb3_imagine.checkpoint import latest_checkpoint
 from sb3_imagine.run_folder import (
     LOCK_FILE,
     Owner,
@@ -248,10 +249,20 @@ def other_state(path):
         pickle.dump({"format": 1}, file)
 
 
+def lose(path):
+    path.unlink()
+
+
 @pytest.mark.parametrize(
     "file, damage",
-    [("model.zip", truncate), ("replay_buffer.pkl", truncate), ("state.pkl", truncate), ("state.pkl", other_state)],
-    ids=["torn-model", "torn-buffer", "torn-state", "other-state"],
+    [
+        ("model.zip", truncate),
+        ("replay_buffer.pkl", truncate),
+        ("state.pkl", truncate),
+        ("state.pkl", other_state),
+        ("model.zip", lose),
+    ],
+    ids=["torn-model", "torn-buffer", "torn-state", "other-state", "lost-model"],
 )
 def test_a_checkpoint_that_does_not_load_is_named_and_an_older_one_resumes(finished, tmp_path, file, damage):
     out = copy_of(finished, tmp_path)
@@ -269,7 +280,8 @@ def test_a_checkpoint_that_does_not_load_is_named_and_an_older_one_resumes(finis
     )
     assert "resuming from" in resumed.stdout and "model_20_episodes (20 episodes" in resumed.stdout
     assert_same_model(finished / "model.zip", out / "model.zip")  # the 4 episodes after the older one trained again
-    assert (out / "checkpoints" / "model_24_episodes.unloadable-1" / file).exists()
+    assert (out / "checkpoints" / "model_24_episodes.unloadable-1").is_dir()
+    assert (out / "checkpoints" / "model_24_episodes.unloadable-1" / file).exists() == (damage is not lose)
 
 
 def test_lost_settings_and_a_lost_latest_pointer_still_resume(finished, tmp_path):
@@ -282,6 +294,20 @@ def test_lost_settings_and_a_lost_latest_pointer_still_resume(finished, tmp_path
     settings, original = json.loads((out / "args.json").read_text()), json.loads((finished / "args.json").read_text())
     assert settings == {**original, "resume": True, "output_dir": str(out)}
     assert_same_model(finished / "model.zip", out / "model.zip")
+
+
+def test_a_garbled_latest_pointer_is_named_and_a_resume_points_it_at_its_checkpoint(finished, tmp_path):
+    out = copy_of(finished, tmp_path)
+    (out / "checkpoints" / "latest").write_bytes(b"\x80\x9f\xff\n")
+    with pytest.raises(FileNotFoundError, match=r"checkpoints/latest is garbled \(not a checkpoint folder's name\)"):
+        latest_checkpoint(out / "checkpoints")
+    (out / "checkpoints" / "latest").write_text("../model_24_episodes\n")
+    with pytest.raises(FileNotFoundError, match=r"names '../model_24_episodes', which is not a complete checkpoint of"):
+        latest_checkpoint(out / "checkpoints")
+    (out / "checkpoints" / "latest").write_bytes(b"\x80\x9f\xff\n")
+    resumed = trained(out, "--resume")  # a finished run: nothing to train, so no checkpoint is written
+    assert "trained 24 episodes" in resumed.stdout
+    assert latest_checkpoint(out / "checkpoints") == out / "checkpoints" / "model_24_episodes"
 
 
 def test_with_no_checkpoint_that_loads_the_message_names_each_and_deletes_nothing(finished, tmp_path):
