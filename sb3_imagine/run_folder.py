@@ -117,11 +117,13 @@ class RunLock:
         """Own the folder.
 
         :return: the owner whose lock a crash left (taken over, with a warning), or None
-        :raises RunFolderError: if a live process owns the folder
+        :raises RunFolderError: if a live process owns the folder, or the folder is a file or cannot be written
         """
-        self.folder.mkdir(parents=True, exist_ok=True)
+        with self._writable():
+            self.folder.mkdir(parents=True, exist_ok=True)
         for _ in range(_LOCK_TRIES):
-            descriptor = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o666)
+            with self._writable():
+                descriptor = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o666)
             try:
                 fcntl.flock(descriptor, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except BlockingIOError:
@@ -147,6 +149,24 @@ class RunLock:
             f"{self.folder} is in use by a run still going ({lock_owner(self.folder) or Owner(None, None)}, "
             f"{self.path}): wait for it to end, or stop it (SIGTERM or Ctrl-C checkpoints it) and then --resume"
         )
+
+    @contextmanager
+    def _writable(self) -> Iterator[None]:
+        """Turn the errors of a folder that is a file, or that this process cannot write to, into what to do."""
+        try:
+            yield
+        except (FileExistsError, NotADirectoryError):
+            file = next(path for path in (self.folder, *self.folder.parents) if path.exists() and not path.is_dir())
+            raise RunFolderError(
+                f"{self.folder} cannot be a run folder: {file} is a file; choose another --output-dir"
+            ) from None
+        except OSError as error:
+            if error.errno not in (errno.EACCES, errno.EPERM, errno.EROFS):
+                raise
+            raise RunFolderError(
+                f"{self.folder} cannot be a run folder: {error.filename} cannot be written ({error.strerror}); "
+                "choose an --output-dir that can be"
+            ) from None
 
     def release(self) -> None:
         """Give the folder up; the lock file is removed."""

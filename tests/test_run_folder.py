@@ -146,6 +146,39 @@ def test_a_live_run_refuses_a_second_run_a_resume_and_an_overwrite(tmp_path):
     assert sum(len(rows) for rows in monitor_rows(out).values()) == episodes  # one writer, no interleaved rows
 
 
+@pytest.mark.parametrize("flags", [[], ["--overwrite"]], ids=["fresh", "overwrite"])
+def test_an_output_dir_that_is_a_file_is_refused_with_what_to_do(tmp_path, flags):
+    (tmp_path / "notes").write_text("mine")
+    for out in (tmp_path / "notes", tmp_path / "notes" / "run"):
+        refused = train(out, *TINY, *flags)
+        assert refused.returncode != 0 and "Traceback" not in refused.stderr, refused.stderr[-3000:]
+        assert f"{out} cannot be a run folder: {tmp_path / 'notes'} is a file; choose another --output-dir" in refused.stderr
+    assert (tmp_path / "notes").read_text() == "mine"
+
+
+def read_only(folder, command):
+    """``command`` run with ``folder`` read-only: by its mode, or for root (whom modes do not stop) in a read-only
+    bind mount of its own."""
+    if os.geteuid() != 0:
+        folder.chmod(0o555)
+        return command
+    mount = 'mount --bind "$0" "$0" && mount -o remount,bind,ro "$0" && exec "$@"'
+    if shutil.which("unshare") is None or subprocess.run(["unshare", "-m", "sh", "-c", mount, str(folder), "true"]).returncode:
+        pytest.skip("root cannot make a read-only folder here (no mount namespace)")
+    return ["unshare", "-m", "sh", "-c", mount, str(folder), *command]
+
+
+def test_a_read_only_output_dir_is_refused_with_what_to_do(tmp_path):
+    folder = tmp_path / "shared"
+    folder.mkdir()
+    for out in (folder, folder / "run"):
+        command = read_only(folder, [sys.executable, str(SCRIPT), *TINY, "--output-dir", str(out)])
+        refused = subprocess.run(command, capture_output=True, text=True, timeout=TIMEOUT)
+        assert refused.returncode != 0 and "Traceback" not in refused.stderr, refused.stderr[-3000:]
+        assert f"{out} cannot be a run folder: " in refused.stderr and "choose an --output-dir that can be" in refused.stderr
+    assert list(folder.iterdir()) == []
+
+
 # ---------------------------------------------------------------------------------------------------
 # Killed at any point
 # ---------------------------------------------------------------------------------------------------
