@@ -12,7 +12,7 @@ from __future__ import annotations
 import io
 import pathlib
 import zipfile
-from typing import Any, ClassVar, TypeVar
+from typing import Any, ClassVar, NoReturn, TypeVar
 
 import numpy as np
 import torch as th
@@ -36,6 +36,34 @@ MIXED_PRECISION = ("auto", "bf16", "fp32")
 # ImaginePolicy's keywords whose default changed, with the value that models saved without the key were built with:
 # such a model loads as it was saved.
 SAVED_WITHOUT_KEY = {"critic_layer_norm": False}
+
+
+class LoadWithImagineDDPG:
+    """What every :class:`ImagineDDPG` file says of its loader (its ``load_with`` attribute): ``ImagineDDPG.load``.
+
+    :meth:`ImagineDDPG.load` puts a fresh one in its place (``custom_objects``); any other loader unpickles it, and the
+    unpickling stops the load with an error saying so. SB3's ``DDPG.load`` of the file would otherwise stop at
+    ``HerReplayBuffer``'s "You must pass an environment" without ``env=``, and with one return a plain ``DDPG``: the
+    policy and R, without IMAGINE's schedule (this class's ``train``, exploration and target updates).
+    """
+
+    def __reduce__(self) -> tuple[Any, tuple[()]]:
+        return (_refuse_plain_load, ())
+
+    # A copy of a model keeps it (copy and deepcopy would otherwise call __reduce__'s function).
+    def __copy__(self) -> LoadWithImagineDDPG:
+        return self
+
+    def __deepcopy__(self, memo: dict[int, Any]) -> LoadWithImagineDDPG:
+        return self
+
+
+def _refuse_plain_load() -> NoReturn:
+    # A ValueError: SB3's json_to_data turns RuntimeError, TypeError and AttributeError into a warning and goes on.
+    raise ValueError(
+        "this model was saved by sb3_imagine's ImagineDDPG: load it with ImagineDDPG.load(path) (from sb3_imagine "
+        "import ImagineDDPG), which keeps IMAGINE's schedule; SB3's DDPG.load would build a plain DDPG"
+    )
 
 
 def bf16_is_fast(device: th.device) -> bool:
@@ -208,6 +236,7 @@ class ImagineDDPG(DDPG):
         # Goals acted on through a subgoal (sb3_imagine.subgoals), as plain lists so that they save with the model;
         # the policy holds them as a SubgoalMap (set_subgoals, load).
         self.subgoals: dict[str, list] | None = None
+        self.load_with = LoadWithImagineDDPG()
         if _init_setup_model:
             self._setup_model()
 
@@ -393,8 +422,9 @@ class ImagineDDPG(DDPG):
         **kwargs: Any,
     ) -> SelfImagineDDPG:
         """SB3's ``load``, refusing a path that holds no model with an error naming the path as given (SB3's own error
-        names it with ``.zip`` added, the second name it tries), and building a model saved without one of
-        :data:`SAVED_WITHOUT_KEY`'s policy keywords as it was built then."""
+        names it with ``.zip`` added, the second name it tries), building a model saved without one of
+        :data:`SAVED_WITHOUT_KEY`'s policy keywords as it was built then, and leaving the file's ``load_with``
+        (:class:`LoadWithImagineDDPG`, which stops any other loader) unread."""
         if isinstance(path, (str, pathlib.Path)):
             given = pathlib.Path(path)
             if given.is_dir():
@@ -405,9 +435,10 @@ class ImagineDDPG(DDPG):
                     f"no saved model at {str(path)!r}: give the zip file that model.save() or examples/train_imagine.py "
                     "wrote (e.g. runs/imagine/model.zip)"
                 )
+        custom_objects = {"load_with": LoadWithImagineDDPG(), **(custom_objects or {})}
         saved = _saved_policy_kwargs(path, custom_objects)
         if saved is not None and not SAVED_WITHOUT_KEY.keys() <= saved.keys():
-            custom_objects = {"policy_kwargs": {**SAVED_WITHOUT_KEY, **saved}, **(custom_objects or {})}
+            custom_objects = {"policy_kwargs": {**SAVED_WITHOUT_KEY, **saved}, **custom_objects}
         model = super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)
         if isinstance(model.policy, ImaginePolicy):
             saved = getattr(model, "subgoals", None)  # absent from models saved before subgoals existed

@@ -1,5 +1,5 @@
+import copy
 import re
-from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -194,9 +194,7 @@ def test_save_and_load_keep_actions_and_goals(tmp_path):
     loaded.learn(4 * 50, callback=resumed, reset_num_timesteps=False)  # one round: 2 episodes per env
     assert resumed.known_goals[: len(callback.known_goals)] == callback.known_goals
     assert resumed.n_episodes == callback.n_episodes + 4
-    # Plain DDPG loads it too.
-    plain = DDPG.load(path, env=make_vec_env("playground_env:Playground-v1", n_envs=2, seed=0))
-    np.testing.assert_array_equal(plain.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0])
+    assert copy.deepcopy(loaded.load_with) is loaded.load_with
 
 
 def test_a_model_loads_without_an_env_to_act_and_takes_one_later(tmp_path):
@@ -222,14 +220,20 @@ def test_loading_a_missing_model_names_the_path_as_given(tmp_path, given):
         ImagineDDPG.load(tmp_path / "run")
 
 
-def test_plain_ddpg_load_needs_an_env_and_the_readme_says_what_to_call(tmp_path):
+PLAIN_LOAD = re.escape("saved by sb3_imagine's ImagineDDPG: load it with ImagineDDPG.load(path)")
+
+
+def test_plain_ddpg_load_of_an_imagine_model_says_to_load_it_with_imagine_ddpg(tmp_path):
     model, _ = small_run(n_episodes=8, imagination=None)
     path = save_atomically(model, tmp_path / "imagine")
-    with pytest.raises(AssertionError, match="You must pass an environment when using `HerReplayBuffer`"):
-        DDPG.load(path)
+    for env in (None, make_vec_env("playground_env:Playground-v1", n_envs=2, seed=0)):  # with an env, it built a DDPG
+        with pytest.raises(ValueError, match=PLAIN_LOAD):
+            DDPG.load(path, env=env)
     assert isinstance(ImagineDDPG.load(path), ImagineDDPG)
-    readme = " ".join((Path(__file__).resolve().parents[1] / "README.md").read_text().split())
-    assert "`You must pass an environment when using HerReplayBuffer`: load it with `ImagineDDPG.load`" in readme
+    # A plain DDPG with IMAGINE's policy and buffer is SB3's own: DDPG.load loads it.
+    plain = DDPG("ImaginePolicy", model.get_env(), replay_buffer_class=ImagineReplayBuffer, buffer_size=1000)
+    plain.save(tmp_path / "plain")
+    assert type(DDPG.load(tmp_path / "plain", env=model.get_env())) is DDPG
 
 
 def test_self_imitation_pulls_the_actor_towards_actions_that_reached_their_goal_later():

@@ -5,6 +5,8 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
+import pytest
+from stable_baselines3 import DDPG
 
 import playground_env
 from sb3_imagine import ImagineDDPG
@@ -31,3 +33,9 @@ def test_the_shipped_agent_loads_and_succeeds_on_its_best_goals():
     best = [goal for goal in ranked if goal.startswith("go ")][:2] + [goal for goal in ranked if goal.startswith("grasp ")][:3]
     rates = success_rates(model, env_fn, best, n_episodes=6, seed=12_345)
     assert np.mean(list(rates.values())) >= 0.6, rates
+
+
+def test_sb3_s_ddpg_load_of_the_shipped_agent_says_to_load_it_with_imagine_ddpg():
+    for env in (None, gym.make("Playground-v1")):
+        with pytest.raises(ValueError, match=r"saved by sb3_imagine's ImagineDDPG: load it with ImagineDDPG\.load\(path\)"):
+            DDPG.load(PRETRAINED / "imagine.zip", env=env, device="cpu")
