@@ -14,7 +14,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text()
 # Budgets shrunk for the test: (the README's text, what runs instead).
-BUDGETS = [("model.learn(5_000_000,", "model.learn(600,")]  # one round of updates: 6 envs x 100 steps
+BUDGETS = [("model.learn(75_000,", "model.learn(600,")]  # one round of updates: 6 envs x 100 steps
 # The env-only install: these packages are absent (playground_env must not need them).
 NO_AGENT_STACK = """
 import importlib.abc, sys
@@ -51,6 +51,13 @@ def test_every_snippet_names_its_install_and_every_budget_is_found():
     for before, _ in found:
         assert before.startswith("With ") and "install" in before, before
     assert all(any(text in code for _, code in found) for text, _ in BUDGETS)
+
+
+def test_a_snippet_trains_as_written_in_minutes():
+    # make demo's 1,500 episodes (6 envs x 50 steps each) take about 13 CPU-minutes on AVX2 (docs/benchmarks.md).
+    code = re.sub(r"#.*", "", "\n".join(code for _, code in snippets()))  # the paper's budget, in a comment, aside
+    budgets = [int(steps.replace("_", "")) for steps in re.findall(r"\.learn\(([\d_]+),", code)]
+    assert budgets and max(budgets) <= 1_500 * 50, budgets
 
 
 @pytest.mark.parametrize("index", range(len(snippets())), ids=lambda index: f"snippet{index}")
