@@ -2,8 +2,8 @@
 
 ::
 
-    python -m sb3_imagine.zoo train --algo imagine_ddpg --env Playground-v1 --gym-packages playground_env
-    python -m sb3_imagine.zoo enjoy --algo imagine_ddpg --env Playground-v1 --gym-packages playground_env -f logs
+    python -m sb3_imagine.zoo train --algo imagine_ddpg --env Playground-v1 --gym-packages playground_env -f runs/zoo
+    python -m sb3_imagine.zoo enjoy --algo imagine_ddpg --env Playground-v1 --gym-packages playground_env -f runs/zoo
 
 (``imagine-zoo train ...`` and ``imagine-zoo enjoy ...`` once the package is installed.) The arguments after
 ``train`` or ``enjoy`` are rl_zoo3's own (``python -m rl_zoo3.train --help``); with ``--algo imagine_ddpg`` and no

@@ -121,12 +121,26 @@ def test_the_readme_has_the_commands_that_run_here():
     assert all(any(text in line for line in found) for text, _ in COMMAND_BUDGETS)
 
 
+def test_the_zoo_writes_where_git_ignores():
+    if not (ROOT / ".git").exists():
+        pytest.skip("not a git checkout")
+    # Each zoo command's -f folder, or rl_zoo3's default, logs; and logs, should a user leave -f out.
+    zoo = [line for line in readme_commands() if "sb3_imagine.zoo" in line]
+    folders = [line.split(" -f ")[1].split()[0] if " -f " in line else "logs" for line in zoo]
+    for folder in [*folders, "logs"]:
+        ignored = subprocess.run(
+            ["git", "check-ignore", "-q", f"{folder}/imagine_ddpg/Playground-v1_1/Playground-v1/config.yml"], cwd=ROOT
+        )
+        assert ignored.returncode == 0, f"{folder}/ is not git-ignored"
+
+
 def test_readme_zoo_commands_train_then_enjoy_without_a_display(clone):
     pytest.importorskip("rl_zoo3")
     train, enjoy = [line for line in readme_commands() if "sb3_imagine.zoo" in line]
     result = run_command(train, clone)
     assert result.returncode == 0, result.stderr[-3000:]
-    assert (clone / "logs" / "imagine_ddpg" / "Playground-v1_1" / "Playground-v1.zip").exists()
+    assert (clone / "runs" / "zoo" / "imagine_ddpg" / "Playground-v1_1" / "Playground-v1.zip").exists()
+    assert not (clone / "logs").exists()
     start = time.perf_counter()
     result = run_command(enjoy, clone)
     assert result.returncode == 0, result.stderr[-3000:]
