@@ -28,11 +28,23 @@ from sb3_imagine.ddpg import ImagineDDPG
 ALGO = "imagine_ddpg"
 HYPERPARAMS = Path(__file__).resolve().parent / "hyperparams" / f"{ALGO}.yml"
 COMMANDS = ("train", "enjoy")
-USAGE = (
-    f"usage: python -m sb3_imagine.zoo {{{','.join(COMMANDS)}}} [rl_zoo3 arguments], e.g. "
-    f"python -m sb3_imagine.zoo train --algo {ALGO} --env Playground-v1 --gym-packages playground_env "
-    "(rl_zoo3's arguments: python -m sb3_imagine.zoo train --help, or enjoy --help)"
-)
+MODULE_COMMAND = "python -m sb3_imagine.zoo"
+
+
+def usage(program: str) -> str:
+    """The usage line, naming the command as it was typed: ``imagine-zoo`` or ``python -m sb3_imagine.zoo``."""
+    return (
+        f"usage: {program} {{{','.join(COMMANDS)}}} [rl_zoo3 arguments], e.g. "
+        f"{program} train --algo {ALGO} --env Playground-v1 --gym-packages playground_env "
+        f"(rl_zoo3's arguments: {program} train --help, or enjoy --help)"
+    )
+
+
+def program_name(argv0: str) -> str:
+    """How the launcher was started: the installed command's name, or ``python -m sb3_imagine.zoo`` (whose argv[0] is
+    this file's path)."""
+    name = Path(argv0).name
+    return MODULE_COMMAND if not name or name.endswith(".py") or name == "-c" else name
 
 
 def register() -> None:
@@ -58,13 +70,13 @@ def zoo_arguments(command: str, arguments: Sequence[str]) -> list[str]:
 
 
 def main(argv: Sequence[str] | None = None) -> None:
-    """``python -m sb3_imagine.zoo {train,enjoy} [rl_zoo3 arguments]``."""
+    """``imagine-zoo {train,enjoy} [rl_zoo3 arguments]`` (or ``python -m sb3_imagine.zoo ...``)."""
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv[:1] in (["-h"], ["--help"]):
-        print(USAGE)
+        print(usage(program_name(sys.argv[0])))
         return
     if not argv or argv[0] not in COMMANDS:
-        raise SystemExit(USAGE)
+        raise SystemExit(usage(program_name(sys.argv[0])))
     command, arguments = argv[0], zoo_arguments(argv[0], argv[1:])
     register()
     sys.argv = [f"rl_zoo3.{command}", *arguments]

@@ -48,6 +48,15 @@ def test_help_prints_the_usage_and_succeeds(flag):
     assert result.returncode == 0 and "usage: python -m sb3_imagine.zoo {train,enjoy}" in result.stdout
 
 
+def test_the_installed_command_names_itself_in_its_usage():
+    command = Path(sys.executable).parent / "imagine-zoo"
+    if not command.exists():
+        pytest.skip("imagine-zoo is not installed beside this interpreter")
+    result = subprocess.run([str(command), "--help"], capture_output=True, text=True, timeout=60)
+    assert result.returncode == 0 and result.stdout.startswith("usage: imagine-zoo {train,enjoy}"), result.stdout
+    assert "python -m" not in result.stdout and "imagine-zoo train --help" in result.stdout
+
+
 def test_zoo_trains_then_enjoys_imagine(tmp_path: Path):
     pytest.importorskip("rl_zoo3")
     zoo = [sys.executable, "-m", "sb3_imagine.zoo"]
