@@ -83,7 +83,8 @@ def main(args: Args) -> list[bool]:
         args.output_dir.mkdir(parents=True, exist_ok=True)
         images = [Image.fromarray(frame) for frame in frames]
         images[0].save(output, save_all=True, append_images=images[1:], duration=1000 // args.fps, loop=0)
-        print(f"wrote {output} ({len(images)} frames)")
+        with Image.open(output) as gif:  # what the file holds: the writer merges identical frames into a longer one
+            print(f"wrote {output} ({gif.n_frames} frames, {len(images) * (1000 // args.fps) / 1000:.1f} s)")
     return successes
 
 

@@ -37,6 +37,7 @@ def test_watch_writes_a_gif_of_the_episode_and_refuses_unknown_words(tmp_path):
             image.seek(index)
             durations.append(image.info["duration"])
     assert sum(durations) == (51 + 5) * 200
+    assert f"wrote {gif} ({len(durations)} frames, 11.2 s)" in result.stdout  # what the file holds
     result = watch("grasp red unicorn", "--model", str(model), "--output-dir", str(tmp_path / "no"))
     assert result.returncode != 0 and "unknown word 'unicorn'" in result.stderr
     assert not (tmp_path / "no").exists()
