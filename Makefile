@@ -10,14 +10,19 @@ SOURCES := $(wildcard playground_env sb3_imagine tests examples scripts benchmar
 
 .PHONY: setup format lint type test docs check demo clean
 
+# The set-up says what it does: its quiet installs take about 1.5 minutes, once.
 $(BIN)/python:
+	@echo "setting up $(VENV): a virtual environment, then torch and this package (about 1.5 minutes, once)"
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
 
 $(VENV)/.installed: pyproject.toml | $(BIN)/python
+	@echo "installing $(TORCH_SPEC) into $(VENV)"
 	$(BIN)/python -m pip install -q "$(TORCH_SPEC)"
+	@echo "installing this package with its extras for the tests (pip install -e \".[tests]\") into $(VENV)"
 	$(BIN)/python -m pip install -q -e ".[tests]"
 	touch $@
+	@echo "$(VENV) is ready"
 
 setup: $(VENV)/.installed
 

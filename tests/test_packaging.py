@@ -4,6 +4,7 @@ and the env-only install of the README."""
 import ast
 import importlib
 import re
+import shutil
 import subprocess
 import sys
 import venv
@@ -154,3 +155,12 @@ def test_the_agent_never_imports_the_env():
     code = "import sys, sb3_imagine; assert not [m for m in sys.modules if m.split('.')[0] == 'playground_env']"
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr[-2000:]
+
+
+@pytest.mark.skipif(shutil.which("make") is None, reason="needs make")
+def test_make_setup_says_what_it_installs_before_each_long_quiet_install(tmp_path):
+    dry_run = subprocess.run(["make", "-n", "setup", f"VENV={tmp_path / 'venv'}"], cwd=ROOT, capture_output=True, text=True)
+    lines = dry_run.stdout.splitlines()
+    installs = [index for index, line in enumerate(lines) if "pip install -q" in line and "--upgrade" not in line]
+    assert len(installs) == 2, lines
+    assert all(lines[index - 1].startswith("echo ") for index in installs), lines
