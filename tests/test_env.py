@@ -1,6 +1,7 @@
 import pickle
 import subprocess
 import sys
+import warnings
 from pathlib import Path
 
 import gymnasium as gym
@@ -57,6 +58,18 @@ def test_sb3_check_env_takes_the_unwrapped_env_as_the_readme_says():
     sb3_check_env(gym.make("Playground-v1").unwrapped, warn=False)
     readme = " ".join((Path(__file__).resolve().parents[1] / "README.md").read_text().split())
     assert "SB3's `check_env` takes `env.unwrapped`" in readme
+
+
+def test_gymnasium_check_env_is_quiet_on_the_unwrapped_env_as_the_readme_says():
+    # Headless (the test suite's dummy video driver), the "human" render check warns that no window shows.
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        gymnasium_check_env(gym.make("Playground-v1").unwrapped, skip_render_check=True)
+    assert not caught, [str(warning.message) for warning in caught]
+    with pytest.warns(UserWarning, match="is different from the unwrapped version"):
+        gymnasium_check_env(gym.make("Playground-v1"), skip_render_check=True)
+    readme = " ".join((Path(__file__).resolve().parents[1] / "README.md").read_text().split())
+    assert "gymnasium's `check_env(env.unwrapped)` passes without a warning" in readme
 
 
 def test_registered_id_works_in_a_fresh_interpreter():
