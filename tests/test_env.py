@@ -46,8 +46,7 @@ def assert_same_trace(a, b):
 
 
 def test_gymnasium_and_sb3_checks_pass():
-    gymnasium_check_env(gym.make("Playground-v1").unwrapped)
-    gymnasium_check_env(gym.make("Playground-v1"))
+    gymnasium_check_env(gym.make("Playground-v1").unwrapped)  # gym.make's wrapped env warns: tested below
     sb3_check_env(PlaygroundEnv(), warn=False)
 
 

@@ -492,7 +492,7 @@ PROGRESS += ["--no-progress-bar", "--torch-threads", "1"]
 def progress_rows(out):
     """(env steps, IC episodes) of each evaluation's row of progress.csv, and the env steps of every row."""
     path = out / "progress.csv"
-    rows = list(csv.DictReader(path.open())) if path.exists() else []
+    rows = list(csv.DictReader(path.read_text().splitlines())) if path.exists() else []
     evaluations = [
         (row.get("time/total_timesteps"), row["eval/ic_n_episodes"]) for row in rows if row.get("eval/ic_n_episodes")
     ]
