@@ -49,6 +49,8 @@ from stable_baselines3.common.utils import get_latest_run_id
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_imagine.checkpoint import (
+    CHECKPOINT_FILES,
+    LATEST,
     SETTINGS_FILE,
     CorruptCheckpointError,
     EpisodeCheckpointCallback,
@@ -61,6 +63,7 @@ from sb3_imagine.checkpoint import (
 # What a run writes into its folder (run_experiments.py adds train.log beside them); run.lock while it runs.
 RUN_FILES = ("args.json", "progress.csv", "eval.csv", "final.json", "model.zip", "checkpoints", "monitor")
 LOCK_FILE = "run.lock"
+_TIMESTEPS_KEY = "time/total_timesteps"  # progress.csv's column of env steps, as SB3's logger names it
 _LOCK_TRIES = 20  # a lock held for an instant (lock_owner's look) is tried again, 50 ms apart
 _LOCK_RETRY_SECONDS = 0.05
 SettingsT = TypeVar("SettingsT")
@@ -114,11 +117,13 @@ class RunLock:
         """Own the folder.
 
         :return: the owner whose lock a crash left (taken over, with a warning), or None
-        :raises RunFolderError: if a live process owns the folder
+        :raises RunFolderError: if a live process owns the folder, or the folder is a file or cannot be written
         """
-        self.folder.mkdir(parents=True, exist_ok=True)
+        with self._writable():
+            self.folder.mkdir(parents=True, exist_ok=True)
         for _ in range(_LOCK_TRIES):
-            descriptor = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o666)
+            with self._writable():
+                descriptor = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o666)
             try:
                 fcntl.flock(descriptor, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except BlockingIOError:
@@ -144,6 +149,24 @@ class RunLock:
             f"{self.folder} is in use by a run still going ({lock_owner(self.folder) or Owner(None, None)}, "
             f"{self.path}): wait for it to end, or stop it (SIGTERM or Ctrl-C checkpoints it) and then --resume"
         )
+
+    @contextmanager
+    def _writable(self) -> Iterator[None]:
+        """Turn the errors of a folder that is a file, or that this process cannot write to, into what to do."""
+        try:
+            yield
+        except (FileExistsError, NotADirectoryError):
+            file = next(path for path in (self.folder, *self.folder.parents) if path.exists() and not path.is_dir())
+            raise RunFolderError(
+                f"{self.folder} cannot be a run folder: {file} is a file; choose another --output-dir"
+            ) from None
+        except OSError as error:
+            if error.errno not in (errno.EACCES, errno.EPERM, errno.EROFS):
+                raise
+            raise RunFolderError(
+                f"{self.folder} cannot be a run folder: {error.filename} cannot be written ({error.strerror}); "
+                "choose an --output-dir that can be"
+            ) from None
 
     def release(self) -> None:
         """Give the folder up; the lock file is removed."""
@@ -390,10 +413,12 @@ def load_resumable(
     device: str = "auto",
     fallback: bool = True,
 ) -> tuple[OffPolicyAlgorithm, Path]:
-    """The model of the newest complete checkpoint that loads (:func:`load_checkpoint`), and that checkpoint.
+    """The model of the newest complete checkpoint that loads (:func:`load_checkpoint`), and that checkpoint, which
+    ``<save_path>/latest`` is pointed at.
 
-    Each newer one that does not load is reported by file and reason, and moved aside to
-    ``<name>.unloadable-<n>`` (kept for inspection; the resumed run writes it again).
+    Each newer one that does not load, or lacks one of its files, is reported by file and reason, and moved aside to
+    ``<name>.unloadable-<n>`` (kept for inspection; the resumed run writes it again). Older checkpoints than the
+    newest complete one keep ``model.zip`` only (:class:`EpisodeCheckpointCallback` prunes them).
 
     :param checkpoints: the run's checkpoint callback (its folder and name prefix), last of ``callbacks``
     :param env: the run's envs
@@ -402,32 +427,44 @@ def load_resumable(
     :param fallback: go back past a checkpoint that does not load (False: refuse it)
     :raises RunFolderError: if no complete checkpoint loads (or, without ``fallback``, the newest does not)
     """
-    found = list_checkpoints(checkpoints.save_path, checkpoints.name_prefix)
-    complete = [path for _, path in reversed(found) if is_complete(path)]
-    failures: list[CorruptCheckpointError] = []
+    found = [path for _, path in reversed(list_checkpoints(checkpoints.save_path, checkpoints.name_prefix))]
+    complete = [path for path in found if is_complete(path)]
+    n_newer = found.index(complete[0]) if complete else 0  # incomplete, yet newer than every complete one: lost files
+    failures = [_lacking(path) for path in found[:n_newer]]
     for path in complete:
+        if failures and not fallback:
+            break
         try:
             model = load_checkpoint(path, env, callbacks, device=device)
         except CorruptCheckpointError as error:
             failures.append(error)
-            if not fallback:
-                raise RunFolderError(
-                    f"checkpoint {path.name} does not load: {error}; without --strict-resume the run resumes "
-                    "from the newest checkpoint that loads"
-                ) from None
             continue
         for failure in failures:
             aside = _move_aside(failure.file.parent, "unloadable")
             warnings.warn(f"{failure}: moved aside to {aside.name}; resuming from {path.name}, an older checkpoint")
+        write_text_atomically(checkpoints.save_path / LATEST, path.name + "\n")
         return model, path
+    if failures and not fallback:
+        raise RunFolderError(
+            f"checkpoint {failures[0].file.parent.name} does not load: {failures[0]}; without --strict-resume the run "
+            "resumes from the newest checkpoint that loads"
+        )
     reasons = "; ".join(str(failure) for failure in failures)
-    partial = len(found) - len(complete)
+    partial = len(found) - len(complete) - n_newer
     raise RunFolderError(
         f"{checkpoints.save_path} holds no checkpoint to resume from"
         + (f": {reasons}" if reasons else " (a run writes one every --checkpoint-freq episodes, at its end and on SIGTERM)")
         + (f"; {partial} older ones keep model.zip only" if partial else "")
         + ": start the run afresh in another --output-dir, or here with --overwrite (which deletes this one)"
     )
+
+
+def _lacking(path: Path) -> CorruptCheckpointError:
+    """The error of a checkpoint folder that lacks some of :data:`CHECKPOINT_FILES`, naming the first one it lacks."""
+    missing = [name for name in CHECKPOINT_FILES if not (path / name).is_file()]
+    rest = missing[1:]
+    also = f", as {'is' if len(rest) == 1 else 'are'} {' and '.join(rest)}" if rest else ""
+    return CorruptCheckpointError(path / missing[0], f"it is missing{also}")
 
 
 def _move_aside(path: Path, why: str) -> Path:
@@ -490,8 +527,10 @@ class RunCSVOutputFormat(CSVOutputFormat):
     """SB3's CSV log, whose rows are only ever appended whole: a file that stops mid-row has lost that row only.
 
     SB3's own format rewrites the file in place when a new column appears (a crash then tears every row).
-    This one rewrites it with :func:`write_text_atomically`, then appends. Continuing a file (``max_timesteps``),
-    it keeps the rows up to the checkpoint and drops later ones, which the resumed run writes again.
+    This one rewrites it with :func:`write_text_atomically`, then appends. Every row carries its env steps in
+    ``time/total_timesteps``: a dump that does not record them (an evaluation's ``logger.dump(step)``, between SB3's
+    own rows) gets the step it was dumped at. Continuing a file (``max_timesteps``), it keeps the rows up to the
+    checkpoint and drops later ones, which the resumed run writes again.
 
     :param filename: the CSV file (e.g. ``progress.csv``), which may not exist yet
     :param max_timesteps: continue the file, keeping its rows whose ``time/total_timesteps`` is at most this
@@ -504,8 +543,8 @@ class RunCSVOutputFormat(CSVOutputFormat):
         rows: list[list[str]] = []
         if max_timesteps is not None and self.path.exists():
             keys, rows = _read_csv_rows(self.path)
-            if "time/total_timesteps" in keys:
-                column = keys.index("time/total_timesteps")
+            if _TIMESTEPS_KEY in keys:
+                column = keys.index(_TIMESTEPS_KEY)
                 rows = [row for row in rows if _number(row[column]) <= max_timesteps]
         write_text_atomically(self.path, _csv_text(keys, rows))
         self.file = self.path.open("a")
@@ -514,6 +553,8 @@ class RunCSVOutputFormat(CSVOutputFormat):
         self.quotechar = '"'
 
     def write(self, key_values: dict[str, Any], key_excluded: dict[str, tuple[str, ...]], step: int = 0) -> None:
+        if _TIMESTEPS_KEY not in key_values:
+            key_values = {**key_values, _TIMESTEPS_KEY: step}
         extra_keys = sorted(filter_excluded_keys(key_values, key_excluded, "csv").keys() - set(self.keys))
         if extra_keys:
             self.file.flush()

@@ -14,7 +14,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text()
 # Budgets shrunk for the test: (the README's text, what runs instead).
-BUDGETS = [("model.learn(5_000_000,", "model.learn(600,")]  # one round of updates: 6 envs x 100 steps
+BUDGETS = [("model.learn(75_000,", "model.learn(600,")]  # one round of updates: 6 envs x 100 steps
 # The env-only install: these packages are absent (playground_env must not need them).
 NO_AGENT_STACK = """
 import importlib.abc, sys
@@ -51,6 +51,13 @@ def test_every_snippet_names_its_install_and_every_budget_is_found():
     for before, _ in found:
         assert before.startswith("With ") and "install" in before, before
     assert all(any(text in code for _, code in found) for text, _ in BUDGETS)
+
+
+def test_a_snippet_trains_as_written_in_minutes():
+    # make demo's 1,500 episodes (6 envs x 50 steps each) take about 13 CPU-minutes on AVX2 (docs/benchmarks.md).
+    code = re.sub(r"#.*", "", "\n".join(code for _, code in snippets()))  # the paper's budget, in a comment, aside
+    budgets = [int(steps.replace("_", "")) for steps in re.findall(r"\.learn\(([\d_]+),", code)]
+    assert budgets and max(budgets) <= 1_500 * 50, budgets
 
 
 @pytest.mark.parametrize("index", range(len(snippets())), ids=lambda index: f"snippet{index}")
@@ -114,12 +121,26 @@ def test_the_readme_has_the_commands_that_run_here():
     assert all(any(text in line for line in found) for text, _ in COMMAND_BUDGETS)
 
 
+def test_the_zoo_writes_where_git_ignores():
+    if not (ROOT / ".git").exists():
+        pytest.skip("not a git checkout")
+    # Each zoo command's -f folder, or rl_zoo3's default, logs; and logs, should a user leave -f out.
+    zoo = [line for line in readme_commands() if "sb3_imagine.zoo" in line]
+    folders = [line.split(" -f ")[1].split()[0] if " -f " in line else "logs" for line in zoo]
+    for folder in [*folders, "logs"]:
+        ignored = subprocess.run(
+            ["git", "check-ignore", "-q", f"{folder}/imagine_ddpg/Playground-v1_1/Playground-v1/config.yml"], cwd=ROOT
+        )
+        assert ignored.returncode == 0, f"{folder}/ is not git-ignored"
+
+
 def test_readme_zoo_commands_train_then_enjoy_without_a_display(clone):
     pytest.importorskip("rl_zoo3")
     train, enjoy = [line for line in readme_commands() if "sb3_imagine.zoo" in line]
     result = run_command(train, clone)
     assert result.returncode == 0, result.stderr[-3000:]
-    assert (clone / "logs" / "imagine_ddpg" / "Playground-v1_1" / "Playground-v1.zip").exists()
+    assert (clone / "runs" / "zoo" / "imagine_ddpg" / "Playground-v1_1" / "Playground-v1.zip").exists()
+    assert not (clone / "logs").exists()
     start = time.perf_counter()
     result = run_command(enjoy, clone)
     assert result.returncode == 0, result.stderr[-3000:]

@@ -2,6 +2,7 @@ import csv
 import json
 import multiprocessing
 import os
+import pickle
 import random
 import shutil
 import signal
@@ -13,6 +14,7 @@ import time
 import pytest
 from runs import SCRIPT, TIMEOUT, assert_same_model, train, trained
 
+from sb3_imagine.checkpoint import latest_checkpoint
 from sb3_imagine.run_folder import (
     LOCK_FILE,
     Owner,
@@ -22,6 +24,7 @@ from sb3_imagine.run_folder import (
     RunLock,
     fields_on_command_line,
     lock_owner,
+    make_logger,
     read_final,
     write_json,
 )
@@ -143,6 +146,39 @@ def test_a_live_run_refuses_a_second_run_a_resume_and_an_overwrite(tmp_path):
     assert sum(len(rows) for rows in monitor_rows(out).values()) == episodes  # one writer, no interleaved rows
 
 
+@pytest.mark.parametrize("flags", [[], ["--overwrite"]], ids=["fresh", "overwrite"])
+def test_an_output_dir_that_is_a_file_is_refused_with_what_to_do(tmp_path, flags):
+    (tmp_path / "notes").write_text("mine")
+    for out in (tmp_path / "notes", tmp_path / "notes" / "run"):
+        refused = train(out, *TINY, *flags)
+        assert refused.returncode != 0 and "Traceback" not in refused.stderr, refused.stderr[-3000:]
+        assert f"{out} cannot be a run folder: {tmp_path / 'notes'} is a file; choose another --output-dir" in refused.stderr
+    assert (tmp_path / "notes").read_text() == "mine"
+
+
+def read_only(folder, command):
+    """``command`` run with ``folder`` read-only: by its mode, or for root (whom modes do not stop) in a read-only
+    bind mount of its own."""
+    if os.geteuid() != 0:
+        folder.chmod(0o555)
+        return command
+    mount = 'mount --bind "$0" "$0" && mount -o remount,bind,ro "$0" && exec "$@"'
+    if shutil.which("unshare") is None or subprocess.run(["unshare", "-m", "sh", "-c", mount, str(folder), "true"]).returncode:
+        pytest.skip("root cannot make a read-only folder here (no mount namespace)")
+    return ["unshare", "-m", "sh", "-c", mount, str(folder), *command]
+
+
+def test_a_read_only_output_dir_is_refused_with_what_to_do(tmp_path):
+    folder = tmp_path / "shared"
+    folder.mkdir()
+    for out in (folder, folder / "run"):
+        command = read_only(folder, [sys.executable, str(SCRIPT), *TINY, "--output-dir", str(out)])
+        refused = subprocess.run(command, capture_output=True, text=True, timeout=TIMEOUT)
+        assert refused.returncode != 0 and "Traceback" not in refused.stderr, refused.stderr[-3000:]
+        assert f"{out} cannot be a run folder: " in refused.stderr and "choose an --output-dir that can be" in refused.stderr
+    assert list(folder.iterdir()) == []
+
+
 # ---------------------------------------------------------------------------------------------------
 # Killed at any point
 # ---------------------------------------------------------------------------------------------------
@@ -240,10 +276,30 @@ def truncate(path):
     path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
 
 
-@pytest.mark.parametrize("file", ["model.zip", "replay_buffer.pkl", "state.pkl"])
-def test_a_checkpoint_that_does_not_load_is_named_and_an_older_one_resumes(finished, tmp_path, file):
+def other_state(path):
+    """A whole pickle of this format's number that is not a checkpoint's state."""
+    with path.open("wb") as file:
+        pickle.dump({"format": 1}, file)
+
+
+def lose(path):
+    path.unlink()
+
+
+@pytest.mark.parametrize(
+    "file, damage",
+    [
+        ("model.zip", truncate),
+        ("replay_buffer.pkl", truncate),
+        ("state.pkl", truncate),
+        ("state.pkl", other_state),
+        ("model.zip", lose),
+    ],
+    ids=["torn-model", "torn-buffer", "torn-state", "other-state", "lost-model"],
+)
+def test_a_checkpoint_that_does_not_load_is_named_and_an_older_one_resumes(finished, tmp_path, file, damage):
     out = copy_of(finished, tmp_path)
-    truncate(out / "checkpoints" / "model_24_episodes" / file)
+    damage(out / "checkpoints" / "model_24_episodes" / file)
     strict = train(out, "--resume", "--strict-resume")
     assert strict.returncode != 0 and "Traceback" not in strict.stderr
     assert (
@@ -257,7 +313,8 @@ def test_a_checkpoint_that_does_not_load_is_named_and_an_older_one_resumes(finis
     )
     assert "resuming from" in resumed.stdout and "model_20_episodes (20 episodes" in resumed.stdout
     assert_same_model(finished / "model.zip", out / "model.zip")  # the 4 episodes after the older one trained again
-    assert (out / "checkpoints" / "model_24_episodes.unloadable-1" / file).exists()
+    assert (out / "checkpoints" / "model_24_episodes.unloadable-1").is_dir()
+    assert (out / "checkpoints" / "model_24_episodes.unloadable-1" / file).exists() == (damage is not lose)
 
 
 def test_lost_settings_and_a_lost_latest_pointer_still_resume(finished, tmp_path):
@@ -270,6 +327,20 @@ def test_lost_settings_and_a_lost_latest_pointer_still_resume(finished, tmp_path
     settings, original = json.loads((out / "args.json").read_text()), json.loads((finished / "args.json").read_text())
     assert settings == {**original, "resume": True, "output_dir": str(out)}
     assert_same_model(finished / "model.zip", out / "model.zip")
+
+
+def test_a_garbled_latest_pointer_is_named_and_a_resume_points_it_at_its_checkpoint(finished, tmp_path):
+    out = copy_of(finished, tmp_path)
+    (out / "checkpoints" / "latest").write_bytes(b"\x80\x9f\xff\n")
+    with pytest.raises(FileNotFoundError, match=r"checkpoints/latest is garbled \(not a checkpoint folder's name\)"):
+        latest_checkpoint(out / "checkpoints")
+    (out / "checkpoints" / "latest").write_text("../model_24_episodes\n")
+    with pytest.raises(FileNotFoundError, match=r"names '../model_24_episodes', which is not a complete checkpoint of"):
+        latest_checkpoint(out / "checkpoints")
+    (out / "checkpoints" / "latest").write_bytes(b"\x80\x9f\xff\n")
+    resumed = trained(out, "--resume")  # a finished run: nothing to train, so no checkpoint is written
+    assert "trained 24 episodes" in resumed.stdout
+    assert latest_checkpoint(out / "checkpoints") == out / "checkpoints" / "model_24_episodes"
 
 
 def test_with_no_checkpoint_that_loads_the_message_names_each_and_deletes_nothing(finished, tmp_path):
@@ -393,3 +464,65 @@ def test_a_new_column_rewrites_the_log_whole_or_not_at_all(tmp_path, monkeypatch
     with pytest.raises(OSError, match="No space left"):
         output.write({"time/total_timesteps": 200, "train/loss": 0.4, "eval/sr_train": 0.1}, {})
     assert log.read_text() == before
+
+
+def test_a_row_dumped_without_its_timesteps_is_placed_at_its_step_and_kept_up_to_the_checkpoint(tmp_path):
+    logger = make_logger(tmp_path)
+    logger.record("eval/sr_train", 0.25)
+    logger.dump(1000)  # an evaluation's row: no time/total_timesteps recorded
+    logger.record("time/total_timesteps", 1500)
+    logger.record("train/critic_loss", 0.5)
+    logger.dump(1500)  # SB3's own row
+    logger.record("eval/sr_train", 0.5)
+    logger.dump(2000)  # an evaluation after the checkpoint at 1500
+    logger.close()
+    make_logger(tmp_path, continue_from=1500).close()
+    with (tmp_path / "progress.csv").open() as file:
+        rows = [(row["time/total_timesteps"], row["eval/sr_train"]) for row in csv.DictReader(file)]
+    assert rows == [("1000", "0.25"), ("1500", "")]
+
+
+# Evaluations every 20 episodes, checkpoints every 32; SB3's logger writes its own row every 120 episodes.
+PROGRESS = ["--n-envs", "2", "--eval-freq", "20", "--eval-episodes", "1", "--final-eval-episodes", "1"]
+PROGRESS += ["--checkpoint-freq", "32", "--batch-size", "32", "--gradient-steps", "2", "--imagination-onset", "4"]
+PROGRESS += ["--first-reward-update", "16", "--reward-batches-per-epoch", "4", "--reward-max-epochs", "2"]
+PROGRESS += ["--no-progress-bar", "--torch-threads", "1"]
+
+
+def progress_rows(out):
+    """(env steps, IC episodes) of each evaluation's row of progress.csv, and the env steps of every row."""
+    path = out / "progress.csv"
+    rows = list(csv.DictReader(path.read_text().splitlines())) if path.exists() else []
+    evaluations = [
+        (row.get("time/total_timesteps"), row["eval/ic_n_episodes"]) for row in rows if row.get("eval/ic_n_episodes")
+    ]
+    return evaluations, [row.get("time/total_timesteps") for row in rows]
+
+
+@pytest.fixture(scope="module")
+def logged(tmp_path_factory):
+    """A run of 128 episodes, past SB3's first row of progress.csv."""
+    out = tmp_path_factory.mktemp("logged") / "run"
+    trained(out, *PROGRESS, "--total-episodes", "128")
+    return out
+
+
+def test_progress_csv_keeps_every_evaluation_of_a_run_resumed_to_a_larger_budget(logged, tmp_path):
+    out = copy_of(logged, tmp_path)
+    trained(out, "--resume", "--total-episodes", "136")
+    evaluations, steps = progress_rows(out)
+    assert evaluations == progress_rows(logged)[0]
+    assert [float(n) for _, n in evaluations] == [20, 40, 60, 80, 100, 120]
+    assert steps == sorted(steps, key=float)
+
+
+def test_progress_csv_after_a_kill_between_an_evaluation_and_a_checkpoint_holds_each_evaluation_once(logged, tmp_path):
+    out = tmp_path / "run"
+    # Killed after the evaluation at 40 episodes, before the checkpoint at 64: the run resumes from 32.
+    run_until_killed(out, [*PROGRESS, "--total-episodes", "64"], lambda _: len(progress_rows(out)[0]) >= 2)
+    assert (out / "checkpoints" / "latest").read_text() == "model_32_episodes\n"
+    trained(out, "--resume")
+    evaluations, steps = progress_rows(out)
+    assert [float(n) for _, n in evaluations] == [20, 40, 60]
+    assert evaluations == progress_rows(logged)[0][:3]  # as a run never stopped logs them
+    assert steps == sorted(steps, key=float)
