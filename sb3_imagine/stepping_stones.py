@@ -127,6 +127,7 @@ class SteppingStones:
         self.successes = np.zeros((0, 1))  # (n_goals, n_stones): discounted successful trials
         self.trials = np.zeros((0, 1))  # (n_goals, n_stones): discounted trials
         self._overlap = np.zeros((0, 0))  # (n_goals, n_goals) word overlap, 0 on the diagonal
+        self._stone_kernel = np.ones((1, 1))  # (n_stones, n_stones) word overlap, 1 on the diagonal (no stone: itself)
 
     def _row(self, goal: str) -> int:
         if goal not in self._goal_row:
@@ -147,6 +148,9 @@ class SteppingStones:
             for name in ("candidates", "successes", "trials"):
                 array = getattr(self, name)
                 setattr(self, name, np.hstack([array, np.zeros((len(array), 1), dtype=array.dtype)]))
+            row = word_overlap([stone], self.stones)  # (1, n_stones), the new stone last
+            row[0, -1] = 1.0
+            self._stone_kernel = np.block([[self._stone_kernel, row[:, :-1].T], [row]])
         return self._stone_column[stone]
 
     def propose(self, proposed: dict[str, list[str]]) -> None:
@@ -164,12 +168,16 @@ class SteppingStones:
                     self.candidates[row, self._stone_column[stone]] = True
 
     def posterior(self) -> tuple[np.ndarray, np.ndarray]:
-        """Beta parameters (alpha, beta), each (n_goals, n_stones): a goal's own discounted trials, plus up to
-        ``prior_strength`` trials at the rate the same stone had on goals that share words (weighted by the overlap),
+        """Beta parameters (alpha, beta), each (n_goals, n_stones): a pair's own discounted trials, plus up to
+        ``prior_strength`` trials at the rate of the pairs that share words with it, weighted by the product of the
+        goals' and the stones' word overlaps (the same stone on similar goals, similar stones on the same goal),
         fewer as the pair's own trials grow (``prior_strength / (prior_strength + own trials)`` of them)."""
-        shared_successes = self._overlap @ self.successes  # (n_goals, n_goals) @ (n_goals, n_stones)
-        shared_trials = self._overlap @ self.trials
-        rate = np.where(shared_trials > 0, shared_successes / np.maximum(shared_trials, 1e-9), 0.5)
+        goal_kernel = self._overlap + np.eye(len(self.goals))  # (n_goals, n_goals), 1 on the diagonal
+        stone_kernel = self._stone_kernel  # (n_stones, n_stones); no stone resembles only itself
+        # (n_goals, n_goals) @ (n_goals, n_stones) @ (n_stones, n_stones), less the pair's own trials
+        shared_successes = goal_kernel @ self.successes @ stone_kernel - self.successes
+        shared_trials = goal_kernel @ self.trials @ stone_kernel - self.trials
+        rate = np.where(shared_trials > 1e-9, shared_successes / np.maximum(shared_trials, 1e-9), 0.5)
         # the neighbours' weight fades as the pair's own trials grow: (n_goals, n_stones)
         weight = np.minimum(shared_trials, self.prior_strength) * self.prior_strength / (self.prior_strength + self.trials)
         alpha = 1.0 + self.successes + weight * rate

@@ -196,3 +196,13 @@ def test_play_says_which_goal_the_agent_acted_on_at_each_step():
 
 def play_trials(stones):
     play_stones(stones, "grow any dog", {NO_STONE: 0.0, "grasp any supply": 0.9}, 40)
+
+
+def test_a_stone_never_tried_borrows_from_stones_that_share_its_words():
+    stones = SteppingStones(seed=0)
+    stones.propose({"grow any dog": ["grasp any food", "go left"], "grow any cat": ["grasp red food", "go left"]})
+    play_stones(stones, "grow any dog", {NO_STONE: 0.0, "grasp any food": 0.9, "go left": 0.0}, 60)
+    # the cat's "grasp red food" was never tried: the dog's "grasp any food" speaks for it (goals and stones alike)
+    arms = stones.arms("grow any cat")
+    assert arms["grasp red food"][1] == 0.0 and arms["grasp red food"][0] > 0.6  # 0.5 with nothing to borrow
+    assert stones.table()["grow any cat"][0] == "grasp red food"
