@@ -472,6 +472,19 @@ class ImagineReplayBuffer(HerReplayBuffer):
             )
         return self._reward_network
 
+    def judge(self, states: np.ndarray, goal_ids: np.ndarray) -> np.ndarray:
+        """Whether each goal holds in its state by the buffer's scorer, R (> 0.5) or the env's oracle: aligned pairs,
+        (n, state_dim), (n, L) -> (n,) bool."""
+        if self.reward_source == "oracle":
+            return self._oracle_holds(np.asarray(states), np.asarray(goal_ids))
+        network = self._attached_network()
+        device = next(network.parameters()).device
+        with th.no_grad():
+            scores = network(
+                th.as_tensor(np.asarray(states, dtype=np.float32), device=device), th.as_tensor(goal_ids, device=device)
+            )
+        return (scores > 0.5).cpu().numpy()
+
     def _oracle_holds(self, states: np.ndarray, goal_ids: np.ndarray) -> np.ndarray:
         """The env's oracle on aligned pairs (states[i], goal_ids[i]): (n, state_dim), (n, L) -> (n,) bool."""
         assert self.env is not None, "reward_source='oracle' needs the env: pass it to the buffer"

@@ -124,8 +124,9 @@ class ImagineDDPG(DDPG):
         exploring does not drop what the agent carries. 1.0 is the reference (not in the paper; docs/departures.md)
     :param stepping_stones: learn by trial which known goal to reach first on the way to each goal, and act through it
         (:mod:`sb3_imagine.stepping_stones`): each episode's stone is drawn by Thompson sampling once R has been fitted,
-        its outcome judged by R on the final state; ``predict`` acts through each goal's best stone
-        (``policy.use_subgoals = False``: the flat policy). False: the paper's agent, acting on its goals only
+        its outcome judged on the final state as hindsight judges (R; the oracle with ``reward_source="oracle"``);
+        ``predict`` acts through each goal's best stone (``policy.use_subgoals = False``: the flat policy). False: the
+        paper's agent, acting on its goals only
     :param clip_target: clip critic targets to [-1 / (1 - gamma), 0] (rewards are in {-1, 0})
     :param mixed_precision: ``"auto"`` (bf16 autocast of the updates' matrix products where the device
         runs bf16 fast: a GPU with bf16, or a CPU with AMX or AVX512-BF16; fp32 elsewhere), ``"bf16"``
@@ -344,7 +345,8 @@ class ImagineDDPG(DDPG):
         super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
 
     def _end_stone_trials(self, new_obs: dict[str, np.ndarray], dones: np.ndarray, infos: list[dict[str, Any]]) -> None:
-        """Record the ended episodes' trials, judged by R on their final states, and draw the next episodes' stones."""
+        """Record the ended episodes' trials, judged on their final states by the replay buffer's scorer (R, or the
+        oracle with ``reward_source="oracle"``), and draw the next episodes' stones."""
         assert self.stepping_stones is not None and isinstance(self.policy, ImaginePolicy)
         vocabulary = self._stone_vocabulary()
         ended = np.flatnonzero(dones)
@@ -352,7 +354,9 @@ class ImagineDDPG(DDPG):
             self._episode_stones = np.zeros_like(np.asarray(new_obs["desired_goal"], dtype=np.int64))
         finals = np.stack([infos[i]["terminal_observation"]["observation"] for i in ended])
         goal_ids = np.stack([infos[i]["terminal_observation"]["desired_goal"] for i in ended]).astype(np.int64)
-        reached = self.policy.reward_holds(finals, goal_ids)
+        # judged as hindsight judges: R, or the env's oracle with reward_source="oracle"
+        assert isinstance(self.replay_buffer, ImagineReplayBuffer)
+        reached = self.replay_buffer.judge(finals, goal_ids)
         for index, goal_row, success in zip(ended, goal_ids, reached, strict=True):
             goal = vocabulary.decode(goal_row)
             if goal and self.policy.reward_network.version > 0:
