@@ -125,7 +125,11 @@ class PlaygroundEnv(gym.Env):
       curriculum for fetching the supply (default 0; evaluate with 0).
 
     ## Version History
-    - v1: the reference Playground of 2020 on gymnasium 1.x, with pymunk contacts.
+    - v1: the reference Playground of 2020 on gymnasium 1.x, with pymunk contacts. Before the package's first release
+      two of v1's mechanics changed to the reference release's: a held object is clipped to the agent's
+      [-1.2, 1.2]^2 (was the placement area [-1, 1]^2, which left it behind the agent near the edge), and a living
+      thing grows by 0.04 for each supply in contact, checked one after another (was once per step). The id stayed
+      v1 as nothing was released; the runs committed under ``results/runs/`` were made with the earlier mechanics.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 10}  # noqa: RUF012 (gymnasium's convention)

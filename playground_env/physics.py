@@ -18,7 +18,6 @@ from playground_env.objects import (
     GROWTH,
     MAX_GROWN_SIZE,
     MOVE_SCALE,
-    OBJECT_BOUND,
     SceneObject,
 )
 
@@ -79,7 +78,7 @@ class PlaygroundWorld:
             raise ValueError("the agent already holds an object")
         self.gripper_closed = True
         self.objects[index].held = True
-        self.objects[index].position = np.clip(self.agent_position, -OBJECT_BOUND, OBJECT_BOUND)
+        self.objects[index].position = self._carried_position()
         self._sync_object(index)
 
     def place_agent(self, position: np.ndarray) -> None:
@@ -95,9 +94,7 @@ class PlaygroundWorld:
         self._sync_agent()
         touched_by_agent = self.touched_by_agent()
         for i, obj in enumerate(self.objects):
-            if obj.category in _GROWING_CATEGORIES and any(can_grow(obj, self.objects[j]) for j in self.touching(i)):
-                obj.size = min(obj.size + GROWTH, MAX_GROWN_SIZE)
-                self._sync_object(i)
+            if obj.category in _GROWING_CATEGORIES and self._grow(i):
                 # A bigger object may now reach the agent; nothing else changed since the last query.
                 touched_by_agent = self.touched_by_agent()
             touched = i in touched_by_agent
@@ -106,8 +103,29 @@ class PlaygroundWorld:
             elif obj.held and touched and not self.gripper_closed:
                 obj.held = False
             if obj.held:
-                obj.position = np.clip(self.agent_position, -OBJECT_BOUND, OBJECT_BOUND)
+                obj.position = self._carried_position()
                 self._sync_object(i)
+
+    def _grow(self, index: int) -> bool:
+        """Grow object ``index`` by ``GROWTH`` for each supply it touches that feeds it; whether it grew.
+
+        As in the reference release, the supplies are checked one after another in scene order, each against the
+        size already grown: two supplies in contact grow it twice, and a supply that the first growth brings into
+        contact counts in the same step.
+        """
+        obj, grew = self.objects[index], False
+        touching = self.touching(index)
+        for j, other in enumerate(self.objects):
+            if j in touching and can_grow(obj, other):
+                obj.size = min(obj.size + GROWTH, MAX_GROWN_SIZE)
+                self._sync_object(index)
+                touching, grew = self.touching(index), True
+        return grew
+
+    def _carried_position(self) -> np.ndarray:
+        """Where a held object sits: on the agent, clipped to the agent's arena (the reference release clips every
+        move of an object to [-1.2, 1.2]^2), so it never lags behind the agent near the border."""
+        return np.clip(self.agent_position, -AGENT_BOUND, AGENT_BOUND)
 
     def touched_by_agent(self) -> set[int]:
         """Objects whose disc overlaps the agent's: centre distance < (object size + agent size) / 2."""

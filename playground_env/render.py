@@ -29,7 +29,7 @@ Colour = tuple[int, int, int]
 
 WALL_COLOUR: Colour = (170, 170, 166)  # a margin around the arena, where nothing can be
 ARENA_COLOUR: Colour = (214, 214, 210)  # where only the agent can go, [-1.2, 1.2]^2 outside [-1, 1]^2
-OBJECT_AREA_COLOUR: Colour = (250, 250, 246)  # [-1, 1]^2, where objects live
+OBJECT_AREA_COLOUR: Colour = (250, 250, 246)  # [-1, 1]^2, where objects are placed
 GUIDE_COLOUR: Colour = (226, 226, 222)  # the x = 0 and y = 0 lines that the go-zones are read from
 BORDER_COLOUR: Colour = (150, 150, 146)
 PANEL_COLOUR: Colour = (255, 255, 255)

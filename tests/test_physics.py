@@ -44,7 +44,8 @@ def test_grasp_needs_touch_and_a_closed_gripper():
     assert not far.held
 
 
-def test_held_object_follows_the_agent_clipped_to_the_object_area():
+def test_a_held_object_carried_past_the_object_area_stays_on_the_agent():
+    # Objects are placed in [-1, 1]^2, but a carried one is clipped to the agent's [-1.2, 1.2]^2, as in the release.
     cat = make_object("cat", position=(0.0, 0.0))
     world = world_with(cat)
     act(world, close=True)
@@ -53,7 +54,11 @@ def test_held_object_follows_the_agent_clipped_to_the_object_area():
     np.testing.assert_allclose(cat.position, [0.15, 0.075])
     act(world, 1.0, 0.0, close=True, times=10)
     np.testing.assert_allclose(world.agent_position, [1.2, 0.075])
-    np.testing.assert_allclose(cat.position, [1.0, 0.075])
+    np.testing.assert_allclose(cat.position, world.agent_position)
+    # Still within touch: opening the gripper there releases it where the agent stands.
+    act(world, close=False)
+    assert not cat.held
+    np.testing.assert_allclose(cat.position, [1.2, 0.075])
 
 
 def test_release_needs_touch_so_a_long_move_keeps_the_object():
@@ -111,6 +116,25 @@ def test_growth_is_by_0_04_per_step_up_to_0_34():
         act(world)
         sizes.append(cat.size)
     np.testing.assert_allclose(sizes, [0.24, 0.28, 0.32, MAX_GROWN_SIZE, MAX_GROWN_SIZE, MAX_GROWN_SIZE])
+
+
+def test_two_supplies_in_contact_grow_a_living_thing_twice_in_one_step():
+    cat = make_object("cat", position=(0.5, 0.5), size=0.2)
+    world = world_with(cat, make_object("food", position=(0.5, 0.69), size=0.2), make_object("water", position=(0.5, 0.31)))
+    act(world)
+    assert cat.size == pytest.approx(0.28)
+    act(world, times=2)
+    assert cat.size == pytest.approx(MAX_GROWN_SIZE)
+
+
+@pytest.mark.parametrize("far_first, grown", [(False, 0.28), (True, 0.24)], ids=["near-water-first", "far-water-first"])
+def test_a_supply_the_first_growth_brings_into_contact_counts_when_checked_after_it(far_first, grown):
+    # Water 0.21 from the rose: out of contact at first (0.21 > (0.2 + 0.2) / 2), in contact once the rose grew (0.22).
+    near, far = make_object("water", position=(0.0, 0.79), size=0.2), make_object("water", position=(0.21, 0.6), size=0.2)
+    rose = make_object("rose", position=(0.0, 0.6), size=0.2)
+    world = world_with(rose, *((far, near) if far_first else (near, far)))
+    act(world)
+    assert rose.size == pytest.approx(grown)
 
 
 def test_carrying_water_to_a_plant_grows_it():
