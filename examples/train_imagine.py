@@ -5,6 +5,7 @@
     python examples/train_imagine.py --imagination none               # the no-imagination baseline
     python examples/train_imagine.py --reward-source oracle --goal-family go  # sanity check on the 9 go goals
     python examples/train_imagine.py --output-dir runs/imagine --resume  # go on from the run's latest checkpoint
+    python examples/train_imagine.py --init-model pretrained/imagine_2020_release.zip --critic-warmup-steps 2500
 
 Writes to ``--output-dir`` (``sb3_imagine.run_folder``): ``args.json``, ``progress.csv`` (SB3's logger: imagine/*,
 train/*, eval/*; also to tensorboard with ``--tensorboard-log DIR``), ``monitor/`` (SB3's ``Monitor`` files, one per
@@ -43,6 +44,7 @@ from sb3_imagine import (
 )
 from sb3_imagine.checkpoint import save_atomically
 from sb3_imagine.evaluation import evaluate_agent, goal_sets
+from sb3_imagine.goals import GoalRepertoire
 from sb3_imagine.run_folder import (
     fields_on_command_line,
     flat_settings,
@@ -173,6 +175,7 @@ def new_model(args: Args, env: VecEnv) -> ImagineDDPG:
         tau=args.departures.tau,
         random_gripper_prob=args.departures.random_gripper_prob,
         imitation_weight=args.departures.imitation_weight,
+        critic_warmup_steps=args.departures.critic_warmup_steps,
         replay_buffer_kwargs={
             "reward_source": args.reward_fit.reward_source,
             "positive_choice": args.ablations.positive_choice,
@@ -191,7 +194,25 @@ def new_model(args: Args, env: VecEnv) -> ImagineDDPG:
         device=args.device,
     )
     model.set_logger(make_logger(args.run_folder.output_dir, args.run_folder.tensorboard_log))
+    if args.init_model is not None:
+        start_from(model, args.init_model)
     return model
+
+
+def start_from(model: ImagineDDPG, path: Path) -> None:
+    """Give ``model`` the weights (actor, critic, their targets, R) and the goals of the model saved at ``path``; the
+    episode count starts again from 0, so that the run's schedules (reward fits, imagination onset) do too."""
+    try:
+        saved = ImagineDDPG.load(path, device=model.device, buffer_size=1)
+    except (FileNotFoundError, IsADirectoryError) as error:
+        raise SystemExit(f"--init-model: {error}") from None
+    try:
+        model.policy.load_state_dict(saved.policy.state_dict())
+    except RuntimeError as error:
+        raise SystemExit(f"--init-model {path} was built with other network settings than this run's: {error}") from None
+    repertoire = GoalRepertoire.of(saved)
+    repertoire.n_episodes = 0
+    setattr(model, GoalRepertoire.ATTRIBUTE, repertoire.to_dict())
 
 
 def resumed_model(args: Args, env: VecEnv, callbacks: Callbacks) -> tuple[ImagineDDPG, Path]:

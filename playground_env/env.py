@@ -31,6 +31,7 @@ from playground_env.objects import (
     EPISODE_CONSTANT_FEATURES,
     EPISODE_LENGTH,
     MOVE_SCALE,
+    OBJECT_TYPES,
     OBS_FEATURES,
     STATE_FEATURES,
     STATE_LAYOUT,
@@ -327,6 +328,12 @@ class PlaygroundEnv(gym.Env):
         """Where the body and the objects sit in s_t (``body_features``, ``n_objects``, ``object_features``, and inside
         an object block ``position_offset`` and ``size_offset``), for an agent that reads states without this package."""
         return dict(STATE_LAYOUT)
+
+    @property
+    def object_types(self) -> tuple[str, ...]:
+        """The type named by each position of an object's type one-hot, which opens its block in o_t (``OBJECT_TYPES``),
+        for an agent that maps weights trained on another order (``sb3_imagine.release``)."""
+        return OBJECT_TYPES
 
     @property
     def objects(self) -> list[SceneObject]:

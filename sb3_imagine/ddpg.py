@@ -92,6 +92,10 @@ class ImagineDDPG(DDPG):
     :param random_gripper_prob: probability that a uniform random action redraws the gripper (the action's last
         dimension, Playground-v1's a[2]) with the movement; otherwise it keeps the noisy policy's gripper, so that
         exploring does not drop what the agent carries. 1.0 is the reference (not in the paper; docs/departures.md)
+    :param critic_warmup_steps: gradient steps, counted from the model's first update, in which only the critic learns
+        and the actor and its target stay as they are (0: the reference). For a model whose actor is already good and
+        whose critic is fresh (``sb3_imagine.release``): the actor follows the critic's action gradients only once the
+        critic has been fitted to it (not in the paper; docs/defaults.md, "Continuing the release's agent")
     :param clip_target: clip critic targets to [-1 / (1 - gamma), 0] (rewards are in {-1, 0})
     :param mixed_precision: ``"auto"`` (bf16 autocast of the updates' matrix products where the device
         runs bf16 fast: a GPU with bf16, or a CPU with AMX or AVX512-BF16; fp32 elsewhere), ``"bf16"``
@@ -132,6 +136,7 @@ class ImagineDDPG(DDPG):
         noise_free_fraction: float = 0.1,
         random_gripper_prob: float = 1.0,
         imitation_weight: float = 0.0,
+        critic_warmup_steps: int = 0,
         clip_target: bool = True,
         mixed_precision: str = "auto",
         target_update_interval: int | None = None,
@@ -165,6 +170,8 @@ class ImagineDDPG(DDPG):
             or target_update_interval < 1
         ):
             raise ValueError(f"target_update_interval must be a positive integer or None, got {target_update_interval!r}")
+        if isinstance(critic_warmup_steps, bool) or not isinstance(critic_warmup_steps, int) or critic_warmup_steps < 0:
+            raise ValueError(f"critic_warmup_steps must be a non-negative integer, got {critic_warmup_steps!r}")
         if noise_std < 0 or action_l2 < 0 or imitation_weight < 0:
             raise ValueError(
                 f"noise_std, action_l2 and imitation_weight must be non-negative, got {noise_std}, {action_l2} and "
@@ -200,6 +207,7 @@ class ImagineDDPG(DDPG):
         self.noise_free_fraction = noise_free_fraction
         self.random_gripper_prob = random_gripper_prob
         self.imitation_weight = imitation_weight
+        self.critic_warmup_steps = critic_warmup_steps
         self.clip_target = clip_target
         self.mixed_precision = mixed_precision
         self.target_update_interval = target_update_interval
@@ -320,29 +328,13 @@ class ImagineDDPG(DDPG):
             self.critic.optimizer.zero_grad()
             critic_loss.backward()
             self.critic.optimizer.step()
-
-            # The actor's gradient flows through the critic's inputs; the critic's own weight gradients are not needed.
-            self.critic.requires_grad_(False)
-            with th.autocast(self.device.type, dtype=th.bfloat16, enabled=use_bf16):
-                actions = self.actor(data.observations)
-                q_of_actions = self.critic.q1_forward(data.observations, actions).float()
-                actor_loss = -q_of_actions.mean() + self.action_l2 * actions.float().pow(2).mean()
-                reached_later = getattr(data, "reached_later", None)
-                if self.imitation_weight and reached_later is not None:
-                    # Self-imitation with the Q-filter: where the stored action led to the goal and the critic rates it
-                    # above the actor's, pull the actor towards it.
-                    imitate = reached_later & (current_q[0].detach().float() > q_of_actions.detach()).squeeze(1)
-                    squared_error = (actions.float() - data.actions).pow(2).sum(dim=1)
-                    imitation_loss = (squared_error * imitate).sum() / imitate.sum().clamp_min(1)
-                    actor_loss = actor_loss + self.imitation_weight * imitation_loss
-                    imitated.append(imitate.float().mean())
-            self.actor.optimizer.zero_grad()
-            actor_loss.backward()
-            self.actor.optimizer.step()
-            self.critic.requires_grad_(True)
             critic_losses.append(critic_loss.detach())
-            actor_losses.append(actor_loss.detach())
             q_values.append(current_q[0].detach().float().mean())
+            if self._n_updates > self.critic_warmup_steps:
+                actor_loss, imitated_share = self._actor_step(data, current_q[0], use_bf16)
+                actor_losses.append(actor_loss)
+                if imitated_share is not None:
+                    imitated.append(imitated_share)
             if self.target_update_interval is not None and self._n_updates % self.target_update_interval == 0:
                 self._update_targets()
         if self.target_update_interval is None:
@@ -351,13 +343,38 @@ class ImagineDDPG(DDPG):
         if gradient_steps == 0:
             return
         self.logger.record("train/n_updates", self._n_updates)
-        self.logger.record("train/actor_loss", th.stack(actor_losses).mean().item())
+        if actor_losses:
+            self.logger.record("train/actor_loss", th.stack(actor_losses).mean().item())
         self.logger.record("train/critic_loss", th.stack(critic_losses).mean().item())
         self.logger.record("train/q_mean", th.stack(q_values).mean().item())
         if imitated:
             self.logger.record("train/imitated_share", th.stack(imitated).mean().item())
         if isinstance(self.replay_buffer, ImagineReplayBuffer):
             self.logger.record("train/positive_ratio", self.replay_buffer.last_stats.positive_ratio)
+
+    def _actor_step(self, data: Any, current_q: th.Tensor, use_bf16: bool) -> tuple[th.Tensor, th.Tensor | None]:
+        """One gradient step of the actor on ``data``; its loss and, with self-imitation, the share imitated."""
+        imitated_share = None
+        # The actor's gradient flows through the critic's inputs; the critic's own weight gradients are not needed.
+        self.critic.requires_grad_(False)
+        with th.autocast(self.device.type, dtype=th.bfloat16, enabled=use_bf16):
+            actions = self.actor(data.observations)
+            q_of_actions = self.critic.q1_forward(data.observations, actions).float()
+            actor_loss = -q_of_actions.mean() + self.action_l2 * actions.float().pow(2).mean()
+            reached_later = getattr(data, "reached_later", None)
+            if self.imitation_weight and reached_later is not None:
+                # Self-imitation with the Q-filter: where the stored action led to the goal and the critic rates it
+                # above the actor's, pull the actor towards it.
+                imitate = reached_later & (current_q.detach().float() > q_of_actions.detach()).squeeze(1)
+                squared_error = (actions.float() - data.actions).pow(2).sum(dim=1)
+                imitation_loss = (squared_error * imitate).sum() / imitate.sum().clamp_min(1)
+                actor_loss = actor_loss + self.imitation_weight * imitation_loss
+                imitated_share = imitate.float().mean()
+        self.actor.optimizer.zero_grad()
+        actor_loss.backward()
+        self.actor.optimizer.step()
+        self.critic.requires_grad_(True)
+        return actor_loss.detach(), imitated_share
 
     def _update_targets(self) -> None:
         polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)

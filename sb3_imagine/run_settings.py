@@ -127,6 +127,8 @@ class Departures:
     """probability that an exploratory random action also redraws the gripper (0 keeps hold)"""
     imitation_weight: float = _DDPG["imitation_weight"]
     """weight of self-imitation in the actor loss (actions that led to a goal later; needs --future-fraction > 0)"""
+    critic_warmup_steps: int = _DDPG["critic_warmup_steps"]
+    """first gradient steps in which only the critic learns (for an --init-model whose critic is fresh)"""
     held_supply_prob: float = _ENV["held_supply_prob"]
     """probability that a training episode with a grow goal starts with its supply in hand (a curriculum)"""
     fetched_supply_prob: float = _ENV["fetched_supply_prob"]
@@ -208,6 +210,9 @@ class Args:
     """torch threads (0: one per core; docs/benchmarks.md, "Threads and a busy neighbour")"""
     progress_bar: bool = True
     """show SB3's progress bar (tqdm and rich)"""
+    init_model: Path | None = None
+    """start from this saved model's actor, critic and R and its known and imagined goals, with a new episode count
+    (e.g. pretrained/imagine_2020_release.zip); None: fresh weights"""
     imagination: tyro.conf.OmitArgPrefixes[Imagination] = field(default_factory=Imagination)
     social_partner: tyro.conf.OmitArgPrefixes[SocialPartner] = field(default_factory=SocialPartner)
     reward_fit: tyro.conf.OmitArgPrefixes[RewardFit] = field(default_factory=RewardFit)

@@ -2,6 +2,7 @@
 
     python scripts/demo_report.py                        # the run of `make demo`, runs/demo
     python scripts/demo_report.py --run-dir runs/imagine --goals "go left" "grow any plant"
+    python scripts/demo_report.py --shipped-model pretrained/imagine_2020_release.zip   # beside the release's agent
 
 Reads a run folder of ``examples/train_imagine.py`` (``eval.csv``, ``final.json``, ``model.zip``) and writes into it
 ``learning_curve.png`` (success rate on train and test goals against training episodes: the periodic evaluations
@@ -41,6 +42,9 @@ class Args:
     """folder of the run (eval.csv, final.json, model.zip); the plot and the GIF are written into it"""
     shipped_dir: Path = SHIPPED
     """folder of the agent to compare with (imagine.zip and its run's final.json)"""
+    shipped_model: Path | None = None
+    """another agent to compare with, its figures in <stem>.final.json beside it (e.g.
+    pretrained/imagine_2020_release.zip); None: --shipped-dir's"""
     goals: tuple[str, ...] = ("go left", "grasp any animal", "grasp red tree")
     """sentences both agents pursue in the GIF, one scene each (grasp red tree is a test goal)"""
     seed: int = 3
@@ -51,7 +55,11 @@ class Args:
 
 def main(args: Args) -> dict[str, Path]:
     model_path, final_path, eval_path = (args.run_dir / name for name in ("model.zip", "final.json", "eval.csv"))
-    shipped_path, shipped_final = args.shipped_dir / "imagine.zip", args.shipped_dir / "final.json"
+    if args.shipped_model is None:
+        shipped_path, shipped_final = args.shipped_dir / "imagine.zip", args.shipped_dir / "final.json"
+    else:
+        shipped_path = args.shipped_model
+        shipped_final = shipped_path.with_name(shipped_path.stem + ".final.json")
     missing = [path for path in (model_path, final_path, shipped_path, shipped_final) if not path.is_file()]
     if missing:
         raise SystemExit(f"missing {', '.join(map(str, missing))}: give a finished run of examples/train_imagine.py")

@@ -123,6 +123,22 @@ def test_one_polyak_update_per_round():
     th.testing.assert_close(model.critic_target.q_networks[0].head[0].weight, 0.95 * target_before + 0.05 * online)
 
 
+def test_critic_warmup_steps_train_the_critic_alone_until_they_are_spent():
+    env = make_vec_env("playground_env:Playground-v1", n_envs=2, seed=0)
+    model = ImagineDDPG("ImaginePolicy", env, seed=0, critic_warmup_steps=13, **SMALL)
+    actor, critic = parameters(model), model.critic.q_networks[0].head[0].weight.clone()
+    model.learn(4 * 50, callback=LearnedRewardCallback(imagination=None, first_reward_update=10**6))
+    assert model._n_updates == 5
+    model.train(gradient_steps=8, batch_size=32)  # up to the 13th step: still the critic only
+    assert all(th.equal(value, parameters(model)[name]) for name, value in actor.items() if name.startswith("actor."))
+    assert not th.equal(critic, model.critic.q_networks[0].head[0].weight)
+    model.train(gradient_steps=1, batch_size=32)
+    assert not th.equal(actor["actor.net.head.0.weight"], model.actor.net.head[0].weight)
+    for bad in (-1, 2.5, True):
+        with pytest.raises(ValueError, match="critic_warmup_steps"):
+            ImagineDDPG("ImaginePolicy", env, critic_warmup_steps=bad, **SMALL)
+
+
 def test_target_update_interval_updates_targets_every_k_gradient_steps():
     env = make_vec_env("playground_env:Playground-v1", n_envs=2, seed=0)
     model = ImagineDDPG("ImaginePolicy", env, seed=0, target_update_interval=3, **SMALL)

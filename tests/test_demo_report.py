@@ -71,3 +71,13 @@ def test_report_refuses_an_unfinished_run_and_unknown_words(tmp_path):
     result = report("--run-dir", str(run), "--goals", "grasp red unicorn")
     assert result.returncode != 0 and "unknown word 'unicorn'" in result.stderr
     assert not (run / "learning_curve.png").exists()
+
+
+def test_report_sets_the_run_beside_the_release_s_agent_with_its_figures(tmp_path):
+    run = shipped_run_folder(tmp_path / "run", with_eval_csv=False)
+    release = ROOT / "pretrained" / "imagine_2020_release.zip"
+    result = report("--run-dir", str(run), "--shipped-model", str(release), "--goals", "grow red tree", "--fps", "1")
+    assert result.returncode == 0, result.stderr
+    lines = result.stdout.splitlines()
+    assert lines[0].split() == ["this", "run", "(7,200", "episodes)", "shipped", "(96,000", "episodes)"]
+    assert lines[1].split() == ["SR", "train", "goals", "0.72", "0.99"]  # imagine_2020_release.final.json's

@@ -48,6 +48,22 @@ def test_train_imagine_runs_end_to_end(tmp_path):
     assert np.all(np.abs(model.predict(obs, deterministic=True)[0]) <= 1)
 
 
+RELEASE_MODEL = Path(__file__).parents[1] / "pretrained" / "imagine_2020_release.zip"
+
+
+def test_init_model_starts_from_a_saved_agent_whose_actor_waits_for_the_critic(tmp_path):
+    flags = ["--total-episodes", "8", "--n-envs", "2", "--batch-size", "32", "--gradient-steps", "2", "--eval-freq", "0"]
+    flags += ["--final-eval-episodes", "1", "--checkpoint-freq", "0", "--first-reward-update", "100", "--no-progress-bar"]
+    trained(tmp_path / "run", *flags, "--init-model", str(RELEASE_MODEL), "--critic-warmup-steps", "100")
+    start, end = policy_tensors(RELEASE_MODEL), policy_tensors(tmp_path / "run" / "model.zip")
+    # The actor and R are the saved agent's (R fits later than 8 episodes), the critic has learned.
+    assert all(th.equal(value, end[name]) for name, value in start.items() if name.startswith(("actor.", "reward_network.")))
+    assert not th.equal(start["critic.q_networks.0.head.0.weight"], end["critic.q_networks.0.head.0.weight"])
+    final = json.loads((tmp_path / "run" / "final.json").read_text())
+    assert final["episodes"] == 8 and final["n_known"] == 191
+    assert json.loads((tmp_path / "run" / "args.json").read_text())["init_model"] == str(RELEASE_MODEL)
+
+
 def test_train_imagine_go_family_with_oracle_and_reward_schedule(tmp_path):
     out = tmp_path / "go"
     command = [sys.executable, str(SCRIPT), "--total-episodes", "8", "--n-envs", "2", "--eval-freq", "0"]

@@ -76,6 +76,7 @@ COMMAND_BUDGETS = [
     ("-n 1000", "-n 300"),  # 6 episodes
     ("--episodes 30", "--episodes 1"),
     ("evaluate.py runs/demo/model.zip", "evaluate.py runs/demo/model.zip --episodes 1"),
+    ("evaluate.py pretrained/imagine_2020_release.zip", "evaluate.py pretrained/imagine_2020_release.zip --episodes 1"),
 ]
 
 
@@ -140,7 +141,10 @@ def test_readme_command_runs(clone, index):
     assert result.returncode == 0, result.stderr[-3000:]
     if "watch.py" in line:
         assert "episode 1:" in result.stdout
-        assert list(clone.glob("*.gif")) == ([] if "--human" in line else [clone / "grasp_red_tree.gif"])
+        words = shlex.split(line)
+        folder = clone / words[words.index("--output-dir") + 1] if "--output-dir" in words else clone
+        expected = [] if "--human" in line else [folder / (words[2].replace(" ", "_") + ".gif")]
+        assert sorted(clone.rglob("*.gif")) == expected
     else:
         assert re.search(r"^train +191 +\d\.\d\d$", result.stdout, re.M) and "T5" in result.stdout
         assert re.search(r"^test +\d\.\d\d +\d\.\d\d +\d\.\d\d$", result.stdout, re.M)  # R's F1, precision, recall
