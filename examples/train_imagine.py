@@ -176,6 +176,8 @@ def new_model(args: Args, env: VecEnv) -> ImagineDDPG:
         random_gripper_prob=args.departures.random_gripper_prob,
         imitation_weight=args.departures.imitation_weight,
         critic_warmup_steps=args.departures.critic_warmup_steps,
+        action_l2=args.departures.action_l2,
+        actor_learning_rate=args.departures.actor_learning_rate,
         replay_buffer_kwargs={
             "reward_source": args.reward_fit.reward_source,
             "positive_choice": args.ablations.positive_choice,

@@ -24,7 +24,7 @@ from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.save_util import json_to_data, open_path
 from stable_baselines3.common.type_aliases import GymEnv, RolloutReturn, Schedule, TrainFreq
-from stable_baselines3.common.utils import polyak_update
+from stable_baselines3.common.utils import polyak_update, update_learning_rate
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_imagine.buffers import ImagineReplayBuffer
@@ -96,6 +96,10 @@ class ImagineDDPG(DDPG):
         and the actor and its target stay as they are (0: the reference). For a model whose actor is already good and
         whose critic is fresh (``sb3_imagine.release``): the actor follows the critic's action gradients only once the
         critic has been fitted to it (not in the paper; docs/defaults.md, "Continuing the release's agent")
+    :param actor_learning_rate: the actor's own learning rate (None: ``learning_rate``, the critic's, the reference's).
+        Adam moves every weight by about its learning rate a step whatever the gradient's size, so a good actor
+        follows a fresh critic's biases at full speed (not in the paper; docs/defaults.md, "Continuing the release's
+        agent")
     :param clip_target: clip critic targets to [-1 / (1 - gamma), 0] (rewards are in {-1, 0})
     :param mixed_precision: ``"auto"`` (bf16 autocast of the updates' matrix products where the device
         runs bf16 fast: a GPU with bf16, or a CPU with AMX or AVX512-BF16; fp32 elsewhere), ``"bf16"``
@@ -137,6 +141,7 @@ class ImagineDDPG(DDPG):
         random_gripper_prob: float = 1.0,
         imitation_weight: float = 0.0,
         critic_warmup_steps: int = 0,
+        actor_learning_rate: float | None = None,
         clip_target: bool = True,
         mixed_precision: str = "auto",
         target_update_interval: int | None = None,
@@ -170,6 +175,8 @@ class ImagineDDPG(DDPG):
             or target_update_interval < 1
         ):
             raise ValueError(f"target_update_interval must be a positive integer or None, got {target_update_interval!r}")
+        if actor_learning_rate is not None and not actor_learning_rate > 0:
+            raise ValueError(f"actor_learning_rate must be positive or None, got {actor_learning_rate!r}")
         if isinstance(critic_warmup_steps, bool) or not isinstance(critic_warmup_steps, int) or critic_warmup_steps < 0:
             raise ValueError(f"critic_warmup_steps must be a non-negative integer, got {critic_warmup_steps!r}")
         if noise_std < 0 or action_l2 < 0 or imitation_weight < 0:
@@ -208,6 +215,7 @@ class ImagineDDPG(DDPG):
         self.random_gripper_prob = random_gripper_prob
         self.imitation_weight = imitation_weight
         self.critic_warmup_steps = critic_warmup_steps
+        self.actor_learning_rate = actor_learning_rate
         self.clip_target = clip_target
         self.mixed_precision = mixed_precision
         self.target_update_interval = target_update_interval
@@ -303,7 +311,11 @@ class ImagineDDPG(DDPG):
 
     def train(self, gradient_steps: int, batch_size: int = 256) -> None:
         self.policy.set_training_mode(True)
-        self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
+        if self.actor_learning_rate is None:
+            self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
+        else:
+            self._update_learning_rate([self.critic.optimizer])
+            update_learning_rate(self.actor.optimizer, self.actor_learning_rate)
         assert self.replay_buffer is not None
         # Losses stay on the device and are read once per round: no host sync per gradient step.
         actor_losses, critic_losses, q_values, imitated = [], [], [], []

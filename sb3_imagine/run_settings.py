@@ -127,8 +127,12 @@ class Departures:
     """probability that an exploratory random action also redraws the gripper (0 keeps hold)"""
     imitation_weight: float = _DDPG["imitation_weight"]
     """weight of self-imitation in the actor loss (actions that led to a goal later; needs --future-fraction > 0)"""
+    action_l2: float = _DDPG["action_l2"]
+    """weight of the actor loss's action penalty, mean(pi(s)^2) (1.0: the reference's)"""
     critic_warmup_steps: int = _DDPG["critic_warmup_steps"]
     """first gradient steps in which only the critic learns (for an --init-model whose critic is fresh)"""
+    actor_learning_rate: float | None = _DDPG["actor_learning_rate"]
+    """the actor's own learning rate (None: the critic's, the reference's 1e-3)"""
     held_supply_prob: float = _ENV["held_supply_prob"]
     """probability that a training episode with a grow goal starts with its supply in hand (a curriculum)"""
     fetched_supply_prob: float = _ENV["fetched_supply_prob"]

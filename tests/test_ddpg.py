@@ -139,6 +139,17 @@ def test_critic_warmup_steps_train_the_critic_alone_until_they_are_spent():
             ImagineDDPG("ImaginePolicy", env, critic_warmup_steps=bad, **SMALL)
 
 
+def test_the_actor_can_learn_at_a_rate_of_its_own():
+    env = make_vec_env("playground_env:Playground-v1", n_envs=2, seed=0)
+    model = ImagineDDPG("ImaginePolicy", env, seed=0, actor_learning_rate=1e-5, **SMALL)
+    model.learn(4 * 50, callback=LearnedRewardCallback(imagination=None, first_reward_update=10**6))
+    assert [group["lr"] for group in model.actor.optimizer.param_groups] == [1e-5]
+    assert [group["lr"] for group in model.critic.optimizer.param_groups] == [1e-3]
+    for bad in (0.0, -1e-4):
+        with pytest.raises(ValueError, match="actor_learning_rate"):
+            ImagineDDPG("ImaginePolicy", env, actor_learning_rate=bad, **SMALL)
+
+
 def test_target_update_interval_updates_targets_every_k_gradient_steps():
     env = make_vec_env("playground_env:Playground-v1", n_envs=2, seed=0)
     model = ImagineDDPG("ImaginePolicy", env, seed=0, target_update_interval=3, **SMALL)
