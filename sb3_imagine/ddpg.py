@@ -94,8 +94,9 @@ class ImagineDDPG(DDPG):
         exploring does not drop what the agent carries. 1.0 is the reference (not in the paper; docs/departures.md)
     :param critic_warmup_steps: gradient steps, counted from the model's first update, in which only the critic learns
         and the actor and its target stay as they are (0: the reference). For a model whose actor is already good and
-        whose critic is fresh (``sb3_imagine.release``): the actor follows the critic's action gradients only once the
-        critic has been fitted to it (not in the paper; docs/defaults.md, "Continuing the release's agent")
+        whose critic is fresh (``sb3_imagine.release``): the critic learns the actor's values for N steps before the
+        actor follows its action gradients; up to 5,000 steps have not been enough to keep the release's agent (not in
+        the paper; docs/defaults.md, "Continuing the release's agent")
     :param actor_learning_rate: the actor's own learning rate (None: ``learning_rate``, the critic's, the reference's).
         Adam moves every weight by about its learning rate a step whatever the gradient's size, so a good actor
         follows a fresh critic's biases at full speed (not in the paper; docs/defaults.md, "Continuing the release's
