@@ -22,7 +22,7 @@ What the model holds beyond the release's files, and why:
 
 ``model.release_import`` (:data:`RELEASE_ATTRIBUTE`) records the source files and these choices, and is saved with the model.
 
-    python scripts/import_release.py POLICY_PKL REWARD_CHECKPOINT --output pretrained/imagine_2020_release.zip
+    python scripts/import_release.py POLICY_PKL REWARD_CHECKPOINT --model-zip pretrained/imagine_2020_release.zip
 """
 
 from __future__ import annotations

@@ -1,7 +1,8 @@
 """Write the 2020 release's trained agent (its policy_160.pkl and reward_func_checkpoint_160) as an ImagineDDPG zip.
 
-    python scripts/import_release.py ../shared/reference/imagine-2020-release/policy_160.pkl \\
-        ../shared/reference/imagine-2020-release/reward_func_checkpoint_160 --output pretrained/imagine_2020_release.zip
+    python scripts/import_release.py RELEASE/policy_160.pkl RELEASE/reward_func_checkpoint_160 --final-episodes 10
+
+where RELEASE is a folder holding the release's two files; it writes pretrained/imagine_2020_release.zip.
 
 ``sb3_imagine.release`` says what is imported, how the release's word and type orders are mapped, and what the model
 holds beyond the release's files (a fresh critic, the 191 train goals as known goals). With ``--final-episodes N``
@@ -32,10 +33,10 @@ class Args:
     """the release's policy_160.pkl"""
     reward: tyro.conf.Positional[Path]
     """the release's reward_func_checkpoint_160"""
-    output: Path = Path("pretrained/imagine_2020_release.zip")
+    model_zip: Path = Path("pretrained/imagine_2020_release.zip")
     """the model zip to write"""
     final_episodes: int = 0
-    """evaluate the agent, this many episodes a goal, into <output stem>.final.json (0: no evaluation)"""
+    """evaluate the agent, this many episodes a goal, into <model zip stem>.final.json (0: no evaluation)"""
     episodes_trained: int = 96_000
     """the release's training episodes, kept in the figures: epoch 160 of 600 episodes"""
 
@@ -50,10 +51,10 @@ def main(args: Args) -> Path:
         raise SystemExit(f"error: {error}") from None
     finally:
         env.close()
-    args.output.parent.mkdir(parents=True, exist_ok=True)
-    model.save(args.output)
+    args.model_zip.parent.mkdir(parents=True, exist_ok=True)
+    model.save(args.model_zip)
     n_known = len(GoalRepertoire.of(model).known_goals)
-    print(f"wrote {args.output}: the release's actor and R, a fresh critic, {n_known} known goals")
+    print(f"wrote {args.model_zip}: the release's actor and R, a fresh critic, {n_known} known goals")
     if args.final_episodes > 0:
         sets = goal_sets(playground_env.TRAIN_GOALS, playground_env.TEST_GOALS, playground_env.TEST_FAMILIES)
         evaluation = evaluate_agent(
@@ -72,10 +73,10 @@ def main(args: Args) -> Path:
             "sr_per_goal": evaluation.success_rates,
             "reward_vs_oracle": {name: scores._asdict() for name, scores in evaluation.reward.items()},
         }
-        final = args.output.with_name(args.output.stem + ".final.json")
+        final = args.model_zip.with_name(args.model_zip.stem + ".final.json")
         final.write_text(json.dumps(figures, indent=1) + "\n")
         print(f"wrote {final}: SR train {evaluation.sr['train']:.3f}, test {evaluation.sr['test']:.3f}")
-    return args.output
+    return args.model_zip
 
 
 if __name__ == "__main__":
