@@ -31,6 +31,7 @@ from playground_env.objects import (
     EPISODE_CONSTANT_FEATURES,
     EPISODE_LENGTH,
     MOVE_SCALE,
+    OBJECT_TYPES,
     OBS_FEATURES,
     STATE_FEATURES,
     STATE_LAYOUT,
@@ -125,7 +126,11 @@ class PlaygroundEnv(gym.Env):
       curriculum for fetching the supply (default 0; evaluate with 0).
 
     ## Version History
-    - v1: the reference Playground of 2020 on gymnasium 1.x, with pymunk contacts.
+    - v1: the reference Playground of 2020 on gymnasium 1.x, with pymunk contacts. Before the package's first release
+      two of v1's mechanics changed to the reference release's: a held object is clipped to the agent's
+      [-1.2, 1.2]^2 (was the placement area [-1, 1]^2, which left it behind the agent near the edge), and a living
+      thing grows by 0.04 for each supply in contact, checked one after another (was once per step). The id stayed
+      v1 as nothing was released; the runs committed under ``results/runs/`` were made with the earlier mechanics.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 10}  # noqa: RUF012 (gymnasium's convention)
@@ -323,6 +328,12 @@ class PlaygroundEnv(gym.Env):
         """Where the body and the objects sit in s_t (``body_features``, ``n_objects``, ``object_features``, and inside
         an object block ``position_offset`` and ``size_offset``), for an agent that reads states without this package."""
         return dict(STATE_LAYOUT)
+
+    @property
+    def object_types(self) -> tuple[str, ...]:
+        """The type named by each position of an object's type one-hot, which opens its block in o_t (``OBJECT_TYPES``),
+        for an agent that maps weights trained on another order (``sb3_imagine.release``)."""
+        return OBJECT_TYPES
 
     @property
     def objects(self) -> list[SceneObject]:

@@ -24,7 +24,7 @@ from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.save_util import json_to_data, open_path
 from stable_baselines3.common.type_aliases import GymEnv, RolloutReturn, Schedule, TrainFreq
-from stable_baselines3.common.utils import polyak_update
+from stable_baselines3.common.utils import polyak_update, update_learning_rate
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_imagine.buffers import ImagineReplayBuffer
@@ -127,6 +127,15 @@ class ImagineDDPG(DDPG):
         its outcome judged on the final state as hindsight judges (R; the oracle with ``reward_source="oracle"``);
         ``predict`` acts through each goal's best stone (``policy.use_subgoals = False``: the flat policy). False: the
         paper's agent, acting on its goals only
+    :param critic_warmup_steps: gradient steps, counted from the model's first update, in which only the critic learns
+        and the actor and its target stay as they are (0: the reference). For a model whose actor is already good and
+        whose critic is fresh (``sb3_imagine.release``): the critic learns the actor's values for N steps before the
+        actor follows its action gradients; up to 5,000 steps have not been enough to keep the release's agent (not in
+        the paper; docs/defaults.md, "Continuing the release's agent")
+    :param actor_learning_rate: the actor's own learning rate (None: ``learning_rate``, the critic's, the reference's).
+        Adam moves every weight by about its learning rate a step whatever the gradient's size, so a good actor
+        follows a fresh critic's biases at full speed (not in the paper; docs/defaults.md, "Continuing the release's
+        agent")
     :param clip_target: clip critic targets to [-1 / (1 - gamma), 0] (rewards are in {-1, 0})
     :param mixed_precision: ``"auto"`` (bf16 autocast of the updates' matrix products where the device
         runs bf16 fast: a GPU with bf16, or a CPU with AMX or AVX512-BF16; fp32 elsewhere), ``"bf16"``
@@ -168,6 +177,8 @@ class ImagineDDPG(DDPG):
         random_gripper_prob: float = 1.0,
         imitation_weight: float = 0.0,
         stepping_stones: bool = False,
+        critic_warmup_steps: int = 0,
+        actor_learning_rate: float | None = None,
         clip_target: bool = True,
         mixed_precision: str = "auto",
         target_update_interval: int | None = None,
@@ -201,6 +212,10 @@ class ImagineDDPG(DDPG):
             or target_update_interval < 1
         ):
             raise ValueError(f"target_update_interval must be a positive integer or None, got {target_update_interval!r}")
+        if actor_learning_rate is not None and not actor_learning_rate > 0:
+            raise ValueError(f"actor_learning_rate must be positive or None, got {actor_learning_rate!r}")
+        if isinstance(critic_warmup_steps, bool) or not isinstance(critic_warmup_steps, int) or critic_warmup_steps < 0:
+            raise ValueError(f"critic_warmup_steps must be a non-negative integer, got {critic_warmup_steps!r}")
         if noise_std < 0 or action_l2 < 0 or imitation_weight < 0:
             raise ValueError(
                 f"noise_std, action_l2 and imitation_weight must be non-negative, got {noise_std}, {action_l2} and "
@@ -236,6 +251,8 @@ class ImagineDDPG(DDPG):
         self.noise_free_fraction = noise_free_fraction
         self.random_gripper_prob = random_gripper_prob
         self.imitation_weight = imitation_weight
+        self.critic_warmup_steps = critic_warmup_steps
+        self.actor_learning_rate = actor_learning_rate
         self.clip_target = clip_target
         self.mixed_precision = mixed_precision
         self.target_update_interval = target_update_interval
@@ -399,7 +416,11 @@ class ImagineDDPG(DDPG):
 
     def train(self, gradient_steps: int, batch_size: int = 256) -> None:
         self.policy.set_training_mode(True)
-        self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
+        if self.actor_learning_rate is None:
+            self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
+        else:
+            self._update_learning_rate([self.critic.optimizer])
+            update_learning_rate(self.actor.optimizer, self.actor_learning_rate)
         assert self.replay_buffer is not None
         # Losses stay on the device and are read once per round: no host sync per gradient step.
         actor_losses, critic_losses, q_values, imitated = [], [], [], []
@@ -424,29 +445,13 @@ class ImagineDDPG(DDPG):
             self.critic.optimizer.zero_grad()
             critic_loss.backward()
             self.critic.optimizer.step()
-
-            # The actor's gradient flows through the critic's inputs; the critic's own weight gradients are not needed.
-            self.critic.requires_grad_(False)
-            with th.autocast(self.device.type, dtype=th.bfloat16, enabled=use_bf16):
-                actions = self.actor(data.observations)
-                q_of_actions = self.critic.q1_forward(data.observations, actions).float()
-                actor_loss = -q_of_actions.mean() + self.action_l2 * actions.float().pow(2).mean()
-                reached_later = getattr(data, "reached_later", None)
-                if self.imitation_weight and reached_later is not None:
-                    # Self-imitation with the Q-filter: where the stored action led to the goal and the critic rates it
-                    # above the actor's, pull the actor towards it.
-                    imitate = reached_later & (current_q[0].detach().float() > q_of_actions.detach()).squeeze(1)
-                    squared_error = (actions.float() - data.actions).pow(2).sum(dim=1)
-                    imitation_loss = (squared_error * imitate).sum() / imitate.sum().clamp_min(1)
-                    actor_loss = actor_loss + self.imitation_weight * imitation_loss
-                    imitated.append(imitate.float().mean())
-            self.actor.optimizer.zero_grad()
-            actor_loss.backward()
-            self.actor.optimizer.step()
-            self.critic.requires_grad_(True)
             critic_losses.append(critic_loss.detach())
-            actor_losses.append(actor_loss.detach())
             q_values.append(current_q[0].detach().float().mean())
+            if self._n_updates > self.critic_warmup_steps:
+                actor_loss, imitated_share = self._actor_step(data, current_q[0], use_bf16)
+                actor_losses.append(actor_loss)
+                if imitated_share is not None:
+                    imitated.append(imitated_share)
             if self.target_update_interval is not None and self._n_updates % self.target_update_interval == 0:
                 self._update_targets()
         if self.target_update_interval is None:
@@ -455,13 +460,38 @@ class ImagineDDPG(DDPG):
         if gradient_steps == 0:
             return
         self.logger.record("train/n_updates", self._n_updates)
-        self.logger.record("train/actor_loss", th.stack(actor_losses).mean().item())
+        if actor_losses:
+            self.logger.record("train/actor_loss", th.stack(actor_losses).mean().item())
         self.logger.record("train/critic_loss", th.stack(critic_losses).mean().item())
         self.logger.record("train/q_mean", th.stack(q_values).mean().item())
         if imitated:
             self.logger.record("train/imitated_share", th.stack(imitated).mean().item())
         if isinstance(self.replay_buffer, ImagineReplayBuffer):
             self.logger.record("train/positive_ratio", self.replay_buffer.last_stats.positive_ratio)
+
+    def _actor_step(self, data: Any, current_q: th.Tensor, use_bf16: bool) -> tuple[th.Tensor, th.Tensor | None]:
+        """One gradient step of the actor on ``data``; its loss and, with self-imitation, the share imitated."""
+        imitated_share = None
+        # The actor's gradient flows through the critic's inputs; the critic's own weight gradients are not needed.
+        self.critic.requires_grad_(False)
+        with th.autocast(self.device.type, dtype=th.bfloat16, enabled=use_bf16):
+            actions = self.actor(data.observations)
+            q_of_actions = self.critic.q1_forward(data.observations, actions).float()
+            actor_loss = -q_of_actions.mean() + self.action_l2 * actions.float().pow(2).mean()
+            reached_later = getattr(data, "reached_later", None)
+            if self.imitation_weight and reached_later is not None:
+                # Self-imitation with the Q-filter: where the stored action led to the goal and the critic rates it
+                # above the actor's, pull the actor towards it.
+                imitate = reached_later & (current_q.detach().float() > q_of_actions.detach()).squeeze(1)
+                squared_error = (actions.float() - data.actions).pow(2).sum(dim=1)
+                imitation_loss = (squared_error * imitate).sum() / imitate.sum().clamp_min(1)
+                actor_loss = actor_loss + self.imitation_weight * imitation_loss
+                imitated_share = imitate.float().mean()
+        self.actor.optimizer.zero_grad()
+        actor_loss.backward()
+        self.actor.optimizer.step()
+        self.critic.requires_grad_(True)
+        return actor_loss.detach(), imitated_share
 
     def _update_targets(self) -> None:
         polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
