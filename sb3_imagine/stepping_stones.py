@@ -258,6 +258,15 @@ class SteppingStones:
         stones.rng.bit_generator.state = state["rng"]
         return stones
 
+    def __getstate__(self) -> dict[str, Any]:
+        # Pickled (as a model's saved data is) as plain data, so that a model saved now loads with later versions.
+        return self.state_dict()
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        if "_goal_row" in state:  # pickled with its attributes (models saved before the plain-data state)
+            state = {**state, "rng": state["rng"].bit_generator.state}
+        self.__dict__.update(SteppingStones.from_state_dict(state).__dict__)
+
     def __repr__(self) -> str:
         n_through = len(self.table())
         return f"SteppingStones({len(self.goals)} goals, {len(self.stones) - 1} stones, {n_through} goals acting through one)"
