@@ -1,5 +1,7 @@
 """Stepping stones: candidates from the agent's episodes, the choice by trial, acting through the best, and saving."""
 
+import pickle
+
 import numpy as np
 import pytest
 import torch as th
@@ -130,6 +132,9 @@ def test_the_table_and_trials_survive_a_state_dict_and_the_generator_goes_on_whe
     assert again.table() == stones.table()
     np.testing.assert_array_equal(again.trials, stones.trials)
     assert [again.choose("grow any dog") for _ in range(20)] == [stones.choose("grow any dog") for _ in range(20)]
+    # pickled (as a saved model's data is) as that plain data, so that later versions of the class still load it
+    assert stones.__reduce_ex__(4)[2] == stones.state_dict()
+    assert pickle.loads(pickle.dumps(stones)).table() == stones.table()
 
 
 def test_the_model_acts_through_its_best_stone_saves_it_and_gives_the_flat_policy_on_request(tmp_path):
