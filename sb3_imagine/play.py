@@ -60,7 +60,7 @@ def play(model: BaseAlgorithm, env: gym.Env, goal: str, seed: int | None = None,
     keep_frames = env.render_mode == "rgb_array"
     if keep_frames:
         episode.frames.append(np.asarray(env.render()))
-    policy = model.policy
+    policy = getattr(model, "policy", None)  # any object with SB3's predict plays; only an ImaginePolicy has stones
     subgoals = getattr(policy, "subgoals", None) if getattr(policy, "use_subgoals", False) else None
     vocabulary = Vocabulary(env.get_wrapper_attr("vocabulary")) if subgoals is not None else None
     done = False
