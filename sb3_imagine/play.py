@@ -66,7 +66,7 @@ def play(model: BaseAlgorithm, env: gym.Env, goal: str, seed: int | None = None,
     done = False
     while not done:
         if subgoals is not None and vocabulary is not None:
-            acted = subgoals.redirect({key: value[None] for key, value in obs.items()}, policy.reward_holds)  # type: ignore[attr-defined]
+            acted = subgoals.redirect({key: value[None] for key, value in obs.items()}, policy.reward_holds)  # type: ignore[union-attr]
             episode.acted_goals.append(vocabulary.decode(acted["desired_goal"][0]))
         else:
             episode.acted_goals.append(goal)
