@@ -264,6 +264,7 @@ class ImagineDDPG(DDPG):
         # The stones' table and trials (saved with the model), and each env's stone for its episode (zeros: none).
         self.stepping_stones = SteppingStones(seed=seed or 0) if stepping_stones else None
         self._episode_stones: np.ndarray | None = None
+        self._vocabulary: Vocabulary | None = None  # the env's, for the stones' sentences (_stone_vocabulary)
         self.load_with = LoadWithImagineDDPG()
         if _init_setup_model:
             self._setup_model()
@@ -300,6 +301,7 @@ class ImagineDDPG(DDPG):
 
     def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
         super().set_env(env, force_reset)
+        self._vocabulary = None
         if isinstance(self.replay_buffer, ImagineReplayBuffer) and self.replay_buffer.env is None:
             self.replay_buffer.set_env(self.env)  # type: ignore[arg-type]
 
@@ -385,8 +387,14 @@ class ImagineDDPG(DDPG):
         self.act_through_stones()
 
     def _stone_vocabulary(self) -> Vocabulary:
-        assert self.env is not None, "stepping stones need the env (its vocabulary): train with an env"
-        return Vocabulary(self.env.get_attr("vocabulary", indices=[0])[0])
+        """The env's vocabulary, read once per env (a SubprocVecEnv answers ``get_attr`` with a round trip)."""
+        if self._vocabulary is None:
+            assert self.env is not None, "stepping stones need the env (its vocabulary): train with an env"
+            self._vocabulary = Vocabulary(self.env.get_attr("vocabulary", indices=[0])[0])
+        return self._vocabulary
+
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "_vocabulary"]  # read again from the env it is given
 
     def propose_stones(self) -> None:
         """Each goal's candidate stones from the replay memory as R now judges it (:func:`propose_stones`); the
