@@ -130,8 +130,9 @@ class ImagineDDPG(DDPG):
     :param critic_warmup_steps: gradient steps, counted from the model's first update, in which only the critic learns
         and the actor and its target stay as they are (0: the reference). For a model whose actor is already good and
         whose critic is fresh (``sb3_imagine.release``): the critic learns the actor's values for N steps before the
-        actor follows its action gradients; up to 5,000 steps have not been enough to keep the release's agent (not in
-        the paper; docs/defaults.md, "Continuing the release's agent")
+        actor follows its action gradients. During those steps the critic's target follows every gradient step (polyak
+        ``tau``), so that its values reach the actor's in a few thousand steps instead of the ~100,000 that one target
+        update a round needs (not in the paper; docs/defaults.md, "Continuing the release's agent")
     :param actor_learning_rate: the actor's own learning rate (None: ``learning_rate``, the critic's, the reference's).
         Adam moves every weight by about its learning rate a step whatever the gradient's size, so a good actor
         follows a fresh critic's biases at full speed (not in the paper; docs/defaults.md, "Continuing the release's
@@ -460,10 +461,15 @@ class ImagineDDPG(DDPG):
                 actor_losses.append(actor_loss)
                 if imitated_share is not None:
                     imitated.append(imitated_share)
-            if self.target_update_interval is not None and self._n_updates % self.target_update_interval == 0:
+            if self._n_updates <= self.critic_warmup_steps:
+                # The actor stays put: only the critic's target follows, every step (see critic_warmup_steps).
+                polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
+            elif self.target_update_interval is not None and self._n_updates % self.target_update_interval == 0:
                 self._update_targets()
-        if self.target_update_interval is None:
-            # One target update per round (the reference), not per gradient step.
+        if self.target_update_interval is None and not (
+            self.critic_warmup_steps and self._n_updates <= self.critic_warmup_steps
+        ):
+            # One target update per round (the reference), not per gradient step; a warm-up round has had its own.
             self._update_targets()
         if gradient_steps == 0:
             return

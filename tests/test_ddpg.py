@@ -134,6 +134,24 @@ def test_critic_warmup_steps_train_the_critic_alone_until_they_are_spent():
     assert not th.equal(critic, model.critic.q_networks[0].head[0].weight)
     model.train(gradient_steps=1, batch_size=32)
     assert not th.equal(actor["actor.net.head.0.weight"], model.actor.net.head[0].weight)
+
+
+def test_the_critic_target_follows_every_warm_up_step():
+    env = make_vec_env("playground_env:Playground-v1", n_envs=2, seed=0)
+    model = ImagineDDPG("ImaginePolicy", env, seed=0, critic_warmup_steps=8, **SMALL)
+    model.learn(2 * 50, callback=LearnedRewardCallback(imagination=None, first_reward_update=10**6))
+    actor_target = {name: value.clone() for name, value in model.actor_target.state_dict().items()}
+    assert model._n_updates == 5
+    for _ in range(3):
+        target_before = model.critic_target.q_networks[0].head[0].weight.clone()
+        model.train(gradient_steps=1, batch_size=32)  # a warm-up step: the target follows it at once
+        online = model.critic.q_networks[0].head[0].weight
+        th.testing.assert_close(model.critic_target.q_networks[0].head[0].weight, 0.95 * target_before + 0.05 * online)
+    assert all(th.equal(value, model.actor_target.state_dict()[name]) for name, value in actor_target.items())
+    target_before = model.critic_target.q_networks[0].head[0].weight.clone()
+    model.train(gradient_steps=2, batch_size=32)  # past the warm-up: one target update a round again
+    online = model.critic.q_networks[0].head[0].weight
+    th.testing.assert_close(model.critic_target.q_networks[0].head[0].weight, 0.95 * target_before + 0.05 * online)
     for bad in (-1, 2.5, True):
         with pytest.raises(ValueError, match="critic_warmup_steps"):
             ImagineDDPG("ImaginePolicy", env, critic_warmup_steps=bad, **SMALL)
