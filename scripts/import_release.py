@@ -39,6 +39,8 @@ class Args:
     """evaluate the agent, this many episodes a goal, into <model zip stem>.final.json (0: no evaluation)"""
     episodes_trained: int = 96_000
     """the release's training episodes, kept in the figures: epoch 160 of 600 episodes"""
+    critic_layer_norm: bool = True
+    """give the fresh critic the layer norm (the package's default); --no-critic-layer-norm: the paper's critic"""
 
 
 def main(args: Args) -> Path:
@@ -46,7 +48,9 @@ def main(args: Args) -> Path:
     if args.final_episodes < 0:
         raise SystemExit(f"--final-episodes must be 0 or positive, got {args.final_episodes}")
     try:
-        model = import_release(args.policy, args.reward, env, seed=0, device="cpu")
+        model = import_release(
+            args.policy, args.reward, env, seed=0, device="cpu", policy_kwargs={"critic_layer_norm": args.critic_layer_norm}
+        )
     except (FileNotFoundError, ValueError) as error:
         raise SystemExit(f"error: {error}") from None
     finally:

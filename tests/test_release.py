@@ -189,3 +189,19 @@ def test_files_of_another_layout_are_refused_with_what_differs(tmp_path):
         read_release(tmp_path / "dict.pkl", tmp_path / "reward")
     with pytest.raises(FileNotFoundError, match="no release policy file"):
         read_release(tmp_path / "absent.pkl", tmp_path / "reward")
+
+
+@needs_release
+@pytest.mark.parametrize("layer_norm", [True, False], ids=["layer_norm", "paper_critic"])
+def test_the_script_gives_the_fresh_critic_the_layer_norm_asked_for(import_script, tmp_path, layer_norm):
+    from sb3_imagine import ImagineDDPG
+
+    script = import_script("import_release")
+    flag = [] if layer_norm else ["--no-critic-layer-norm"]
+    path = script.main(
+        script.tyro.cli(script.Args, args=[str(POLICY), str(REWARD), "--model-zip", str(tmp_path / "r.zip"), *flag])
+    )
+    loaded = ImagineDDPG.load(path, device="cpu", buffer_size=1)
+    assert loaded.policy.critic_layer_norm == layer_norm
+    norms = [module for module in loaded.critic.modules() if isinstance(module, th.nn.LayerNorm)]
+    assert bool(norms) == layer_norm
