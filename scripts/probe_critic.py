@@ -36,7 +36,7 @@ STEPS_PER_ROUND = 50
 
 @dataclass
 class Args:
-    checkpoint: Path
+    checkpoint: tyro.conf.Positional[Path]
     """a checkpoint folder of a training run (``<run>/checkpoints/model_<N>_episodes``)"""
     critic_rounds: int = 100
     """rounds of 50 critic-only gradient steps on the fixed replay"""
