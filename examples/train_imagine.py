@@ -41,6 +41,7 @@ from sb3_imagine import (
     ImagineDDPG,
     InteractionCountCallback,
     LearnedRewardCallback,
+    removed,
 )
 from sb3_imagine.checkpoint import save_atomically
 from sb3_imagine.evaluation import evaluate_agent, goal_sets
@@ -74,7 +75,7 @@ def main(args: Args, given: Collection[str] | None = None) -> dict:
     # The folder is this process's until it ends: a second run, a resume or an overwrite meanwhile is refused.
     with running_in(folder):
         if args.run_folder.resume:
-            args = resumed_args(args, given, RESUME_OVERRIDES)
+            args = resumed_args(args, given, RESUME_OVERRIDES, removed.SETTINGS)
         else:
             prepare(folder, args.run_folder.overwrite)
         if args.total_episodes is None:
@@ -192,16 +193,12 @@ def new_model(args: Args, env: VecEnv) -> ImagineDDPG:
         target_update_interval=args.departures.target_update_interval,
         tau=args.departures.tau,
         random_gripper_prob=args.departures.random_gripper_prob,
-        imitation_weight=args.departures.imitation_weight,
         stepping_stones=args.departures.stepping_stones,
         critic_warmup_steps=args.departures.critic_warmup_steps,
         action_l2=args.departures.action_l2,
         actor_learning_rate=args.departures.actor_learning_rate,
         replay_buffer_kwargs={
             "reward_source": args.reward_fit.reward_source,
-            "positive_choice": args.ablations.positive_choice,
-            "future_fraction": args.departures.future_fraction,
-            "n_steps": args.departures.n_steps,
             "seed": args.seed,
         },
         policy_kwargs={

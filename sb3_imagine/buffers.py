@@ -15,30 +15,17 @@ import torch as th
 from gymnasium import spaces
 from gymnasium.wrappers import FlattenObservation
 from stable_baselines3.common.buffers import BaseBuffer
+from stable_baselines3.common.type_aliases import DictReplayBufferSamples
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
 
+from sb3_imagine import removed
 from sb3_imagine.decision_cache import DecisionCache
 from sb3_imagine.goals import read_feedback
 from sb3_imagine.reward.network import RewardNetwork
 
 REWARD_SOURCES = ("learned", "oracle")
 REWARD_STATES = ("current", "next")
-POSITIVE_CHOICES = ("uniform", "rarest")
-
-
-class ImagineReplayBufferSamples(NamedTuple):
-    """SB3's ``DictReplayBufferSamples`` fields, and which transitions took a goal their episode reaches later."""
-
-    observations: dict[str, th.Tensor]
-    actions: th.Tensor
-    next_observations: dict[str, th.Tensor]
-    dones: th.Tensor
-    rewards: th.Tensor
-    discounts: th.Tensor | None = None
-    # (batch,) bool: the transition's goal holds at a later step of its episode (a "future" goal), so that its action
-    # lies on a path that reached it (read by ImagineDDPG's imitation_weight); None when nothing marks them.
-    reached_later: th.Tensor | None = None
 
 
 class RelabelStats(NamedTuple):
@@ -65,25 +52,9 @@ class ImagineReplayBuffer(HerReplayBuffer):
        negatives for the rest; rewards are 0 (positive) or -1 (negative).
 
     Which transitions get a positive goal, and which of the goals they achieve, is left open by the paper and
-    the reference; ``positive_choice="uniform"`` (the default) draws both uniformly. Goals that hold in most
-    states (the go goals: the agent is always somewhere) then take most of the positives: at the end of a
-    7,200-episode run go sentences (the 9 known go goals and imagined ones) took 61% of them and grow sentences 9%
-    (docs/departures.md).
-    ``positive_choice="rarest"`` gives the positives to the rarely achieved goals first: the transitions
-    whose rarest achieved candidate holds in the fewest transitions of the batch are relabelled positively
-    first, and each takes one of its achieved candidates with probability inversely proportional to the
-    number of transitions of the batch it holds for (not in the paper; docs/departures.md).
-
-    **Goals from later in the episode** (``future_fraction``, HER's "future" strategy; not in the paper): a share
-    of the batch takes, where there is one, a candidate that its episode achieves at a later step but not at the
-    sampled one, so that the steps on the way to a goal (grasping a supply, carrying it to a plant) are paired
-    with that goal. Their reward is the verdict at the sampled step (a negative); the batch's positives go to the
-    other transitions, so its positive ratio stays ``positive_fraction`` where possible.
-
-    **Multi-step returns** (``n_steps`` > 1; not in the paper): the reward becomes sum_i gamma^i r_{t+i} over the
-    next n' = min(n, T - t) steps of the same episode, each r scored by the same reward function for the
-    transition's goal, the next observation s_{t+n'}, and ``discounts`` gamma^n' (SB3's n-step contract, read by
-    ``ImagineDDPG``). The return is uncorrected for the behaviour policy's later actions.
+    the reference; both are drawn uniformly. Goals that hold in most states (the go goals: the agent is always
+    somewhere) then take most of the positives: at the end of a 7,200-episode run go sentences (the 9 known go goals
+    and imagined ones) took 61% of them and grow sentences 9% (RESULTS.md, "What would be tried next").
 
     The reward function is the learned R of the policy (attach it with :meth:`attach_reward_network`,
     which ``LearnedRewardCallback`` does) or, with ``reward_source="oracle"``, the env's
@@ -124,10 +95,6 @@ class ImagineReplayBuffer(HerReplayBuffer):
     :param reward_source: ``"learned"`` (R) or ``"oracle"`` (the env's ``compute_reward``)
     :param reward_state: ``"current"`` (s_t, the reference) or ``"next"`` (s_{t+1})
     :param goal_balanced: balance episodes across reached goals (else uniform over episodes)
-    :param positive_choice: ``"uniform"`` (the reference's) or ``"rarest"`` (rarely achieved goals first), see above
-    :param future_fraction: share of the batch that may take a goal its episode achieves later (0: the reference)
-    :param n_steps: steps of the return before bootstrapping (1: the reference's one-step targets)
-    :param gamma: discount of the multi-step return (the algorithm's; ``ImagineDDPG`` passes its own)
     :param seed: seed of the buffer's sampling generators (default: drawn from NumPy's global generator,
         which the algorithm seeds with its own seed)
     """
@@ -151,10 +118,6 @@ class ImagineReplayBuffer(HerReplayBuffer):
         reward_source: str = "learned",
         reward_state: str = "current",
         goal_balanced: bool = True,
-        positive_choice: str = "uniform",
-        future_fraction: float = 0.0,
-        n_steps: int = 1,
-        gamma: float = 0.98,
         seed: int | None = None,
     ) -> None:
         if not (
@@ -170,20 +133,9 @@ class ImagineReplayBuffer(HerReplayBuffer):
             raise ValueError(f"unknown reward_source {reward_source!r}; choose one of {REWARD_SOURCES}")
         if reward_state not in REWARD_STATES:
             raise ValueError(f"unknown reward_state {reward_state!r}; choose one of {REWARD_STATES}")
-        if positive_choice not in POSITIVE_CHOICES:
-            raise ValueError(f"unknown positive_choice {positive_choice!r}; choose one of {POSITIVE_CHOICES}")
-        fractions = (
-            ("imagined_fraction", imagined_fraction),
-            ("positive_fraction", positive_fraction),
-            ("future_fraction", future_fraction),
-        )
-        for name, fraction in fractions:
+        for name, fraction in (("imagined_fraction", imagined_fraction), ("positive_fraction", positive_fraction)):
             if not 0.0 <= fraction <= 1.0:
                 raise ValueError(f"{name} must lie in [0, 1], got {fraction}")
-        if isinstance(n_steps, bool) or not isinstance(n_steps, int) or n_steps < 1:
-            raise ValueError(f"n_steps must be a positive integer, got {n_steps!r}")
-        if not 0.0 <= gamma <= 1.0:
-            raise ValueError(f"gamma must lie in [0, 1], got {gamma}")
         if n_candidate_goals < 1 or max_episode_steps < 1:
             raise ValueError(
                 f"n_candidate_goals and max_episode_steps must be positive, got {n_candidate_goals}, {max_episode_steps}"
@@ -208,10 +160,6 @@ class ImagineReplayBuffer(HerReplayBuffer):
         self.reward_source = reward_source
         self.reward_state = reward_state
         self.goal_balanced = goal_balanced
-        self.positive_choice = positive_choice
-        self.future_fraction = future_fraction
-        self.n_steps = n_steps
-        self.gamma = gamma
         # Whole episodes, at least one per env (two envs never write one slot), as SB3's buffers keep a step per env.
         self.n_slots = max(buffer_size // max_episode_steps, n_envs)
         self.state_dim = int(state_space.shape[0])
@@ -282,9 +230,7 @@ class ImagineReplayBuffer(HerReplayBuffer):
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         generator_state, n_stored = state.pop("_generator"), state.pop("_n_slots_stored")
-        # buffers pickled before these options
-        for name, value in (("positive_choice", "uniform"), ("future_fraction", 0.0), ("n_steps", 1), ("gamma", 0.98)):
-            state.setdefault(name, value)
+        state = removed.without(state, removed.BUFFER_KWARGS)  # a buffer pickled with options the package no longer has
         if "decisions" not in state:  # pickled before the decision cache was a class of its own
             state["decisions"] = _cache_of_old_buffer(state)
         self.__dict__.update(state)
@@ -514,7 +460,7 @@ class ImagineReplayBuffer(HerReplayBuffer):
     # ------------------------------------------------------------------------------------------------
     # Sampling
     # ------------------------------------------------------------------------------------------------
-    def sample(self, batch_size: int, env: VecNormalize | None = None) -> ImagineReplayBufferSamples:  # type: ignore[override]
+    def sample(self, batch_size: int, env: VecNormalize | None = None) -> DictReplayBufferSamples:  # type: ignore[override]
         if env is not None:
             raise ValueError("ImagineReplayBuffer does not normalise observations (the reference does not either)")
         slots, steps = self._sample_transitions(batch_size)
@@ -522,41 +468,17 @@ class ImagineReplayBuffer(HerReplayBuffer):
         states = self._states(slot_tensor, step_tensor)
         next_states = self._states(slot_tensor, step_tensor + 1)
         shift = 0 if self.reward_state == "current" else 1  # the state R scores: s_t, or s_{t+1}
-        goals, rewards, columns, reached_later = self._relabel(
+        goals, rewards = self._relabel(
             slots, slot_tensor, step_tensor + shift, states if self.reward_state == "current" else next_states
         )
-        discounts = None
-        if self.n_steps > 1 and columns is not None:
-            rewards, horizon = self._n_step_rewards(slots, slot_tensor, step_tensor, columns, shift)
-            next_states = self._states(slot_tensor, step_tensor + horizon)
-            discounts = (self.gamma**horizon).to(th.float32).reshape(-1, 1)
-        return ImagineReplayBufferSamples(
+        return DictReplayBufferSamples(
             # The same goal tensor for both, so the policy embeds it once per gradient step.
             observations={"observation": states, "desired_goal": goals},
             actions=self.actions[slot_tensor, step_tensor],
             next_observations={"observation": next_states, "desired_goal": goals},
             dones=th.zeros((batch_size, 1), device=self.device),
             rewards=rewards.reshape(-1, 1),
-            discounts=discounts,
-            reached_later=reached_later,
         )
-
-    def _n_step_rewards(
-        self, slots: np.ndarray, slot_tensor: th.Tensor, steps: th.Tensor, columns: th.Tensor, shift: int
-    ) -> tuple[th.Tensor, th.Tensor]:
-        """The n-step return's rewards sum_i gamma^i r_{t+i} (batch,) and its horizon n' = min(n, T - t) (batch,).
-
-        r_{t+i} is the decision cache's verdict for the transition's goal (cache column ``columns``) on the state R
-        scores at step t + i; the target bootstraps from s_{t+n'} with discount gamma^n' (an uncorrected n-step return:
-        the actions after t are the behaviour policy's, a bias that small n keeps small).
-        """
-        lengths = th.as_tensor(self.lengths[slots], device=self.device)
-        horizon = th.minimum(lengths - steps, th.full_like(steps, self.n_steps))
-        offsets = th.arange(self.n_steps, device=self.device)
-        later_steps = (steps[:, None] + offsets + shift).clamp_max(self.max_episode_steps)  # (batch, n)
-        holds = self.decisions.holds_each(slot_tensor[:, None], later_steps, columns[:, None])
-        weights = (self.gamma**offsets).to(th.float32) * (offsets < horizon[:, None])
-        return ((holds.to(th.float32) - 1.0) * weights).sum(dim=1), horizon
 
     def _sample_transitions(self, batch_size: int) -> tuple[np.ndarray, np.ndarray]:
         """(slots, steps) of ``batch_size`` transitions of complete episodes."""
@@ -593,10 +515,9 @@ class ImagineReplayBuffer(HerReplayBuffer):
 
     def _relabel(
         self, slots: np.ndarray, slot_tensor: th.Tensor, steps: th.Tensor, states: th.Tensor
-    ) -> tuple[th.Tensor, th.Tensor, th.Tensor | None, th.Tensor | None]:
-        """New goals (batch, L), their rewards (batch,) in {-1, 0}, their decision-cache columns (batch,; None while
-        no goal is known) and whether each took a goal its episode reaches later (batch,; None while no goal is known)
-        for a batch of transitions whose scored states are at ``steps``."""
+    ) -> tuple[th.Tensor, th.Tensor]:
+        """New goals (batch, L) and their rewards (batch,) in {-1, 0} for a batch of transitions whose scored states are
+        at ``steps``."""
         n_known, n_imagined = len(self._known_ids), len(self._imagined_ids)
         if n_known == 0:
             # Nothing known yet: keep the episodes' own goals, scored like any other.
@@ -607,7 +528,7 @@ class ImagineReplayBuffer(HerReplayBuffer):
                 with th.no_grad():
                     positive = self._attached_network()(states, own_goals) > 0.5
             self._last_stats = (0, 0, positive.float().mean())
-            return own_goals, th.where(positive, 0.0, -1.0), None, None
+            return own_goals, th.where(positive, 0.0, -1.0)
         n_from_imagined = min(n_imagined, round(self.n_candidate_goals * self.imagined_fraction)) if n_imagined else 0
         n_from_known = min(n_known, self.n_candidate_goals - n_from_imagined)
         candidates = np.concatenate(
@@ -620,62 +541,28 @@ class ImagineReplayBuffer(HerReplayBuffer):
         columns = th.as_tensor(self._candidate_columns[candidates], device=self.device)
         # (batch, n_candidates): the bits of the candidates' columns
         positive = self.decisions.holds(slot_tensor, steps, columns)
-        n_future = round(self.future_fraction * len(slots))
-        # The first n_future transitions (a random subset: they are drawn independently) may take a future goal.
-        future = self._achieved_later(slots[:n_future], slot_tensor[:n_future], steps[:n_future], columns)
-        choice, is_positive, takes_future = self._assign(positive, future & ~positive[:n_future])
+        choice, is_positive = self._assign(positive)
         candidate_ids = th.as_tensor(np.concatenate([self._known_ids, self._imagined_ids])[candidates], device=self.device)
         self._last_stats = (len(candidates), n_from_imagined, is_positive.float().mean())
-        return candidate_ids[choice], th.where(is_positive, 0.0, -1.0), columns[choice], takes_future
+        return candidate_ids[choice], th.where(is_positive, 0.0, -1.0)
 
-    def _achieved_later(self, slots: np.ndarray, slot_tensor: th.Tensor, steps: th.Tensor, columns: th.Tensor) -> th.Tensor:
-        """Whether each candidate (cache ``columns``) holds at some step of the episode after ``steps``: (n, n_candidates)."""
-        if len(slots) == 0:
-            return th.zeros((0, len(columns)), dtype=th.bool, device=self.device)
-        # (n, T + 1, n_candidates): every step's bits of the candidates' columns
-        bits = self.decisions.holds(slot_tensor, None, columns)
-        step_index = th.arange(self.max_episode_steps + 1, device=self.device)
-        lengths = th.as_tensor(self.lengths[slots], device=self.device)
-        later = (step_index > steps[:, None]) & (step_index <= lengths[:, None])  # (n, T + 1)
-        return (bits & later[:, :, None]).any(dim=1)
-
-    def _assign(self, positive: th.Tensor, future: th.Tensor) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
-        """For each transition a candidate index, positive for up to ``positive_fraction`` of the batch, and whether the
-        transition took a goal its episode achieves later (batch,).
-
-        ``future`` (n_future, n_candidates) marks, for the first transitions, the candidates their episode achieves
-        later but not at the scored step: a transition with one takes one of them (a negative), the others share the
-        batch's positives as before.
-        """
+    def _assign(self, positive: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        """For each transition a candidate index and whether it holds there: (batch, n_candidates) -> (batch,), (batch,).
+        Up to ``positive_fraction`` of the batch gets a candidate that holds, where there is one; the rest one that
+        does not."""
         batch = len(positive)
         has_positive, has_negative = positive.any(dim=1), (~positive).any(dim=1)
-        takes_future = th.zeros(batch, dtype=th.bool, device=self.device)
-        takes_future[: len(future)] = future.any(dim=1)
-        eligible = has_positive & ~takes_future
-        # The transitions to relabel positively: a random subset of those that can be (random keys, eligible first;
-        # with "rarest", the integer count of the rarest achieved candidate ranks them, the random key breaks ties).
-        keys = th.rand(batch, generator=self._generator, device=self.device) - eligible.float()
-        rarest_first = self.positive_choice == "rarest"
-        if rarest_first:
-            holds_for = positive.sum(dim=0)  # per candidate, the transitions of the batch it holds for
-            rarest = th.where(positive, holds_for, batch + 1).amin(dim=1)
-            keys = keys + rarest + (batch + 2) * (~eligible).float()
+        # The transitions to relabel positively: a random subset of those that can be (random keys, those first).
+        keys = th.rand(batch, generator=self._generator, device=self.device) - has_positive.float()
         rank = th.empty(batch, dtype=th.long, device=self.device)
         rank[th.argsort(keys)] = th.arange(batch, device=self.device)
-        wants_positive = eligible & (rank < round(self.positive_fraction * batch))
+        wants_positive = has_positive & (rank < round(self.positive_fraction * batch))
         wants_positive |= ~has_negative  # nothing negative to give: all candidates hold
-        # A random candidate of the wanted sign: argmax of random keys masked by the sign, uniform, or for "rarest"
-        # positives weighted by 1 / holds_for (log(u) / weight, the exponential-races form of weighted sampling).
+        # A random candidate of the wanted sign: the argmax of random keys masked by the sign.
         wanted = th.where(wants_positive[:, None], positive, ~positive)
-        wanted[: len(future)] = th.where(takes_future[: len(future), None], future, wanted[: len(future)])
         candidate_keys = th.rand(positive.shape, generator=self._generator, device=self.device)
-        if rarest_first:
-            weighted = th.log(candidate_keys.clamp_min(1e-12)) * holds_for.clamp_min(1)
-            candidate_keys = th.where(wants_positive[:, None], weighted, candidate_keys)
-            choice = th.argmax(th.where(wanted, candidate_keys, -th.inf), dim=1)
-        else:
-            choice = th.argmax(th.where(wanted, candidate_keys, -1.0), dim=1)
-        return choice, wants_positive, takes_future
+        choice = th.argmax(th.where(wanted, candidate_keys, -1.0), dim=1)
+        return choice, wants_positive
 
 
 def _not_a_goal_env(observation_space: spaces.Space, env: VecEnv | None) -> str:

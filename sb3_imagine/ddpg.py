@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import io
 import pathlib
+import warnings
 import zipfile
 from typing import Any, ClassVar, NoReturn, TypeVar
 
@@ -27,6 +28,7 @@ from stable_baselines3.common.type_aliases import GymEnv, RolloutReturn, Schedul
 from stable_baselines3.common.utils import polyak_update, update_learning_rate
 from stable_baselines3.common.vec_env import VecEnv
 
+from sb3_imagine import removed
 from sb3_imagine.buffers import ImagineReplayBuffer
 from sb3_imagine.language import Vocabulary
 from sb3_imagine.policies import ImaginePolicy
@@ -114,11 +116,6 @@ class ImagineDDPG(DDPG):
     :param noise_std: std of the Gaussian exploration noise, in units of the action range
     :param random_action_prob: probability of a uniform random action instead
     :param noise_free_fraction: probability that a whole round of rollouts uses the plain policy
-    :param imitation_weight: weight of self-imitation in the actor loss (0: the reference): the squared error between
-        pi(s, g) and the stored action a of each batch transition whose goal g its episode reaches later (the replay
-        buffer's ``future_fraction`` goals), where the critic prefers a to pi(s, g) (Nair et al. 2018's Q-filter), averaged
-        over those transitions. Needs ``ImagineReplayBuffer`` with ``future_fraction`` > 0 (not in the paper;
-        docs/departures.md)
     :param random_gripper_prob: probability that a uniform random action redraws the gripper (the action's last
         dimension, Playground-v1's a[2]) with the movement; otherwise it keeps the noisy policy's gripper, so that
         exploring does not drop what the agent carries. 1.0 is the reference (not in the paper; docs/departures.md)
@@ -176,7 +173,6 @@ class ImagineDDPG(DDPG):
         random_action_prob: float = 0.3,
         noise_free_fraction: float = 0.1,
         random_gripper_prob: float = 1.0,
-        imitation_weight: float = 0.0,
         stepping_stones: bool = False,
         critic_warmup_steps: int = 0,
         actor_learning_rate: float | None = None,
@@ -217,15 +213,8 @@ class ImagineDDPG(DDPG):
             raise ValueError(f"actor_learning_rate must be positive or None, got {actor_learning_rate!r}")
         if isinstance(critic_warmup_steps, bool) or not isinstance(critic_warmup_steps, int) or critic_warmup_steps < 0:
             raise ValueError(f"critic_warmup_steps must be a non-negative integer, got {critic_warmup_steps!r}")
-        if noise_std < 0 or action_l2 < 0 or imitation_weight < 0:
-            raise ValueError(
-                f"noise_std, action_l2 and imitation_weight must be non-negative, got {noise_std}, {action_l2} and "
-                f"{imitation_weight}"
-            )
-        takes_gamma = replay_buffer_class is not None and issubclass(replay_buffer_class, ImagineReplayBuffer)
-        if takes_gamma and (replay_buffer_kwargs or {}).get("n_steps", 1) > 1:
-            # The multi-step return discounts with the algorithm's gamma.
-            replay_buffer_kwargs = {"gamma": gamma, **(replay_buffer_kwargs or {})}
+        if noise_std < 0 or action_l2 < 0:
+            raise ValueError(f"noise_std and action_l2 must be non-negative, got {noise_std} and {action_l2}")
         super().__init__(
             policy,
             env,  # type: ignore[arg-type]
@@ -251,7 +240,6 @@ class ImagineDDPG(DDPG):
         self.random_action_prob = random_action_prob
         self.noise_free_fraction = noise_free_fraction
         self.random_gripper_prob = random_gripper_prob
-        self.imitation_weight = imitation_weight
         self.critic_warmup_steps = critic_warmup_steps
         self.actor_learning_rate = actor_learning_rate
         self.clip_target = clip_target
@@ -287,13 +275,6 @@ class ImagineDDPG(DDPG):
                 **self.replay_buffer_kwargs,
             )
         super()._setup_model()
-        if self.imitation_weight > 0 and not (
-            isinstance(self.replay_buffer, ImagineReplayBuffer) and self.replay_buffer.future_fraction > 0
-        ):
-            raise ValueError(
-                "imitation_weight > 0 imitates the transitions whose goal their episode reaches later: it needs "
-                "ImagineReplayBuffer with future_fraction > 0 (replay_buffer_kwargs={'future_fraction': 0.25})"
-            )
         if isinstance(self.policy, ImaginePolicy):
             # Saved with the model, so that load builds it with the value it has now, whatever the default then.
             self.policy_kwargs = {**{key: getattr(self.policy, key) for key in SAVED_WITHOUT_KEY}, **self.policy_kwargs}
@@ -432,7 +413,7 @@ class ImagineDDPG(DDPG):
             update_learning_rate(self.actor.optimizer, self.actor_learning_rate)
         assert self.replay_buffer is not None
         # Losses stay on the device and are read once per round: no host sync per gradient step.
-        actor_losses, critic_losses, q_values, imitated = [], [], [], []
+        actor_losses, critic_losses, q_values = [], [], []
         use_bf16 = self.use_bf16
         for _ in range(gradient_steps):
             self._n_updates += 1
@@ -444,8 +425,7 @@ class ImagineDDPG(DDPG):
                     next_q = th.cat(self.critic_target(data.next_observations, next_actions), dim=1).min(dim=1, keepdim=True)[
                         0
                     ]
-                    discounts = self.gamma if data.discounts is None else data.discounts  # n-step returns: gamma^n
-                    targets = data.rewards + (1 - data.dones) * discounts * next_q.float()
+                    targets = data.rewards + (1 - data.dones) * self.gamma * next_q.float()
                     if self.clip_target:
                         targets = targets.clamp(-1.0 / (1.0 - self.gamma), 0.0)
                 current_q = self.critic(data.observations, data.actions)
@@ -457,10 +437,7 @@ class ImagineDDPG(DDPG):
             critic_losses.append(critic_loss.detach())
             q_values.append(current_q[0].detach().float().mean())
             if self._n_updates > self.critic_warmup_steps:
-                actor_loss, imitated_share = self._actor_step(data, current_q[0], use_bf16)
-                actor_losses.append(actor_loss)
-                if imitated_share is not None:
-                    imitated.append(imitated_share)
+                actor_losses.append(self._actor_step(data, use_bf16))
             if self._n_updates <= self.critic_warmup_steps:
                 # The actor stays put: only the critic's target follows, every step (see critic_warmup_steps).
                 polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
@@ -478,34 +455,22 @@ class ImagineDDPG(DDPG):
             self.logger.record("train/actor_loss", th.stack(actor_losses).mean().item())
         self.logger.record("train/critic_loss", th.stack(critic_losses).mean().item())
         self.logger.record("train/q_mean", th.stack(q_values).mean().item())
-        if imitated:
-            self.logger.record("train/imitated_share", th.stack(imitated).mean().item())
         if isinstance(self.replay_buffer, ImagineReplayBuffer):
             self.logger.record("train/positive_ratio", self.replay_buffer.last_stats.positive_ratio)
 
-    def _actor_step(self, data: Any, current_q: th.Tensor, use_bf16: bool) -> tuple[th.Tensor, th.Tensor | None]:
-        """One gradient step of the actor on ``data``; its loss and, with self-imitation, the share imitated."""
-        imitated_share = None
+    def _actor_step(self, data: Any, use_bf16: bool) -> th.Tensor:
+        """One gradient step of the actor on ``data``; its loss."""
         # The actor's gradient flows through the critic's inputs; the critic's own weight gradients are not needed.
         self.critic.requires_grad_(False)
         with th.autocast(self.device.type, dtype=th.bfloat16, enabled=use_bf16):
             actions = self.actor(data.observations)
             q_of_actions = self.critic.q1_forward(data.observations, actions).float()
             actor_loss = -q_of_actions.mean() + self.action_l2 * actions.float().pow(2).mean()
-            reached_later = getattr(data, "reached_later", None)
-            if self.imitation_weight and reached_later is not None:
-                # Self-imitation with the Q-filter: where the stored action led to the goal and the critic rates it
-                # above the actor's, pull the actor towards it.
-                imitate = reached_later & (current_q.detach().float() > q_of_actions.detach()).squeeze(1)
-                squared_error = (actions.float() - data.actions).pow(2).sum(dim=1)
-                imitation_loss = (squared_error * imitate).sum() / imitate.sum().clamp_min(1)
-                actor_loss = actor_loss + self.imitation_weight * imitation_loss
-                imitated_share = imitate.float().mean()
         self.actor.optimizer.zero_grad()
         actor_loss.backward()
         self.actor.optimizer.step()
         self.critic.requires_grad_(True)
-        return actor_loss.detach(), imitated_share
+        return actor_loss.detach()
 
     def _update_targets(self) -> None:
         polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
@@ -542,7 +507,9 @@ class ImagineDDPG(DDPG):
     ) -> SelfImagineDDPG:
         """SB3's ``load``, refusing a path that holds no model with an error naming the path as given (SB3's own error
         names it with ``.zip`` added, the second name it tries), building a model saved without one of
-        :data:`SAVED_WITHOUT_KEY`'s policy keywords as it was built then, and leaving the file's ``load_with``
+        :data:`SAVED_WITHOUT_KEY`'s policy keywords as it was built then, dropping the options that left the package
+        (:mod:`sb3_imagine.removed`; a warning where the model was trained with another value than today's behaviour,
+        a ``ValueError`` where its networks were built with one), and leaving the file's ``load_with``
         (:class:`LoadWithImagineDDPG`, which stops any other loader) unread."""
         if isinstance(path, (str, pathlib.Path)):
             given = pathlib.Path(path)
@@ -555,19 +522,24 @@ class ImagineDDPG(DDPG):
                     "wrote (e.g. runs/imagine/model.zip)"
                 )
         custom_objects = {"load_with": LoadWithImagineDDPG(), **(custom_objects or {})}
-        saved = _saved_policy_kwargs(path, custom_objects)
-        if saved is not None and not SAVED_WITHOUT_KEY.keys() <= saved.keys():
-            custom_objects = {"policy_kwargs": {**SAVED_WITHOUT_KEY, **saved}, **custom_objects}
+        custom_objects = {**_as_built_now(path, custom_objects), **custom_objects}
         model = super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)
+        for name in removed.MODEL_ATTRIBUTES:
+            model.__dict__.pop(name, None)
         if isinstance(model.policy, ImaginePolicy):
             saved = getattr(model, "subgoals", None)  # absent from models saved before subgoals existed
             model.set_subgoals(None if saved is None else SubgoalMap.from_json(saved))
         return model
 
 
-def _saved_policy_kwargs(path: str | pathlib.Path | io.BufferedIOBase, custom_objects: dict[str, Any] | None) -> dict | None:
-    """The ``policy_kwargs`` a model file was saved with, None unless its policy is an :class:`ImaginePolicy`. Only the
-    file's ``data`` is read, and a file object is left where it was."""
+def _as_built_now(path: str | pathlib.Path | io.BufferedIOBase, custom_objects: dict[str, Any]) -> dict[str, Any]:
+    """The keyword dicts of a model file as this package builds them, for ``load``'s ``custom_objects``: the policy's
+    with :data:`SAVED_WITHOUT_KEY`'s values where the file lacks them, and the policy's and the replay buffer's
+    without the options that left the package (:mod:`sb3_imagine.removed`). Only the file's ``data`` is read, and a
+    file object is left where it was.
+
+    :raises ValueError: if the file's networks were built with an option that left the package
+    """
     file = open_path(path, "r", suffix="zip")
     start = file.tell()
     try:
@@ -578,7 +550,27 @@ def _saved_policy_kwargs(path: str | pathlib.Path | io.BufferedIOBase, custom_ob
             file.seek(start)
         else:
             file.close()
-    policy_class = data.get("policy_class")
-    if not (isinstance(policy_class, type) and issubclass(policy_class, ImaginePolicy)):
-        return None
-    return dict(data.get("policy_kwargs") or {})
+    where = str(path) if isinstance(path, (str, pathlib.Path)) else "the model"
+    built: dict[str, Any] = {}
+    policy_class, buffer_class = data.get("policy_class"), data.get("replay_buffer_class")
+    if isinstance(policy_class, type) and issubclass(policy_class, ImaginePolicy):
+        saved = dict(data.get("policy_kwargs") or {})
+        if removed.differing(saved, removed.POLICY_KWARGS):
+            raise ValueError(
+                f"{where} was saved with {removed.named(removed.differing(saved, removed.POLICY_KWARGS))}, which "
+                f"sb3_imagine no longer builds: load it with the package at commit {removed.COMMIT}, which has it "
+                "(docs/defaults.md)"
+            )
+        built["policy_kwargs"] = {**SAVED_WITHOUT_KEY, **removed.without(saved, removed.POLICY_KWARGS)}
+    training_only = removed.differing(data, removed.MODEL_ATTRIBUTES)
+    if isinstance(buffer_class, type) and issubclass(buffer_class, ImagineReplayBuffer):
+        saved = dict(data.get("replay_buffer_kwargs") or {})
+        training_only.update(removed.differing(saved, removed.BUFFER_KWARGS))
+        built["replay_buffer_kwargs"] = removed.without(saved, removed.BUFFER_KWARGS)
+    if training_only:
+        warnings.warn(
+            f"{where} was trained with {removed.named(training_only)}, which left sb3_imagine (commit {removed.COMMIT} "
+            "has it; docs/defaults.md): the model acts as trained, and trains on with the package's defaults",
+            stacklevel=3,
+        )
+    return built

@@ -115,10 +115,6 @@ class DecisionCache:
         packed = self.bits[slots] if steps is None else self.bits[slots, steps]
         return column_bits(packed, columns)
 
-    def holds_each(self, slots: th.Tensor, steps: th.Tensor, columns: th.Tensor) -> th.Tensor:
-        """The bit of one column per entry, all three index tensors broadcast together: -> their shape, bool."""
-        return ((self.bits[slots, steps, columns // 8] >> (columns % 8).to(th.uint8)) & 1).bool()
-
     @property
     def nbytes(self) -> int:
         """Bytes held by the bits and the per-slot scores."""

@@ -48,6 +48,7 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.utils import get_latest_run_id
 from stable_baselines3.common.vec_env import VecEnv
 
+from sb3_imagine import removed
 from sb3_imagine.checkpoint import (
     CHECKPOINT_FILES,
     LATEST,
@@ -360,19 +361,30 @@ def resumed_settings(
     defaults: Mapping[str, Any],
     given: Collection[str],
     overrides: Sequence[str],
+    removed_settings: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """The settings of a resumed run: the run's (``saved``), with those of ``overrides`` that the command line gives.
 
     Any other setting the command line gives must agree with the run's, whatever its value (a default one included):
-    a resumed run is the same run.
+    a resumed run is the same run. A saved setting that the script no longer has is dropped where it holds the value
+    of ``removed_settings`` (what the script does now), and refused otherwise: the run would not go on as it began.
 
     :param saved: the run's settings (its args.json), as JSON
     :param asked: the settings of the resuming command line, as JSON
     :param defaults: every setting's default, as JSON
     :param given: the settings the command line gives (:func:`fields_on_command_line`)
     :param overrides: the settings a resumed run may change
+    :param removed_settings: settings the script no longer has, with the value that is its behaviour now
+        (``sb3_imagine.removed.SETTINGS`` for ``train_imagine.py``)
     :raises RunFolderError: naming the settings that differ
     """
+    gone = removed.differing(saved, removed_settings or {})
+    if gone:
+        flags = ", ".join(f"--{name.replace('_', '-')} {value}" for name, value in gone.items())
+        raise RunFolderError(
+            f"the run was made with {flags}, which left sb3_imagine: resume it with the package at commit "
+            f"{removed.COMMIT}, which has them (docs/defaults.md)"
+        )
     run = {**defaults, **{name: value for name, value in saved.items() if name in defaults}}
     conflicts = [
         f"--{name.replace('_', '-')} {asked[name]} (the run's: {run[name]})"
@@ -387,7 +399,12 @@ def resumed_settings(
     return {**run, **{name: asked[name] for name in overrides if name in given}}
 
 
-def resumed_args(args: SettingsT, given: Collection[str] | None, overrides: Sequence[str]) -> SettingsT:
+def resumed_args(
+    args: SettingsT,
+    given: Collection[str] | None,
+    overrides: Sequence[str],
+    removed_settings: Mapping[str, Any] | None = None,
+) -> SettingsT:
     """A script's ``Args`` for ``--resume``: the settings of the run in its ``output_dir`` (:func:`saved_settings`), with
     those of ``overrides`` that the command line gives (:func:`resumed_settings`).
 
@@ -395,13 +412,14 @@ def resumed_args(args: SettingsT, given: Collection[str] | None, overrides: Sequ
         among its fields or its groups' fields; its class builds the defaults)
     :param given: the flags the command line gives (None: those unlike the defaults)
     :param overrides: the settings a resumed run may change
+    :param removed_settings: settings the script no longer has, with the value that is its behaviour now
     """
     asked, defaults = flat_settings(args), flat_settings(type(args)())
     if given is None:
         given = {name for name in asked if asked[name] != defaults[name]}
     folder = Path(asked["output_dir"])
     saved = saved_settings(folder, folder / "checkpoints")
-    merged = resumed_settings(saved, asked, defaults, set(given) - {"output_dir", "resume"}, overrides)
+    merged = resumed_settings(saved, asked, defaults, set(given) - {"output_dir", "resume"}, overrides, removed_settings)
     merged.update(output_dir=folder, resume=True, overwrite=False)
     return grouped_settings(type(args), merged)
 

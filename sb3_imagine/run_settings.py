@@ -121,14 +121,8 @@ class Departures:
     """polyak coefficient of the target-network updates"""
     target_update_interval: int | None = _DDPG["target_update_interval"]
     """gradient steps between two target-network updates (None: one per round)"""
-    future_fraction: float = _BUFFER["future_fraction"]
-    """share of each batch that may take a goal its episode achieves later (HER's "future")"""
-    n_steps: int = _BUFFER["n_steps"]
-    """steps of the critic's return before bootstrapping"""
     random_gripper_prob: float = _DDPG["random_gripper_prob"]
     """probability that an exploratory random action also redraws the gripper (0 keeps hold)"""
-    imitation_weight: float = _DDPG["imitation_weight"]
-    """weight of self-imitation in the actor loss (actions that led to a goal later; needs --future-fraction > 0)"""
     action_l2: float = _DDPG["action_l2"]
     """weight of the actor loss's action penalty, mean(pi(s)^2) (1.0: the reference's)"""
     critic_warmup_steps: int = _DDPG["critic_warmup_steps"]
@@ -158,8 +152,6 @@ class Ablations:
     """the actor and critic read R's language encoder (the paper), or train their own"""
     normalize_goals: bool = _POLICY["normalize_goals"]
     """standardise R's goal embeddings before the actor and critic read them"""
-    positive_choice: Literal["uniform", "rarest"] = _BUFFER["positive_choice"]
-    """which transitions get a positive hindsight goal: uniformly (the reference) or the rarest goals first"""
 
 
 @dataclass

@@ -1,15 +1,14 @@
 """Which goals fill the policy's batches, and which of them get the positive rewards?
 
     python scripts/batch_composition.py runs/demo/checkpoints/model_1500_episodes
-    python scripts/batch_composition.py CHECKPOINT --positive-choice rarest --batches 40
+    python scripts/batch_composition.py CHECKPOINT --batches 40 --batch-size 1536
 
 Loads a checkpoint folder written by ``examples/train_imagine.py`` (``model.zip``, ``replay_buffer.pkl`` and
 ``state.pkl``: a checkpoint that still keeps its replay buffer), attaches the model's reward function R and draws
 ``--batches`` batches as training does (goal-balanced episodes, candidate goals, R's verdicts, half of each batch
 positive where possible). Per predicate (the goal's first word: go, grasp, grow) and origin (a known goal, heard
 from the social partner, or an imagined one): its share of the batch's transitions and its share of the batch
-given a positive reward. ``--positive-choice`` replays the same memory under the other relabelling rule
-(``ImagineReplayBuffer``'s docstring).
+given a positive reward.
 """
 
 from __future__ import annotations
@@ -17,7 +16,6 @@ from __future__ import annotations
 from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
 
 import torch as th
 import tyro
@@ -34,8 +32,6 @@ from sb3_imagine.language import Vocabulary
 class Args:
     checkpoint: tyro.conf.Positional[Path]
     """a checkpoint folder of train_imagine.py that keeps its replay buffer (one of the newest two)"""
-    positive_choice: Literal["run", "uniform", "rarest"] = "run"
-    """the relabelling rule to sample with: the run's own, or another one"""
     batches: int = 40
     """batches to draw"""
     batch_size: int = 512
@@ -102,11 +98,8 @@ def main(args: Args) -> str:
     model = load(args.checkpoint)
     buffer = model.replay_buffer
     assert isinstance(buffer, ImagineReplayBuffer)
-    if args.positive_choice != "run":
-        buffer.positive_choice = args.positive_choice
-    text = (
-        f"{args.checkpoint}: {buffer.size():,} transitions, positive choice {buffer.positive_choice!r}, "
-        f"{args.batches} batches of {args.batch_size}\n\n" + table(*composition(model, args.batches, args.batch_size))
+    text = f"{args.checkpoint}: {buffer.size():,} transitions, {args.batches} batches of {args.batch_size}\n\n" + table(
+        *composition(model, args.batches, args.batch_size)
     )
     print(text)
     return text

@@ -45,8 +45,8 @@ def test_shares_add_up_and_the_positives_are_the_batches_own(batch_composition, 
     assert {predicate for predicate, _ in shares} <= {"go", "grasp", "grow"} | {
         sentence.split()[0] for sentence in GoalRepertoire.of(model).imagined_goals
     }
-    text = batch_composition.main(batch_composition.Args(checkpoint, positive_choice="rarest", batches=2, batch_size=64))
-    assert "positive choice 'rarest'" in text and text.rstrip().endswith("| 1.00 |")
+    text = batch_composition.main(batch_composition.Args(checkpoint, batches=2, batch_size=64))
+    assert "2 batches of 64" in text and text.rstrip().endswith("| 1.00 |")
 
 
 def test_a_folder_without_the_replay_buffer_is_refused(batch_composition, tmp_path):

@@ -149,10 +149,9 @@ def test_relabelled_rewards_match_the_oracle_with_reward_source_oracle():
     assert buffer.last_stats.n_candidates == 5 and buffer.last_stats.n_imagined_candidates == 2
 
 
-@pytest.mark.parametrize("choice", ["uniform", "rarest"])
-def test_positive_choice_rarest_gives_the_positives_to_rarely_achieved_goals(choice):
+def test_positives_go_to_transitions_and_achieved_goals_drawn_uniformly():
     vec_env = make_vec_env(PlaygroundEnv, n_envs=1)
-    buffer = make_buffer(env=vec_env, reward_source="oracle", positive_choice=choice)
+    buffer = make_buffer(env=vec_env, reward_source="oracle")
     # "go center" holds in every state of both episodes, the grasp goals only while the cat is held (4 of 5 steps
     # of the first episode): the rare goals of a batch.
     add_episode(buffer, cat_states(held=True), "grasp red cat", ["grasp red cat"])
@@ -167,85 +166,13 @@ def test_positive_choice_rarest_gives_the_positives_to_rarely_achieved_goals(cho
         oracle = holds(states, sentences)
         np.testing.assert_array_equal(batch.rewards.numpy()[:, 0], np.where(oracle, 0.0, -1.0))  # R's verdicts, always
         assert holds(states, ["go center"] * len(states)).all()
-        assert abs(buffer.last_stats.positive_ratio - 0.5) < 0.01  # half of the batch positive, either way
+        assert abs(buffer.last_stats.positive_ratio - 0.5) < 0.01  # half of the batch positive
         cat_held = holds(states, ["grasp red cat"] * len(states))
         assert 0.2 < cat_held.mean() < 0.5  # fewer than the positives to give
         rare += cat_held.sum()
         rare_given_rare += (cat_held & oracle & np.array([s.startswith("grasp") for s in sentences])).sum()
     share = rare_given_rare / rare  # of the transitions where a grasp goal holds, the share relabelled with one
-    if choice == "uniform":
-        assert 0.2 < share < 0.45  # half of them are chosen to be positive, then 2 goals of the 3 that hold
-    else:
-        assert share > 0.75  # all of them are positive (rarest first), most with a grasp goal (1 / count weights)
-
-
-def cat_grasped_from(step: int, until: int = T + 1):
-    """T + 1 states with a red cat and the agent at x = t / 100 (a tag of the step), the cat held from ``step`` on
-    (until before step ``until``)."""
-    states = []
-    for t in range(T + 1):
-        held = step <= t < until
-        cat = make_object("cat", "red", position=(t / 100, 0.0), held=held)
-        states.append(make_state(agent=(t / 100, 0.0), gripper_closed=held, objects=[cat, *far_objects("door", "sofa")]))
-    return np.array(states)
-
-
-def sampled_steps(batch):
-    """The step of each sampled transition, from the agent's x (cat_grasped_from's tag)."""
-    return np.rint(batch.observations["observation"][:, 0].numpy() * 100).astype(int)
-
-
-@pytest.mark.parametrize("future_fraction", [0.0, 0.5])
-def test_future_goals_pair_the_steps_before_an_achievement_with_it(future_fraction):
-    vec_env = make_vec_env(PlaygroundEnv, n_envs=1)
-    buffer = make_buffer(env=vec_env, reward_source="oracle", future_fraction=future_fraction)
-    add_episode(buffer, cat_grasped_from(3), "grasp red cat", ["grasp red cat"])
-    # The cat is achieved at step 3 only; "go center" holds in every state, the door never.
-    buffer.set_goals(VOCAB.encode_batch(["grasp red cat", "go center", "grasp blue door"]), VOCAB.encode_batch([]))
-    batch = buffer.sample(1024)
-    steps, sentences = sampled_steps(batch), VOCAB.decode_batch(batch.observations["desired_goal"].numpy())
-    states = batch.observations["observation"].numpy()
-    np.testing.assert_array_equal(batch.rewards.numpy()[:, 0], np.where(holds(states, sentences), 0.0, -1.0))
-    assert buffer.last_stats.positive_ratio == pytest.approx(0.5, abs=0.01)  # the positives are as many as before
-    before = steps < 3
-    cat_before = np.array([s == "grasp red cat" for s in sentences]) & before
-    n_future = round(future_fraction * 1024)
-    if future_fraction:
-        # The first n_future transitions before step 3 all aim at the cat, with reward -1; the others as before.
-        assert cat_before[:n_future].sum() == before[:n_future].sum() > 100
-        assert (batch.rewards.numpy()[:n_future, 0][before[:n_future]] == -1).all()
-    rest = slice(n_future, None)
-    assert 0.1 < cat_before[rest].sum() / before[rest].sum() < 0.5  # by chance only: a negative among two
-    # What self-imitation reads: exactly the transitions that took a goal of later in their episode.
-    reached_later = np.zeros(1024, dtype=bool)
-    reached_later[:n_future] = before[:n_future]
-    np.testing.assert_array_equal(batch.reached_later.numpy(), reached_later)
-
-
-def test_n_step_returns_sum_the_episode_s_next_rewards_and_discount_the_bootstrap():
-    vec_env = make_vec_env(PlaygroundEnv, n_envs=1)
-    gamma = 0.5
-    buffer = make_buffer(env=vec_env, reward_source="oracle", n_steps=3, gamma=gamma)
-    episode = cat_grasped_from(2, until=4)  # held in states 2 and 3 only
-    add_episode(buffer, episode, "grasp red cat", ["grasp red cat"])
-    buffer.set_goals(VOCAB.encode_batch(["grasp red cat"]), VOCAB.encode_batch([]))
-    batch = buffer.sample(512)
-    steps = sampled_steps(batch)
-    assert set(steps) == set(range(T))
-    for t in range(T):
-        horizon = min(3, T - t)
-        # r_{t+i} = 0 while the cat is held, else -1; none after the episode's end
-        expected = sum(gamma**i * (0.0 if 2 <= t + i < 4 else -1.0) for i in range(horizon))
-        rows = steps == t
-        np.testing.assert_allclose(batch.rewards.numpy()[rows, 0], expected)
-        np.testing.assert_allclose(batch.discounts.numpy()[rows, 0], gamma**horizon)
-        np.testing.assert_array_equal(
-            batch.next_observations["observation"].numpy()[rows], episode[[t + horizon]].repeat(rows.sum(), 0)
-        )
-    one_step = make_buffer(env=vec_env, reward_source="oracle")
-    add_episode(one_step, episode, "grasp red cat", ["grasp red cat"])
-    one_step.set_goals(VOCAB.encode_batch(["grasp red cat"]), VOCAB.encode_batch([]))
-    assert one_step.sample(8).discounts is None  # the algorithm's gamma, as before
+    assert 0.2 < share < 0.45  # half of them are chosen to be positive, then 2 goals of the 3 that hold
 
 
 def test_relabelled_rewards_match_the_learned_reward_network():
@@ -354,12 +281,9 @@ def test_sampling_without_a_reward_function_says_what_to_do():
         ({"reward_source": "env"}, "reward_source"),
         ({"reward_state": "later"}, "reward_state"),
         ({"positive_fraction": 1.5}, "positive_fraction"),
-        ({"positive_choice": "rare"}, "positive_choice"),
-        ({"future_fraction": -0.1}, "future_fraction"),
-        ({"n_steps": 0}, "n_steps"),
         ({"optimize_memory_usage": True}, "optimize_memory_usage"),
     ],
-    ids=["source", "state", "fraction", "choice", "future", "n_steps", "memory"],
+    ids=["source", "state", "fraction", "memory"],
 )
 def test_bad_arguments(kwargs, message):
     with pytest.raises(ValueError, match=message):
@@ -370,9 +294,9 @@ def test_sb3_save_and_load_replay_buffer_round_trip(tmp_path):
     from sb3_imagine import ImagineDDPG, LearnedRewardCallback
 
     env = make_vec_env(PlaygroundEnv, n_envs=2, seed=0)
-    rarest = {"positive_choice": "rarest"}  # trains, and travels with the buffer
+    fewer_positives = {"positive_fraction": 0.25}  # trains, and travels with the buffer
     model = ImagineDDPG(
-        "ImaginePolicy", env, buffer_size=50_000, batch_size=32, gradient_steps=2, seed=0, replay_buffer_kwargs=rarest
+        "ImaginePolicy", env, buffer_size=50_000, batch_size=32, gradient_steps=2, seed=0, replay_buffer_kwargs=fewer_positives
     )
     model.learn(8 * 50, callback=LearnedRewardCallback(imagination=None, first_reward_update=10**6))
     buffer = model.replay_buffer
@@ -383,12 +307,13 @@ def test_sb3_save_and_load_replay_buffer_round_trip(tmp_path):
     loaded_model.load_replay_buffer(tmp_path / "buffer")
     loaded = loaded_model.replay_buffer
     assert isinstance(loaded, ImagineReplayBuffer) and loaded.env is env and loaded.size() == buffer.size()
-    assert loaded.positive_choice == "rarest"
+    assert loaded.positive_fraction == 0.25
     older = buffer.__getstate__()
-    del older["positive_choice"]  # a buffer pickled before the option
+    # A buffer pickled with options that left the package: they are dropped.
+    older.update(future_fraction=0.0, n_steps=1, gamma=0.98, positive_choice="uniform")
     restored = ImagineReplayBuffer.__new__(ImagineReplayBuffer)
     restored.__setstate__(older)
-    assert restored.positive_choice == "uniform"
+    assert not any(hasattr(restored, name) for name in ("future_fraction", "n_steps", "gamma", "positive_choice"))
     for slot in range(8):
         np.testing.assert_array_equal(loaded.episode_states(slot), buffer.episode_states(slot))
     loaded.attach_reward_network(model.policy.reward_network)

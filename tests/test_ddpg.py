@@ -1,28 +1,28 @@
 import copy
 import re
+import warnings
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
 from gymnasium.wrappers import FlattenObservation
-from scenes import far_objects, make_object, make_state
+from runs import REMOVED_AT_TODAYS_VALUES, saved_with, with_saved_data
 from stable_baselines3 import DDPG
 from stable_baselines3.common.env_util import make_vec_env
-from stable_baselines3.common.logger import configure
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
 import playground_env  # noqa: F401 (registers Playground-v1 for the subprocess workers)
 from playground_env import TEST_GOALS, TRAIN_GOALS, PlaygroundEnv
-from playground_env.grammar import VOCABULARY, encode_goal
-from sb3_imagine import ImagineDDPG, ImagineReplayBuffer, LearnedRewardCallback
+from sb3_imagine import ImagineDDPG, ImagineReplayBuffer, LearnedRewardCallback, removed
 from sb3_imagine.checkpoint import save_atomically
 from sb3_imagine.ddpg import bf16_is_fast
 from sb3_imagine.evaluation import success_rates
-from sb3_imagine.language import Vocabulary
 from sb3_imagine.play import play, run_episode_ends
 
 SENTENCES = [*TRAIN_GOALS, *TEST_GOALS]
+PRETRAINED = Path(__file__).resolve().parents[1] / "pretrained"
 SMALL = {"buffer_size": 20_000, "batch_size": 32, "gradient_steps": 5}
 FAST_REWARD = {"n_batches_per_epoch": 5, "max_epochs": 2, "batch_size": 64}
 
@@ -217,12 +217,6 @@ def test_random_actions_keep_the_gripper_unless_they_redraw_it():
         ImagineDDPG("ImaginePolicy", env, random_gripper_prob=1.5, **SMALL)
 
 
-def test_n_step_returns_train_with_the_algorithm_s_discount():
-    model, _ = small_run(n_episodes=8, gamma=0.9, replay_buffer_kwargs={"n_steps": 3})
-    assert model.replay_buffer.n_steps == 3 and model.replay_buffer.gamma == 0.9
-    assert model.replay_buffer.sample(16).discounts is not None
-
-
 def test_save_and_load_keep_actions_and_goals(tmp_path):
     model, callback = small_run()
     obs, _ = PlaygroundEnv().reset(seed=0, options={"goal": "grasp any animal"})
@@ -281,42 +275,37 @@ def test_plain_ddpg_load_of_an_imagine_model_says_to_load_it_with_imagine_ddpg(t
     assert type(DDPG.load(tmp_path / "plain", env=model.get_env())) is DDPG
 
 
-def test_self_imitation_pulls_the_actor_towards_actions_that_reached_their_goal_later():
-    env = make_vec_env("playground_env:Playground-v1", n_envs=1, seed=0)
-    buffer_kwargs = {"reward_source": "oracle", "future_fraction": 0.5, "max_episode_steps": 5}
-    model = ImagineDDPG("ImaginePolicy", env, seed=0, replay_buffer_kwargs=buffer_kwargs, **SMALL)
-    model.set_logger(configure(None, []))
-    # One 5-step episode: the agent walks right onto a red cat and grasps it at the last step, always acting (0.9, 0, 1).
-    goal, action = encode_goal("grasp red cat")[None], np.array([[0.9, 0.0, 1.0]], dtype=np.float32)
-    cat, others, states = make_object("cat", "red", position=(0.5, 0.0)), far_objects("door", "sofa"), []
-    for t in range(6):
-        cat.held = t == 5
-        states.append(make_state(agent=(t / 10, 0.0), gripper_closed=cat.held, objects=[cat, *others]))
-    for t in range(5):
-        obs, nxt = ({"observation": s[None], "achieved_goal": s[None], "desired_goal": goal} for s in states[t : t + 2])
-        info = [{"descriptions": ["grasp red cat"], "sp_present": True}] if t == 4 else [{}]
-        model.replay_buffer.add(obs, nxt, action, np.array([-1.0]), np.array([t == 4]), info)
-    model.replay_buffer.set_goals(Vocabulary(VOCABULARY).encode_batch(["grasp red cat", "go center"]), np.zeros((0, 4)))
-    batch = model.replay_buffer.sample(256)
-    imitated = batch.reached_later
-    assert imitated.sum() > 20  # the steps before the grasp, paired with the goal reached later
-    start, errors = model.get_parameters(), {}
-    for weight in (0.0, 10.0):  # the same networks and replay memory, trained with and without self-imitation
-        model.set_parameters(start)
-        model.imitation_weight = weight
-        model.train(gradient_steps=50, batch_size=64)
-        with th.no_grad():
-            actions = model.actor(batch.observations)
-        errors[weight] = (actions - batch.actions).pow(2).sum(dim=1)[imitated].mean().item()
-    assert errors[10.0] < 0.5 * errors[0.0]
-
-
-def test_self_imitation_needs_goals_of_later_in_the_episode():
+def test_a_model_saved_with_options_that_left_the_package_loads_without_them(tmp_path):
+    model, _ = small_run(n_episodes=8, imagination=None)
+    path = save_atomically(model, tmp_path / "imagine")
+    obs, _ = PlaygroundEnv().reset(seed=0, options={"goal": "grasp any animal"})
     env = make_vec_env("playground_env:Playground-v1", n_envs=2, seed=0)
-    with pytest.raises(ValueError, match="future_fraction > 0"):
-        ImagineDDPG("ImaginePolicy", env, imitation_weight=1.0, **SMALL)
-    with pytest.raises(ValueError, match="imitation_weight"):
-        ImagineDDPG("ImaginePolicy", env, imitation_weight=-1.0, replay_buffer_kwargs={"future_fraction": 0.5}, **SMALL)
+    # At the values that are the package's behaviour now: dropped, without a word.
+    older = with_saved_data(path, tmp_path / "older.zip", saved_with(REMOVED_AT_TODAYS_VALUES))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        loaded = ImagineDDPG.load(older, env=env)
+    assert not any(hasattr(loaded, name) for name in removed.MODEL_ATTRIBUTES)
+    assert not set(loaded.replay_buffer_kwargs) & set(removed.BUFFER_KWARGS)
+    assert not set(loaded.policy_kwargs) & set(removed.POLICY_KWARGS)
+    np.testing.assert_array_equal(loaded.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0])
+    loaded.learn(4 * 50, callback=LearnedRewardCallback(imagination=None, first_reward_update=10**6))
+    # Trained with other values: it acts as trained, and says that it trains on without them.
+    trained = with_saved_data(path, tmp_path / "trained.zip", saved_with({"future_fraction": 0.25, "imitation_weight": 1.0}))
+    left = f"imitation_weight=1.0, future_fraction=0.25, which left sb3_imagine \\(commit {removed.COMMIT}"
+    with pytest.warns(UserWarning, match=left):
+        loaded = ImagineDDPG.load(trained, env=env)
+    np.testing.assert_array_equal(loaded.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0])
+
+
+@pytest.mark.parametrize("name", ["imagine.zip", "imagine_2020_release.zip"])
+def test_the_committed_models_load_without_the_options_that_left_the_package(name):
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        model = ImagineDDPG.load(PRETRAINED / name, device="cpu")
+    assert not any(hasattr(model, attribute) for attribute in removed.MODEL_ATTRIBUTES)
+    assert not set(model.policy_kwargs) & set(removed.POLICY_KWARGS)
+    assert not set(model.replay_buffer_kwargs) & set(removed.BUFFER_KWARGS)
 
 
 def test_oracle_reward_source_trains_without_a_reward_fit():

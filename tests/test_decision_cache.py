@@ -66,8 +66,6 @@ def test_only_stale_slots_and_new_columns_are_scored_and_the_bits_are_the_scorer
     assert calls[-1] == ([0], [8, 9, 10])
     cache.refresh(np.array([0]), version=2, score=scorer(calls))
     assert calls[-1] == ([0], list(range(11)))
-    each = cache.holds_each(th.tensor([[0], [0]]), th.tensor([[0, 1], [2, 2]]), th.tensor([[3], [10]]))
-    np.testing.assert_array_equal(each.numpy(), [[truth([0], [0], [3])[0, 0], truth([0], [1], [3])[0, 0]], [True, True]])
 
 
 def test_a_checkpoint_keeps_the_bits_and_a_pickle_leaves_them_to_be_rescored():

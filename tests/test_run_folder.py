@@ -12,8 +12,9 @@ import sys
 import time
 
 import pytest
-from runs import SCRIPT, TIMEOUT, assert_same_model, train, trained
+from runs import REMOVED_AT_TODAYS_VALUES, SCRIPT, TIMEOUT, assert_same_model, saved_with, train, trained, with_saved_data
 
+from sb3_imagine import removed
 from sb3_imagine.checkpoint import latest_checkpoint
 from sb3_imagine.run_folder import (
     LOCK_FILE,
@@ -374,6 +375,30 @@ def test_resume_compares_every_flag_typed_and_applies_allowed_ones_at_their_defa
     assert same.returncode == 0, same.stderr[-3000:]
     settings = json.loads((out / "args.json").read_text())
     assert (settings["progress_bar"], settings["device"], settings["seed"]) == (True, "auto", 1)
+
+
+def test_a_run_made_with_settings_that_left_the_package_resumes_at_their_values_of_today_only(finished, tmp_path):
+    out = copy_of(finished, tmp_path)
+    settings = json.loads((out / "args.json").read_text())
+    (out / "args.json").write_text(json.dumps({**settings, "future_fraction": 0.25, "n_steps": 3}))
+    refused = train(out, "--resume", "--total-episodes", "28")
+    assert refused.returncode != 0 and "Traceback" not in refused.stderr
+    assert (
+        f"the run was made with --future-fraction 0.25, --n-steps 3, which left sb3_imagine: resume it with the package "
+        f"at commit {removed.COMMIT}" in refused.stderr
+    )
+    # A run as an older package wrote it, at the values that are its behaviour now: its settings, its checkpoint's
+    # settings and saved model, resumed from the older checkpoint, end where the run itself ended.
+    (out / "args.json").write_text(json.dumps({**settings, **removed.SETTINGS}))
+    shutil.rmtree(out / "checkpoints" / "model_24_episodes")
+    older = out / "checkpoints" / "model_20_episodes"
+    (older / "settings.json").write_text(json.dumps({**json.loads((older / "settings.json").read_text()), **removed.SETTINGS}))
+    with_saved_data(older / "model.zip", tmp_path / "model.zip", saved_with(REMOVED_AT_TODAYS_VALUES))
+    shutil.move(tmp_path / "model.zip", older / "model.zip")
+    resumed = trained(out, "--resume")
+    assert "model_20_episodes (20 episodes" in resumed.stdout and "Warning" not in resumed.stderr
+    assert_same_model(finished / "model.zip", out / "model.zip")
+    assert not set(json.loads((out / "args.json").read_text())) & set(removed.SETTINGS)
 
 
 # ---------------------------------------------------------------------------------------------------
