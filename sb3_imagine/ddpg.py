@@ -104,9 +104,6 @@ class ImagineDDPG(DDPG):
     :param learning_starts: env steps of uniform random actions before learning
     :param batch_size: transitions per gradient step (the reference's effective batch: 6 x 256)
     :param tau: polyak coefficient of the once-per-round target update (1 - 0.95)
-    :param target_update_interval: gradient steps between two target updates; ``None`` (the reference):
-        one update at the end of each round, whatever ``gradient_steps``. With more gradient steps per
-        round than the reference's 50, ``50`` keeps the reference's pace of target updates per step.
     :param gamma: discount factor
     :param train_freq: env steps per env between two rounds of updates
     :param gradient_steps: gradient steps per round
@@ -116,9 +113,6 @@ class ImagineDDPG(DDPG):
     :param noise_std: std of the Gaussian exploration noise, in units of the action range
     :param random_action_prob: probability of a uniform random action instead
     :param noise_free_fraction: probability that a whole round of rollouts uses the plain policy
-    :param random_gripper_prob: probability that a uniform random action redraws the gripper (the action's last
-        dimension, Playground-v1's a[2]) with the movement; otherwise it keeps the noisy policy's gripper, so that
-        exploring does not drop what the agent carries. 1.0 is the reference (not in the paper; docs/departures.md)
     :param stepping_stones: learn by trial which known goal to reach first on the way to each goal, and act through it
         (:mod:`sb3_imagine.stepping_stones`): each episode's stone is drawn by Thompson sampling once R has been fitted,
         its outcome judged on the final state as hindsight judges (R; the oracle with ``reward_source="oracle"``);
@@ -172,13 +166,11 @@ class ImagineDDPG(DDPG):
         noise_std: float = 0.2,
         random_action_prob: float = 0.3,
         noise_free_fraction: float = 0.1,
-        random_gripper_prob: float = 1.0,
         stepping_stones: bool = False,
         critic_warmup_steps: int = 0,
         actor_learning_rate: float | None = None,
         clip_target: bool = True,
         mixed_precision: str = "auto",
-        target_update_interval: int | None = None,
         action_noise: ActionNoise | None = None,
         policy_kwargs: dict[str, Any] | None = None,
         stats_window_size: int = 100,
@@ -191,7 +183,6 @@ class ImagineDDPG(DDPG):
         probabilities = (
             ("random_action_prob", random_action_prob),
             ("noise_free_fraction", noise_free_fraction),
-            ("random_gripper_prob", random_gripper_prob),
         )
         for name, value in probabilities:
             if not 0.0 <= value <= 1.0:
@@ -203,12 +194,6 @@ class ImagineDDPG(DDPG):
             )
         if mixed_precision not in MIXED_PRECISION:
             raise ValueError(f"unknown mixed_precision {mixed_precision!r}; choose one of {MIXED_PRECISION}")
-        if target_update_interval is not None and (
-            isinstance(target_update_interval, bool)
-            or not isinstance(target_update_interval, int)
-            or target_update_interval < 1
-        ):
-            raise ValueError(f"target_update_interval must be a positive integer or None, got {target_update_interval!r}")
         if actor_learning_rate is not None and not actor_learning_rate > 0:
             raise ValueError(f"actor_learning_rate must be positive or None, got {actor_learning_rate!r}")
         if isinstance(critic_warmup_steps, bool) or not isinstance(critic_warmup_steps, int) or critic_warmup_steps < 0:
@@ -239,12 +224,10 @@ class ImagineDDPG(DDPG):
         self.noise_std = noise_std
         self.random_action_prob = random_action_prob
         self.noise_free_fraction = noise_free_fraction
-        self.random_gripper_prob = random_gripper_prob
         self.critic_warmup_steps = critic_warmup_steps
         self.actor_learning_rate = actor_learning_rate
         self.clip_target = clip_target
         self.mixed_precision = mixed_precision
-        self.target_update_interval = target_update_interval
         self._stats_window_size = stats_window_size  # TD3 takes it; SB3's DDPG does not pass it on
         self._noise_free_round: bool | None = None  # drawn at a round's first action
         # Goals acted on through a subgoal (sb3_imagine.subgoals), as plain lists so that they save with the model;
@@ -259,6 +242,13 @@ class ImagineDDPG(DDPG):
             self._setup_model()
 
     def _setup_model(self) -> None:
+        n_critics = self.policy_kwargs.get("n_critics", 1)
+        if n_critics != 1:
+            raise ValueError(
+                f"ImagineDDPG trains one critic, as DDPG does, not policy_kwargs' n_critics={n_critics!r}: twin critics "
+                f"left the package (commit {removed.COMMIT} has them; docs/defaults.md), and SB3's TD3('ImaginePolicy', "
+                "env) trains them"
+            )
         buffer_class = self.replay_buffer_class
         if self.env is None and self.replay_buffer is None and buffer_class and issubclass(buffer_class, ImagineReplayBuffer):
             # A model loaded without an env, to act (SB3's load(path), rl_zoo3's enjoy). SB3 asserts an env for every
@@ -323,12 +313,7 @@ class ImagineDDPG(DDPG):
             # The reference's exploration: Gaussian noise, then a share of uniform random actions.
             scaled = np.clip(scaled + self.noise_std * self.exploration_rng.standard_normal(scaled.shape), -1.0, 1.0)
             random = self.exploration_rng.random(n_envs) < self.random_action_prob
-            gripper = scaled[:, -1].copy()
             scaled[random] = self.exploration_rng.uniform(-1.0, 1.0, size=(int(random.sum()), scaled.shape[1]))
-            if self.random_gripper_prob < 1.0:
-                # The random action keeps the (noisy) policy's gripper, unless it redraws it too.
-                keep = random & (self.exploration_rng.random(n_envs) >= self.random_gripper_prob)
-                scaled[keep, -1] = gripper[keep]
         scaled = scaled.astype(np.float32)
         return self.policy.unscale_action(scaled), scaled
 
@@ -422,30 +407,23 @@ class ImagineDDPG(DDPG):
             with th.autocast(self.device.type, dtype=th.bfloat16, enabled=use_bf16):
                 with th.no_grad():
                     next_actions = self.actor_target(data.next_observations)
-                    next_q = th.cat(self.critic_target(data.next_observations, next_actions), dim=1).min(dim=1, keepdim=True)[
-                        0
-                    ]
+                    next_q = self.critic_target.q1_forward(data.next_observations, next_actions)
                     targets = data.rewards + (1 - data.dones) * self.gamma * next_q.float()
                     if self.clip_target:
                         targets = targets.clamp(-1.0 / (1.0 - self.gamma), 0.0)
-                current_q = self.critic(data.observations, data.actions)
-                critic_loss = sum(F.mse_loss(q.float(), targets) for q in current_q)
-            assert isinstance(critic_loss, th.Tensor)
+                current_q = self.critic.q1_forward(data.observations, data.actions)
+                critic_loss = F.mse_loss(current_q.float(), targets)
             self.critic.optimizer.zero_grad()
             critic_loss.backward()
             self.critic.optimizer.step()
             critic_losses.append(critic_loss.detach())
-            q_values.append(current_q[0].detach().float().mean())
+            q_values.append(current_q.detach().float().mean())
             if self._n_updates > self.critic_warmup_steps:
                 actor_losses.append(self._actor_step(data, use_bf16))
             if self._n_updates <= self.critic_warmup_steps:
                 # The actor stays put: only the critic's target follows, every step (see critic_warmup_steps).
                 polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
-            elif self.target_update_interval is not None and self._n_updates % self.target_update_interval == 0:
-                self._update_targets()
-        if self.target_update_interval is None and not (
-            self.critic_warmup_steps and self._n_updates <= self.critic_warmup_steps
-        ):
+        if not (self.critic_warmup_steps and self._n_updates <= self.critic_warmup_steps):
             # One target update per round (the reference), not per gradient step; a warm-up round has had its own.
             self._update_targets()
         if gradient_steps == 0:

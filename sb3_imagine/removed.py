@@ -18,7 +18,7 @@ COMMIT = "a31603b"
 ANY_VALUE = object()
 """In the tables below: an option that changed nothing on its own, dropped whatever its value."""
 
-MODEL_ATTRIBUTES: dict[str, Any] = {"imitation_weight": 0.0}
+MODEL_ATTRIBUTES: dict[str, Any] = {"imitation_weight": 0.0, "random_gripper_prob": 1.0, "target_update_interval": None}
 """``ImagineDDPG`` keywords, saved as attributes of the model; they act on training only."""
 
 POLICY_KWARGS: dict[str, Any] = {}
@@ -38,6 +38,9 @@ SETTINGS: dict[str, Any] = {
     "n_steps": 1,
     "imitation_weight": 0.0,
     "positive_choice": "uniform",
+    "random_gripper_prob": 1.0,
+    "target_update_interval": None,
+    "n_critics": 1,
 }
 """``examples/train_imagine.py`` flags, as a run's ``args.json`` and its checkpoints' ``settings.json`` keep them."""
 

@@ -115,14 +115,8 @@ class Departures:
 
     critic_layer_norm: bool = _POLICY["critic_layer_norm"]
     """a layer norm after every hidden layer of the critic (docs/defaults.md); --no-critic-layer-norm: the paper's"""
-    n_critics: int = 1  # DDPG's single critic (SB3's DDPG sets it; ImaginePolicy's own default is TD3's 2)
-    """critics trained side by side, the smallest target value bootstrapped (2: TD3's clipped double Q)"""
     tau: float = _DDPG["tau"]
     """polyak coefficient of the target-network updates"""
-    target_update_interval: int | None = _DDPG["target_update_interval"]
-    """gradient steps between two target-network updates (None: one per round)"""
-    random_gripper_prob: float = _DDPG["random_gripper_prob"]
-    """probability that an exploratory random action also redraws the gripper (0 keeps hold)"""
     action_l2: float = _DDPG["action_l2"]
     """weight of the actor loss's action penalty, mean(pi(s)^2) (1.0: the reference's)"""
     critic_warmup_steps: int = _DDPG["critic_warmup_steps"]

@@ -168,23 +168,6 @@ def test_the_actor_can_learn_at_a_rate_of_its_own():
             ImagineDDPG("ImaginePolicy", env, actor_learning_rate=bad, **SMALL)
 
 
-def test_target_update_interval_updates_targets_every_k_gradient_steps():
-    env = make_vec_env("playground_env:Playground-v1", n_envs=2, seed=0)
-    model = ImagineDDPG("ImaginePolicy", env, seed=0, target_update_interval=3, **SMALL)
-    model.learn(4 * 50, callback=LearnedRewardCallback(imagination=None, first_reward_update=10**6))
-    model._n_updates = 0
-    target = model.critic_target.q_networks[0].head[0].weight
-    expected = target.clone()
-    for _ in range(7):
-        model.train(gradient_steps=1, batch_size=32)
-        if model._n_updates % 3 == 0:
-            expected = 0.95 * expected + 0.05 * model.critic.q_networks[0].head[0].weight
-        th.testing.assert_close(target, expected)
-    for bad in (0, 2.5, True):
-        with pytest.raises(ValueError, match="target_update_interval"):
-            ImagineDDPG("ImaginePolicy", env, target_update_interval=bad, **SMALL)
-
-
 def test_exploration_modes():
     env = make_vec_env("playground_env:Playground-v1", n_envs=4, seed=0)
     model = ImagineDDPG("ImaginePolicy", env, seed=0, random_action_prob=0.0, noise_std=0.0, **SMALL)
@@ -199,22 +182,6 @@ def test_exploration_modes():
     model._noise_free_round, model.noise_std, model.random_action_prob = False, 0.0, 1.0
     random = np.stack([model._sample_action(0, n_envs=4)[0] for _ in range(200)])
     assert np.abs(random.mean()) < 0.1 and random.min() < -0.9 and random.max() > 0.9
-
-
-def test_random_actions_keep_the_gripper_unless_they_redraw_it():
-    env = make_vec_env("playground_env:Playground-v1", n_envs=4, seed=0)
-    model = ImagineDDPG("ImaginePolicy", env, seed=0, random_action_prob=1.0, noise_std=0.0, random_gripper_prob=0.0, **SMALL)
-    model._last_obs, model._noise_free_round = env.reset(), False
-    greedy, _ = model.predict(model._last_obs, deterministic=True)
-    actions = np.stack([model._sample_action(0, n_envs=4)[0] for _ in range(100)])
-    np.testing.assert_allclose(actions[:, :, 2], np.broadcast_to(greedy[:, 2], (100, 4)), atol=1e-6)  # held as it was
-    assert actions[:, :, :2].std() > 0.5  # the movement is redrawn
-    model.random_gripper_prob = 0.25
-    actions = np.stack([model._sample_action(0, n_envs=4)[0] for _ in range(400)])
-    redrawn = np.abs(actions[:, :, 2] - greedy[:, 2]) > 1e-6
-    assert redrawn.mean() == pytest.approx(0.25, abs=0.05)
-    with pytest.raises(ValueError, match="random_gripper_prob"):
-        ImagineDDPG("ImaginePolicy", env, random_gripper_prob=1.5, **SMALL)
 
 
 def test_save_and_load_keep_actions_and_goals(tmp_path):
@@ -296,6 +263,19 @@ def test_a_model_saved_with_options_that_left_the_package_loads_without_them(tmp
     with pytest.warns(UserWarning, match=left):
         loaded = ImagineDDPG.load(trained, env=env)
     np.testing.assert_array_equal(loaded.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0])
+
+
+def test_one_critic_is_trained_and_twin_critics_are_refused_with_the_commit_that_has_them(tmp_path):
+    env = make_vec_env("playground_env:Playground-v1", n_envs=2, seed=0)
+    twin = f"not policy_kwargs' n_critics=2: twin critics left the package \\(commit {removed.COMMIT}"
+    with pytest.raises(ValueError, match=twin):
+        ImagineDDPG("ImaginePolicy", env, policy_kwargs={"n_critics": 2}, **SMALL)
+    model = ImagineDDPG("ImaginePolicy", env, seed=0, **SMALL)
+    assert model.policy.critic.n_critics == 1
+    path = save_atomically(model, tmp_path / "imagine")
+    trained_with_twins = with_saved_data(path, tmp_path / "twins.zip", lambda data: data["policy_kwargs"].update(n_critics=2))
+    with pytest.raises(ValueError, match=twin):
+        ImagineDDPG.load(trained_with_twins, env=env)
 
 
 @pytest.mark.parametrize("name", ["imagine.zip", "imagine_2020_release.zip"])
