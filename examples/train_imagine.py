@@ -201,8 +201,6 @@ def new_model(args: Args, env: VecEnv) -> ImagineDDPG:
         },
         policy_kwargs={
             "architecture": args.architecture,
-            "goal_encoder": args.ablations.goal_encoder,
-            "normalize_goals": args.ablations.normalize_goals and args.ablations.goal_encoder == "reward",
             "critic_layer_norm": args.departures.critic_layer_norm,
         },
         seed=args.seed,

@@ -14,7 +14,6 @@ from stable_baselines3.common.policies import BaseModel, BasePolicy
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from stable_baselines3.td3.policies import TD3Policy
 from torch import nn
-from torch.nn import functional as F
 
 from sb3_imagine.language import LanguageEncoder, check_word_ids, embed_goals
 from sb3_imagine.reward.network import RewardNetwork
@@ -22,7 +21,6 @@ from sb3_imagine.subgoals import SubgoalMap
 from sb3_imagine.torch_layers import GatedDeepSet, GatedFlat, split_objects
 
 ARCHITECTURES = ("modular", "flat")
-GOAL_ENCODERS = ("reward", "own")
 # Reference sizes (the paper, Supp. Section 11.2, and the reference release): per-object encoders [256, 3 * 84]
 # and [256, 3 * 87], heads [256]; the flat baseline uses an MLP [256, 256].
 MODULAR_ACTOR_ENCODER = (256, 252)
@@ -47,14 +45,10 @@ class GoalEmbedder:
     nobody has to invalidate it.
 
     :param reward_network: the reward network whose encoder embeds the goals
-    :param normalize: standardise each embedding (a layer norm without weights), so that the policy
-        sees goal embeddings of one scale before and after reward fits (docs/defaults.md, "Goal
-        embeddings that stay put")
     """
 
-    def __init__(self, reward_network: RewardNetwork, normalize: bool = False) -> None:
+    def __init__(self, reward_network: RewardNetwork) -> None:
         self.reward_network = reward_network
-        self.normalize = normalize
         self._last_ids: th.Tensor | None = None
         self._last_key: tuple[int, int] | None = None
         self._last_embeddings: th.Tensor | None = None
@@ -69,31 +63,8 @@ class GoalEmbedder:
             return self._last_embeddings
         with th.no_grad():
             embeddings = embed_goals(self.encoder, goal_ids)
-            if self.normalize:
-                # A tiny epsilon: at initialisation the embeddings' variance is about 5e-5 per unit.
-                embeddings = F.layer_norm(embeddings, embeddings.shape[-1:], eps=1e-10)
         self._last_ids, self._last_key, self._last_embeddings = goal_ids, key, embeddings
         return embeddings
-
-
-class OwnGoalEncoder(nn.Module):
-    """A language encoder of the actor's or the critic's own, trained by that network's loss.
-
-    A departure from the paper (docs/departures.md): the policy reads its
-    own encoder instead of the reward network's, so reward fits do not move the goal embeddings
-    under it. Same architecture and initialisation as the reward's encoder (:class:`LanguageEncoder`).
-
-    :param vocab_size: number of word ids, padding included
-    :param embedding_dim: LSTM units
-    :param max_length: words per sentence
-    """
-
-    def __init__(self, vocab_size: int, embedding_dim: int, max_length: int) -> None:
-        super().__init__()
-        self.encoder = LanguageEncoder(vocab_size, embedding_dim, max_length)
-
-    def forward(self, goal_ids: th.Tensor) -> th.Tensor:
-        return embed_goals(self.encoder, goal_ids)
 
 
 class ObjectSlots:
@@ -123,13 +94,6 @@ class ObjectSlots:
         return slots
 
 
-def _goal_encoder(goal_embedder: GoalEmbedder, goal_encoder: str) -> GoalEmbedder | OwnGoalEncoder:
-    if goal_encoder == "reward":
-        return goal_embedder
-    encoder = goal_embedder.encoder
-    return OwnGoalEncoder(encoder.vocab_size, encoder.embedding_dim, encoder.max_length)
-
-
 class ImagineActor(BasePolicy):
     """Deterministic actor pi(s, g): modular attention over objects, or the flat baseline.
 
@@ -139,8 +103,7 @@ class ImagineActor(BasePolicy):
     :param architecture: ``"modular"`` (MA) or ``"flat"`` (FA)
     :param n_objects: objects in the state
     :param body_features: body features at the start of o_t
-    :param goal_encoder: ``"reward"`` (read the reward network's encoder, the paper) or ``"own"``
-        (an encoder trained by the actor's loss)
+    :param object_slots: the object slots shared with the critic (default: the actor's own)
     """
 
     def __init__(
@@ -151,12 +114,10 @@ class ImagineActor(BasePolicy):
         architecture: str = "modular",
         n_objects: int = 3,
         body_features: int = 3,
-        goal_encoder: str = "reward",
         object_slots: ObjectSlots | None = None,
     ) -> None:
         super().__init__(observation_space, action_space, squash_output=True)
         self.goal_embedder = goal_embedder
-        self.goals = _goal_encoder(goal_embedder, goal_encoder)
         self.object_slots = object_slots or ObjectSlots(n_objects, body_features)
         self.architecture = architecture
         self.n_objects = n_objects
@@ -172,7 +133,7 @@ class ImagineActor(BasePolicy):
 
     def forward(self, obs: PyTorchObs) -> th.Tensor:  # type: ignore[override]
         assert isinstance(obs, dict)
-        goals = self.goals(obs["desired_goal"])
+        goals = self.goal_embedder(obs["desired_goal"])
         if self.architecture == "modular":
             # (batch, 240) -> (batch, n_objects, 84)
             return self.net(self.object_slots(obs["observation"]), goals)
@@ -196,8 +157,7 @@ class ImagineCritic(BaseModel):
     :param n_objects: objects in the state
     :param body_features: body features at the start of o_t
     :param n_critics: number of critic networks
-    :param goal_encoder: ``"reward"`` (read the reward network's encoder, the paper) or ``"own"``
-        (one encoder trained by the critics' loss)
+    :param object_slots: the object slots shared with the actor (default: the critic's own)
     :param layer_norm: a layer norm after every hidden linear layer of each critic (not in the paper)
     """
 
@@ -210,13 +170,11 @@ class ImagineCritic(BaseModel):
         n_objects: int = 3,
         body_features: int = 3,
         n_critics: int = 1,
-        goal_encoder: str = "reward",
         object_slots: ObjectSlots | None = None,
         layer_norm: bool = False,
     ) -> None:
         super().__init__(observation_space, action_space)
         self.goal_embedder = goal_embedder
-        self.goals = _goal_encoder(goal_embedder, goal_encoder)
         self.object_slots = object_slots or ObjectSlots(n_objects, body_features)
         self.architecture = architecture
         self.n_objects = n_objects
@@ -237,7 +195,7 @@ class ImagineCritic(BaseModel):
 
     def _inputs(self, obs: PyTorchObs, actions: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
         assert isinstance(obs, dict)
-        goals = self.goals(obs["desired_goal"])
+        goals = self.goal_embedder(obs["desired_goal"])
         if self.architecture == "modular":
             objects = self.object_slots(obs["observation"])
             # (batch, action_dim) -> (batch, n_objects, action_dim); then (batch, n_objects, 84 + action_dim)
@@ -276,15 +234,7 @@ class ImaginePolicy(TD3Policy):
     :param activation_fn: unused (ReLU throughout, as in the reference)
     :param optimizer_class: optimiser of the actor and critic
     :param optimizer_kwargs: its keyword arguments, excluding the learning rate
-    :param n_critics: number of critics (DDPG sets 1)
-    :param goal_encoder: where the actor and critic get goal embeddings: ``"reward"``, the reward
-        network's encoder without gradient (the paper, the default), or ``"own"``, an encoder in each
-        of them trained by its loss, which reward fits leave alone (docs/defaults.md, "Goal embeddings
-        that stay put": better on the go goals, not yet on full IMAGINE)
-    :param normalize_goals: with ``goal_encoder="reward"``, standardise the reward encoder's embeddings
-        before the actor and critic read them (a layer norm without weights): reward fits grow their
-        norm a hundredfold, which saturates gates learnt on the initial scale (docs/defaults.md, "Goal
-        embeddings that stay put": it wins the go-goal check and lost full IMAGINE, so it is off by default)
+    :param n_critics: number of critics (DDPG sets 1, TD3 2)
     :param critic_layer_norm: a layer norm after every hidden linear layer of the critics, before its ReLU (not in
         the paper, measured to learn faster: docs/defaults.md, "Other sample-efficiency levers"); ``False`` is the
         paper's critic
@@ -310,19 +260,11 @@ class ImaginePolicy(TD3Policy):
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
         optimizer_kwargs: dict[str, Any] | None = None,
         n_critics: int = 2,
-        goal_encoder: str = "reward",
-        normalize_goals: bool = False,
         critic_layer_norm: bool = True,
         **kwargs: Any,
     ) -> None:
         if architecture not in ARCHITECTURES:
             raise ValueError(f"unknown architecture {architecture!r}; choose one of {ARCHITECTURES}")
-        if goal_encoder not in GOAL_ENCODERS:
-            raise ValueError(f"unknown goal_encoder {goal_encoder!r}; choose one of {GOAL_ENCODERS}")
-        if normalize_goals and goal_encoder != "reward":
-            raise ValueError("normalize_goals applies to the reward network's encoder: use it with goal_encoder='reward'")
-        self.goal_encoder = goal_encoder
-        self.normalize_goals = normalize_goals
         self.critic_layer_norm = critic_layer_norm
         _check_goal_space(observation_space)
         self.architecture = architecture
@@ -359,7 +301,7 @@ class ImaginePolicy(TD3Policy):
             hidden_dim=self.reward_hidden_dim,
             max_length=len(goal_space.nvec),
         )
-        self.goal_embedder = GoalEmbedder(self.reward_network, normalize=self.normalize_goals)
+        self.goal_embedder = GoalEmbedder(self.reward_network)
         self.object_slots = ObjectSlots(self.n_objects, self.body_features)
         super()._build(lr_schedule)
 
@@ -372,7 +314,6 @@ class ImaginePolicy(TD3Policy):
             self.architecture,
             self.n_objects,
             self.body_features,
-            goal_encoder=self.goal_encoder,
             object_slots=self.object_slots,
         ).to(self.device)
 
@@ -386,7 +327,6 @@ class ImaginePolicy(TD3Policy):
             self.n_objects,
             self.body_features,
             n_critics=int(self.critic_kwargs["n_critics"]),  # type: ignore[call-overload]
-            goal_encoder=self.goal_encoder,
             object_slots=self.object_slots,
             layer_norm=self.critic_layer_norm,
         ).to(self.device)
@@ -436,8 +376,6 @@ class ImaginePolicy(TD3Policy):
             body_features=self.body_features,
             embedding_dim=self.embedding_dim,
             reward_hidden_dim=self.reward_hidden_dim,
-            goal_encoder=self.goal_encoder,
-            normalize_goals=self.normalize_goals,
             critic_layer_norm=self.critic_layer_norm,
         )
         return data

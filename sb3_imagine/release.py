@@ -214,17 +214,15 @@ def import_release(policy_path: str | Path, reward_path: str | Path, env: GymEnv
     :param env: a Playground env (one env or a VecEnv): its ``vocabulary``, ``object_types``, ``state_layout`` and
         ``train_goals`` map the release's orders and give the known goals
     :param model_kwargs: forwarded to :class:`ImagineDDPG` (e.g. ``seed``, ``device``, ``buffer_size``); the policy
-        must stay the modular one whose goals come from R's encoder
+        must stay the modular one
     :return: the model, with ``release_import`` recording the source
     """
     weights = read_release(policy_path, reward_path)
     model = ImagineDDPG("ImaginePolicy", env, **model_kwargs)
     policy = model.policy
     assert isinstance(policy, ImaginePolicy)
-    if policy.architecture != "modular" or policy.goal_encoder != "reward":
-        raise ValueError(
-            "the release's agent is the modular policy reading R's goal embeddings: keep the default policy_kwargs"
-        )
+    if policy.architecture != "modular":
+        raise ValueError("the release's agent is the modular policy: keep the default policy_kwargs")
     vec_env = model.get_env()
     assert vec_env is not None
 

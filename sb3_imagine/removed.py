@@ -21,7 +21,7 @@ ANY_VALUE = object()
 MODEL_ATTRIBUTES: dict[str, Any] = {"imitation_weight": 0.0, "random_gripper_prob": 1.0, "target_update_interval": None}
 """``ImagineDDPG`` keywords, saved as attributes of the model; they act on training only."""
 
-POLICY_KWARGS: dict[str, Any] = {}
+POLICY_KWARGS: dict[str, Any] = {"goal_encoder": "reward", "normalize_goals": False}
 """``ImaginePolicy`` keywords, saved in the model's ``policy_kwargs``; they shape the networks or how they act."""
 
 BUFFER_KWARGS: dict[str, Any] = {
@@ -41,6 +41,8 @@ SETTINGS: dict[str, Any] = {
     "random_gripper_prob": 1.0,
     "target_update_interval": None,
     "n_critics": 1,
+    "goal_encoder": "reward",
+    "normalize_goals": False,
 }
 """``examples/train_imagine.py`` flags, as a run's ``args.json`` and its checkpoints' ``settings.json`` keep them."""
 

@@ -139,16 +139,6 @@ class Departures:
 
 
 @dataclass
-class Ablations:
-    """variants that lost to the defaults (docs/defaults.md, "Goal embeddings that stay put"), kept to reproduce them"""
-
-    goal_encoder: Literal["reward", "own"] = _POLICY["goal_encoder"]
-    """the actor and critic read R's language encoder (the paper), or train their own"""
-    normalize_goals: bool = _POLICY["normalize_goals"]
-    """standardise R's goal embeddings before the actor and critic read them"""
-
-
-@dataclass
 class Evaluation:
     """what is measured, with the env's oracle, and never fed back to the agent"""
 
@@ -213,14 +203,12 @@ class Args:
     evaluation: tyro.conf.OmitArgPrefixes[Evaluation] = field(default_factory=Evaluation)
     run_folder: tyro.conf.OmitArgPrefixes[RunFolder] = field(default_factory=RunFolder)
     departures: tyro.conf.OmitArgPrefixes[Departures] = field(default_factory=Departures)
-    ablations: tyro.conf.OmitArgPrefixes[Ablations] = field(default_factory=Ablations)
     # The groups above take no comment: tyro would show it as each group's description, in place of its docstring.
 
 
 __all__ = [
     "DEFAULT_TOTAL_EPISODES",
     "RESUME_OVERRIDES",
-    "Ablations",
     "Args",
     "Departures",
     "Evaluation",

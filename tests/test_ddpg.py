@@ -388,17 +388,16 @@ def test_a_flattened_playground_is_named(make_env):
         ImagineDDPG("ImaginePolicy", make_env(), **SMALL)
 
 
-def test_raw_goal_embeddings_by_default_and_standardised_ones_load_as_saved(tmp_path):
-    env = make_vec_env("playground_env:Playground-v1", n_envs=2, seed=0)
-    assert ImagineDDPG("ImaginePolicy", env, **SMALL).policy.normalize_goals is False  # the paper's
-    assert DDPG("ImaginePolicy", env, batch_size=32).policy.normalize_goals is False
-    model = ImagineDDPG("ImaginePolicy", env, policy_kwargs={"normalize_goals": True}, **SMALL)
-    assert model.policy.normalize_goals is True
-    model.save(tmp_path / "standardised")
-    assert ImagineDDPG.load(tmp_path / "standardised", env=env).policy.normalize_goals is True
-    model = ImagineDDPG("ImaginePolicy", env, **SMALL)
-    model.save(tmp_path / "raw")
-    assert ImagineDDPG.load(tmp_path / "raw", env=env).policy.normalize_goals is False
+@pytest.mark.parametrize("options", [{"goal_encoder": "own"}, {"normalize_goals": True}], ids=["own-encoders", "standardised"])
+def test_a_model_whose_networks_were_built_with_an_option_that_left_is_refused_with_its_commit(tmp_path, options):
+    model, _ = small_run(n_episodes=8, imagination=None)
+    path = with_saved_data(save_atomically(model, tmp_path / "imagine"), tmp_path / "older.zip", saved_with(options))
+    [(name, value)] = options.items()
+    built = (
+        f"saved with {name}={value!r}, which sb3_imagine no longer builds: load it with the package at commit {removed.COMMIT}"
+    )
+    with pytest.raises(ValueError, match=re.escape(built)):
+        ImagineDDPG.load(path)
 
 
 def test_the_critic_is_normalised_by_default_and_older_models_load_as_saved(tmp_path):

@@ -115,8 +115,8 @@ def test_critic_gates_object_and_action_features_per_object():
         th.testing.assert_close(policy.critic.q1_forward(obs, actions_a), policy.critic.q1_forward(obs, actions_b))
 
 
-def test_paper_mode_reads_the_reward_encoder_and_keeps_it_out_of_actor_and_critic():
-    policy = make_policy(goal_encoder="reward")
+def test_the_policy_reads_the_reward_encoder_and_keeps_it_out_of_actor_and_critic():
+    policy = make_policy()
     encoder = policy.reward_network.encoder
     assert policy.actor.goal_embedder.encoder is encoder and policy.critic.goal_embedder.encoder is encoder
     encoder_params = {id(p) for p in encoder.parameters()}
@@ -129,7 +129,7 @@ def test_paper_mode_reads_the_reward_encoder_and_keeps_it_out_of_actor_and_criti
 
 
 def test_goal_embeddings_carry_no_gradient_and_follow_encoder_changes():
-    policy = make_policy(goal_encoder="reward")
+    policy = make_policy()
     obs = random_obs()
     loss = policy.actor(obs).sum() + policy.critic.q1_forward(obs, th.zeros(16, 3)).sum()
     loss.backward()
@@ -145,47 +145,11 @@ def test_goal_embeddings_carry_no_gradient_and_follow_encoder_changes():
 
 
 def test_loading_reward_weights_refreshes_the_policy_goal_embeddings():
-    policy, other = make_policy(goal_encoder="reward"), make_policy(seed=1, goal_encoder="reward")
+    policy, other = make_policy(), make_policy(seed=1)
     obs = random_obs()
     before = policy.actor(obs).detach()
     policy.reward_network.load_state_dict(other.reward_network.state_dict())
     assert not th.allclose(before, policy.actor(obs))
-
-
-def test_own_goal_encoder_is_trained_by_actor_and_critic_and_ignores_reward_fits():
-    policy = make_policy(goal_encoder="own")
-    obs = random_obs()
-    loss = policy.actor(obs).sum() + policy.critic.q1_forward(obs, th.zeros(16, 3)).sum()
-    loss.backward()
-    for network in (policy.actor, policy.critic):
-        assert all(p.grad is not None for p in network.goals.parameters())
-        optimizer_params = {id(p) for group in network.optimizer.param_groups for p in group["params"]}
-        assert {id(p) for p in network.goals.parameters()} <= optimizer_params
-    assert all(p.grad is None for p in policy.reward_network.encoder.parameters())
-    before = policy.actor(obs).detach()
-    with th.no_grad():
-        for p in policy.reward_network.encoder.parameters():
-            p.add_(0.5)
-    policy.reward_network.bump_version()
-    th.testing.assert_close(before, policy.actor(obs).detach())
-    with pytest.raises(ValueError, match="goal_encoder"):
-        make_policy(goal_encoder="lstm")
-
-
-def test_normalized_goals_are_standardised_and_blind_to_the_embedding_scale():
-    policy = make_policy(goal_encoder="reward", normalize_goals=True)
-    plain = make_policy(goal_encoder="reward")
-    plain.load_state_dict(policy.state_dict())
-    obs = random_obs()
-    embeddings, raw = policy.goal_embedder(obs["desired_goal"]), plain.goal_embedder(obs["desired_goal"])
-    th.testing.assert_close(embeddings.mean(dim=1), th.zeros(len(embeddings)), atol=1e-5, rtol=0)
-    th.testing.assert_close(embeddings.std(dim=1, unbiased=False), th.ones(len(embeddings)), atol=1e-3, rtol=0)
-    # What the policy reads does not change when a reward fit rescales the encoder's outputs.
-    th.testing.assert_close(embeddings, th.nn.functional.layer_norm(30.0 * raw, raw.shape[-1:], eps=1e-10), atol=1e-4, rtol=0)
-    assert not th.allclose(policy.actor(obs), plain.actor(obs))
-    assert policy._get_constructor_parameters()["normalize_goals"] is True
-    with pytest.raises(ValueError, match="normalize_goals"):
-        make_policy(goal_encoder="own", normalize_goals=True)
 
 
 @pytest.mark.parametrize("architecture", ["modular", "flat"])
