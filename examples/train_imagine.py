@@ -93,9 +93,6 @@ def run(args: Args) -> dict:
         env_kwargs={
             "sp_presence": args.social_partner.sp_presence,
             "sp_mode": args.social_partner.sp_mode,
-            "held_supply_prob": args.departures.held_supply_prob,
-            "near_supply_prob": args.departures.near_supply_prob,
-            "fetched_supply_prob": args.departures.fetched_supply_prob,
         },
         vec_env_cls=SubprocVecEnv if args.vec_env == "subproc" else DummyVecEnv,
         monitor_dir=str(args.run_folder.output_dir / "monitor"),

@@ -30,7 +30,6 @@ from playground_env.grammar import (
 from playground_env.objects import (
     EPISODE_CONSTANT_FEATURES,
     EPISODE_LENGTH,
-    MOVE_SCALE,
     OBJECT_TYPES,
     OBS_FEATURES,
     STATE_FEATURES,
@@ -40,9 +39,6 @@ from playground_env.objects import (
 )
 from playground_env.physics import PlaygroundWorld
 from playground_env.social_partner import SP_MODES, SocialPartner, check_presence, custom_scene
-
-# How far from its supply the near-supply curriculum starts the agent: three moves.
-NEAR_SUPPLY_RADIUS = 3 * MOVE_SCALE
 
 
 class PlaygroundEnv(gym.Env):
@@ -113,17 +109,6 @@ class PlaygroundEnv(gym.Env):
       changes it.
     - ``sp_mode``: ``"exhaustive"`` (default) or ``"one_pos_one_neg"``.
     - ``shuffle_objects``: shuffle the scene order (default False: goal object, its supply, then random objects).
-    - ``held_supply_prob``: probability that an episode whose goal is a ``grow`` goal starts with the scene's supply in
-      the agent's closed gripper (default 0, the paper's Playground; a start-state curriculum for training envs, as
-      HER's pick-and-place started half of its episodes with the object in hand; evaluate with 0).
-    - ``fetched_supply_prob``: probability that a grow episode not started by ``held_supply_prob`` starts as if the
-      agent had just fetched its supply: the agent stands on the supply's spot with the supply in its closed gripper,
-      and the changes since reset (``o_t - o_0``) are measured from the scene the social partner set (the agent at the
-      centre, the supply on the floor), as they are after a real fetch. ``held_supply_prob`` measures them from the
-      supply already in hand at the centre, a state no real fetch reaches (default 0; evaluate with 0).
-    - ``near_supply_prob``: probability that a grow episode that does not start with the supply in hand starts with
-      the agent beside it instead (within ``NEAR_SUPPLY_RADIUS``, three moves; gripper open, nothing held): a
-      curriculum for fetching the supply (default 0; evaluate with 0).
 
     ## Version History
     - v1: the reference Playground of 2020 on gymnasium 1.x, with pymunk contacts. Before the package's first release
@@ -131,6 +116,10 @@ class PlaygroundEnv(gym.Env):
       [-1.2, 1.2]^2 (was the placement area [-1, 1]^2, which left it behind the agent near the edge), and a living
       thing grows by 0.04 for each supply in contact, checked one after another (was once per step). The id stayed
       v1 as nothing was released; the runs committed under ``results/runs/`` were made with the earlier mechanics.
+      The start-state curricula of grow episodes (``held_supply_prob``, ``fetched_supply_prob``, ``near_supply_prob``:
+      the supply in hand, the fetch done, or the agent beside the supply), which were off by default, left the env:
+      every episode starts as in the paper's Playground. They did not help (docs/defaults.md keeps their runs); the
+      package at commit a31603b has them.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 10}  # noqa: RUF012 (gymnasium's convention)
@@ -141,30 +130,16 @@ class PlaygroundEnv(gym.Env):
         sp_presence: float = 1.0,
         sp_mode: str = "exhaustive",
         shuffle_objects: bool = False,
-        held_supply_prob: float = 0.0,
-        near_supply_prob: float = 0.0,
-        fetched_supply_prob: float = 0.0,
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"unknown render_mode {render_mode!r}; choose None or one of {self.metadata['render_modes']}")
         if sp_mode not in SP_MODES:
             raise ValueError(f"unknown sp_mode {sp_mode!r}; choose one of {SP_MODES}")
-        curricula = (
-            ("held_supply_prob", held_supply_prob),
-            ("near_supply_prob", near_supply_prob),
-            ("fetched_supply_prob", fetched_supply_prob),
-        )
-        for name, value in curricula:
-            if not 0.0 <= value <= 1.0:
-                raise ValueError(f"{name} must be a probability, got {value}")
         if render_mode is not None:
             from playground_env.render import require_pygame
 
             require_pygame()  # now, not at the first frame, after a model may have taken a minute to load
         self.render_mode = render_mode
-        self.held_supply_prob = held_supply_prob
-        self.near_supply_prob = near_supply_prob
-        self.fetched_supply_prob = fetched_supply_prob
         self.social_partner = SocialPartner(presence=sp_presence, mode=sp_mode, shuffle_objects=shuffle_objects)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
         # Every feature and every change since reset lies in [-2.4, 2.4] (positions in [-1.2, 1.2]).
@@ -209,33 +184,12 @@ class PlaygroundEnv(gym.Env):
             objects = self.social_partner.organise_scene(self.goal, self.np_random)
         self.world.reset(objects)
         self._initial = self._body_and_objects()
-        if "scene" not in options and self.goal.startswith("grow ") and self._curriculum_start(objects):
-            self._initial = self._body_and_objects()  # the held and near starts count their changes from themselves
         self._n_steps = 0
         self._descriptions = None
         obs = self._get_obs()
         if self.render_mode == "human":
             self.render()
         return obs, self._get_info(obs)
-
-    def _curriculum_start(self, objects: list[SceneObject]) -> bool:
-        """The start-state curricula of grow episodes: the supply in hand, the fetch done, or the agent beside the
-        supply. True when the changes since reset count from the new start (held, near), False when from the scene
-        before it (the fetched start, or no curriculum)."""
-        supply = next(i for i, obj in enumerate(objects) if obj.category == "supply")
-        # Each draw only when its curriculum is on, so that a run without it replays the same episodes.
-        if self.held_supply_prob and self.np_random.random() < self.held_supply_prob:
-            self.world.hold(supply)
-            return True
-        if self.fetched_supply_prob and self.np_random.random() < self.fetched_supply_prob:
-            self.world.place_agent(objects[supply].position)
-            self.world.hold(supply)
-            return False
-        if self.near_supply_prob and self.np_random.random() < self.near_supply_prob:
-            angle, radius = self.np_random.uniform(0.0, 2 * np.pi), NEAR_SUPPLY_RADIUS * np.sqrt(self.np_random.random())
-            self.world.place_agent(objects[supply].position + radius * np.array([np.cos(angle), np.sin(angle)]))
-            return True
-        return False
 
     def step(self, action: np.ndarray) -> tuple[dict[str, np.ndarray], float, bool, bool, dict]:
         self.world.step(_check_action(action))

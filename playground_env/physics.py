@@ -72,20 +72,6 @@ class PlaygroundWorld:
         self.gripper_closed = False
         self._sync_agent()
 
-    def hold(self, index: int) -> None:
-        """Put object ``index`` in the agent's closed gripper, at the agent's position (a start-state curriculum)."""
-        if any(obj.held for obj in self.objects):
-            raise ValueError("the agent already holds an object")
-        self.gripper_closed = True
-        self.objects[index].held = True
-        self.objects[index].position = self._carried_position()
-        self._sync_object(index)
-
-    def place_agent(self, position: np.ndarray) -> None:
-        """Move the agent to ``position`` (clipped to the arena) before the first step (a start-state curriculum)."""
-        self.agent_position = np.clip(np.asarray(position, dtype=float), -AGENT_BOUND, AGENT_BOUND)
-        self._sync_agent()
-
     def step(self, action: np.ndarray) -> None:
         """Apply one (already validated) action, in the reference's order (docs/environment.md, "Dynamics")."""
         action = np.clip(action, -1.0, 1.0)

@@ -43,6 +43,9 @@ SETTINGS: dict[str, Any] = {
     "n_critics": 1,
     "goal_encoder": "reward",
     "normalize_goals": False,
+    "held_supply_prob": 0.0,
+    "fetched_supply_prob": 0.0,
+    "near_supply_prob": 0.0,
 }
 """``examples/train_imagine.py`` flags, as a run's ``args.json`` and its checkpoints' ``settings.json`` keep them."""
 

@@ -123,19 +123,11 @@ class Departures:
     """first gradient steps in which only the critic learns (for an --init-model whose critic is fresh)"""
     actor_learning_rate: float | None = _DDPG["actor_learning_rate"]
     """the actor's own learning rate (None: the critic's, the reference's 1e-3)"""
-    held_supply_prob: float = _ENV["held_supply_prob"]
-    """probability that a training episode with a grow goal starts with its supply in hand (a curriculum)"""
-    fetched_supply_prob: float = _ENV["fetched_supply_prob"]
-    """probability that a training grow episode not started with its supply in hand starts as after a fetch: on the
-    supply's spot, holding it, its changes measured from the scene before (a curriculum)"""
     subgoal_chaining: bool = _LOOP["subgoal_chaining"]
     """act on a goal through the known goal the agent's own episodes show to come before it (grasp a supply before a
     grow), until that holds by its reward function; the map is read from the replay memory after each reward fit"""
     stepping_stones: bool = _DDPG["stepping_stones"]
     """learn by trial, judged by R, which known goal to reach first on the way to each goal, and act through it"""
-    near_supply_prob: float = _ENV["near_supply_prob"]
-    """probability that a training grow episode not started with its supply in hand starts with the agent beside it
-    (a curriculum for fetching the supply)"""
 
 
 @dataclass

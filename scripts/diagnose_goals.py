@@ -10,10 +10,8 @@ recall on the expert's successes (does R see the goal reached?) and its false-po
 (does R reward what is not?). A family where R sees the expert's successes and the agent still fails is the
 policy's to learn; one where R misses them is R's. Success is the env's judgement (``is_success``).
 
-For the grow family, more columns say which of its two stages fails: the agent's success rate on the same scenes
-started with the supply already in its gripper (only the carry is left; ``held_supply_prob``) and started where a real
-fetch ends (``fetched_supply_prob``: the same carry, its observation's changes those of a fetch), and the share of its
-ordinary episodes that end with a supply in hand (the fetch done).
+For the grow family, one more column says whether the first of its two stages is done: the share of the agent's
+episodes that end with a supply in hand (the fetch).
 """
 
 from __future__ import annotations
@@ -65,8 +63,6 @@ class FamilyDiagnosis:
     agent_success: float
     reward_recall: float  # R's verdict on the expert's successful final states
     reward_false_positives: float  # R's verdict on the agent's failed final states
-    agent_success_supply_in_hand: float = math.nan  # grow goals: the same scenes started with the supply in hand
-    agent_success_after_fetch: float = math.nan  # grow goals: the same scenes started where a real fetch ends
     agent_ends_with_supply: float = math.nan  # grow goals: the agent's episodes that end with a supply in hand
 
 
@@ -86,7 +82,7 @@ def _verdicts(model: ImagineDDPG, encode: Callable, goals: Sequence[str], ends: 
 
 def diagnose(
     model: ImagineDDPG,
-    env_fn: Callable[..., gym.Env],
+    env_fn: Callable[[], gym.Env],
     goals: Sequence[str],
     n_episodes: int = 4,
     seed: int = 1_000,
@@ -94,8 +90,7 @@ def diagnose(
     """Per family (a goal's first word), the expert's and the agent's success on the same scenes, and R's verdicts.
 
     :param model: the agent, with its reward network (``model.policy.reward_network``)
-    :param env_fn: builds one Playground env; for grow goals it is also called with ``held_supply_prob=1.0`` and
-        with ``fetched_supply_prob=1.0``
+    :param env_fn: builds one Playground env
     :param goals: the goals, each played ``n_episodes`` times by the expert and by the agent
     :param n_episodes: episodes per goal and actor
     :param seed: reset seed of the first episode
@@ -104,9 +99,6 @@ def diagnose(
     encode = Vocabulary(VOCABULARY).encode_batch
     expert = goal_episodes(ExpertPolicy(), env_fn, goals, n_episodes, seed)  # type: ignore[arg-type]
     agent = goal_episodes(model, env_fn, goals, n_episodes, seed)
-    grow_goals = [goal for goal in goals if goal.split()[0] == "grow"]
-    in_hand = goal_episodes(model, lambda: env_fn(held_supply_prob=1.0), grow_goals, n_episodes, seed)
-    after_fetch = goal_episodes(model, lambda: env_fn(fetched_supply_prob=1.0), grow_goals, n_episodes, seed)
     expert_verdicts = _verdicts(model, encode, goals, expert, n_episodes)
     agent_verdicts = _verdicts(model, encode, goals, agent, n_episodes)
     families: dict[str, FamilyDiagnosis] = {}
@@ -114,13 +106,9 @@ def diagnose(
         rows = [i * n_episodes + k for i, goal in enumerate(goals) if goal.split()[0] == family for k in range(n_episodes)]
         expert_ok = [bool(expert[j].info["is_success"]) for j in rows]
         agent_ok = [bool(agent[j].info["is_success"]) for j in rows]
-        grow_stages = {}
+        fetched = math.nan
         if family == "grow":
-            grow_stages = {
-                "agent_success_supply_in_hand": _rate([bool(end.info["is_success"]) for end in in_hand]),
-                "agent_success_after_fetch": _rate([bool(end.info["is_success"]) for end in after_fetch]),
-                "agent_ends_with_supply": _rate(["grasp any supply" in agent[j].info["oracle_descriptions"] for j in rows]),
-            }
+            fetched = _rate(["grasp any supply" in agent[j].info["oracle_descriptions"] for j in rows])
         families[family] = FamilyDiagnosis(
             n_goals=len(rows) // n_episodes,
             n_episodes=len(rows),
@@ -128,7 +116,7 @@ def diagnose(
             agent_success=_rate(agent_ok),
             reward_recall=_rate([bool(expert_verdicts[j]) for j, ok in zip(rows, expert_ok, strict=True) if ok]),
             reward_false_positives=_rate([bool(agent_verdicts[j]) for j, ok in zip(rows, agent_ok, strict=True) if not ok]),
-            **grow_stages,
+            agent_ends_with_supply=fetched,
         )
     return families
 
@@ -137,9 +125,8 @@ def table(families: dict[str, FamilyDiagnosis]) -> str:
     """The diagnosis as a markdown table ("-" where a rate does not apply, as the grow columns of other families)."""
     lines = [
         "| family | goals | episodes | expert SR | agent SR | R's recall on the expert's successes "
-        "| R's false positives on the agent's failures | agent SR, supply in hand at the start "
-        "| agent SR, started where a real fetch ends | agent's episodes ending with a supply in hand |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| R's false positives on the agent's failures | agent's episodes ending with a supply in hand |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
     ]
     for name, d in families.items():
         rates = (
@@ -147,8 +134,6 @@ def table(families: dict[str, FamilyDiagnosis]) -> str:
             d.agent_success,
             d.reward_recall,
             d.reward_false_positives,
-            d.agent_success_supply_in_hand,
-            d.agent_success_after_fetch,
             d.agent_ends_with_supply,
         )
         cells = ["-" if math.isnan(rate) else f"{rate:.2f}" for rate in rates]
@@ -164,7 +149,7 @@ def main(args: Args) -> None:
     th.set_num_threads(args.torch_threads)
     model = ImagineDDPG.load(args.model, device="cpu")
     goals = TRAIN_GOALS if args.goals == "train" else TEST_GOALS
-    print(table(diagnose(model, lambda **kwargs: gym.make("Playground-v1", **kwargs), goals, args.episodes, args.seed)))
+    print(table(diagnose(model, lambda: gym.make("Playground-v1"), goals, args.episodes, args.seed)))
 
 
 if __name__ == "__main__":

@@ -27,8 +27,8 @@ def holds_a_supply(state):
     return False
 
 
-def make_env(**kwargs):
-    return gym.make("Playground-v1", **kwargs)
+def make_env():
+    return gym.make("Playground-v1")
 
 
 def test_families_compare_the_expert_and_the_agent_on_the_same_scenes(diagnose_goals):
@@ -45,21 +45,17 @@ def test_families_compare_the_expert_and_the_agent_on_the_same_scenes(diagnose_g
     assert families["go"].reward_recall == 1.0
     for d in families.values():
         assert math.isnan(d.reward_false_positives) if d.agent_success == 1.0 else 0.0 <= d.reward_false_positives <= 1.0
-    # The grow stages: the same scenes with the supply in hand from the start, and the fetches of the plain episodes.
-    in_hand = success_rates(model, lambda: make_env(held_supply_prob=1.0), ["grow any animal"], n_episodes=3, seed=7)
-    assert families["grow"].agent_success_supply_in_hand == pytest.approx(in_hand["grow any animal"])
-    after_fetch = success_rates(model, lambda: make_env(fetched_supply_prob=1.0), ["grow any animal"], n_episodes=3, seed=7)
-    assert families["grow"].agent_success_after_fetch == pytest.approx(after_fetch["grow any animal"])
+    # The grow family's first stage: the episodes that end with the supply fetched.
     ends = goal_episodes(model, make_env, ["grow any animal"], 3, 7)
     fetched = sum(holds_a_supply(end.observation["observation"]) for end in ends) / 3
     assert families["grow"].agent_ends_with_supply == pytest.approx(fetched)
     # This scene's episode ends with a supply in hand (read from the final state's slots).
     one = diagnose_goals.diagnose(model, make_env, ["grow any animal"], n_episodes=1, seed=5)["grow"]
     assert one.agent_ends_with_supply == 1.0
-    assert math.isnan(families["go"].agent_success_supply_in_hand) and math.isnan(families["grasp"].agent_ends_with_supply)
+    assert math.isnan(families["go"].agent_ends_with_supply) and math.isnan(families["grasp"].agent_ends_with_supply)
     table = diagnose_goals.table(families)
     assert table.count("\n") == 4 and "| grow | 1 | 3 | 1.00 |" in table
-    assert table.splitlines()[2].endswith("| - | - |") and not table.splitlines()[-1].endswith("| - | - |")
+    assert table.splitlines()[2].endswith("| - |") and not table.splitlines()[-1].endswith("| - |")
 
 
 def test_bad_arguments_are_refused(diagnose_goals, tmp_path):

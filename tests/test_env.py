@@ -15,7 +15,6 @@ from stable_baselines3.common.vec_env import SubprocVecEnv
 
 import playground_env
 from playground_env import PlaygroundEnv
-from playground_env.env import NEAR_SUPPLY_RADIUS
 from playground_env.expert import expert_action
 from playground_env.grammar import TRAIN_GOALS, VOCABULARY, decode_goal, encode_goal
 from playground_env.objects import OBS_FEATURES, STATE_FEATURES
@@ -332,68 +331,11 @@ def test_compute_reward_refuses_ids_outside_the_vocabulary(goal_ids, message):
         env.compute_reward(obs["achieved_goal"], np.array(goal_ids), None)
 
 
-def test_held_supply_curriculum_starts_grow_episodes_with_the_supply_in_hand():
-    env = PlaygroundEnv(held_supply_prob=1.0)
-    env.reset(seed=0, options={"goal": "grow any cat"})
-    held = [obj for obj in env.world.objects if obj.held]
-    assert env.world.gripper_closed and len(held) == 1 and held[0].category == "supply"
-    np.testing.assert_allclose(held[0].position, env.world.agent_position)
-    # Opening the gripper drops it where it is; the episode goes on as any other.
-    env.step(np.array([0.5, 0.0, -1.0], dtype=np.float32))
-    assert not any(obj.held for obj in env.world.objects)
-    # Other goals, and the default env, start empty-handed.
-    env.reset(seed=0, options={"goal": "grasp any cat"})
-    assert not env.world.gripper_closed and not any(obj.held for obj in env.world.objects)
-    plain = PlaygroundEnv()
-    plain.reset(seed=0, options={"goal": "grow any cat"})
-    assert not any(obj.held for obj in plain.world.objects)
-    # Half of the grow episodes, drawn from the env's generator.
-    env = PlaygroundEnv(held_supply_prob=0.5)
-    starts = [env.reset(seed=seed, options={"goal": "grow any plant"}) and env.world.gripper_closed for seed in range(400)]
-    assert 0.4 < np.mean(starts) < 0.6
-    with pytest.raises(ValueError, match="held_supply_prob"):
-        PlaygroundEnv(held_supply_prob=2.0)
-
-
-@pytest.mark.parametrize("goal", ["grow any cat", "grow green plant", "grow any living_thing"])
-def test_fetched_supply_curriculum_starts_where_a_real_fetch_ends(goal):
+@pytest.mark.parametrize("goal", ["grow any cat", "grow green plant", "grasp any cat"])
+def test_every_episode_starts_empty_handed_at_the_centre(goal):
+    env = PlaygroundEnv()
     for seed in range(5):
-        fetched = PlaygroundEnv(fetched_supply_prob=1.0)
-        start, _ = fetched.reset(seed=seed, options={"goal": goal})
-        # The same scene played by the expert from the usual start, up to its grasp of the supply.
-        env = PlaygroundEnv()
         obs, _ = env.reset(seed=seed, options={"goal": goal})
-        while not any(obj.held for obj in env.world.objects):
-            obs, *_ = env.step(expert_action(obs["observation"], goal))
-        np.testing.assert_allclose(start["observation"], obs["observation"], atol=1e-6)
-    # The old held start measures the changes from the supply already in hand at the centre: all zero.
-    held, _ = PlaygroundEnv(held_supply_prob=1.0).reset(seed=0, options={"goal": goal})
-    assert not held["observation"][OBS_FEATURES:].any() and start["observation"][OBS_FEATURES:].any()
-    # Other goals start as usual; the held start comes first when both curricula are on.
-    fetched.reset(seed=0, options={"goal": "grasp any cat"})
-    assert not fetched.world.gripper_closed
-    both = PlaygroundEnv(held_supply_prob=1.0, fetched_supply_prob=1.0)
-    both.reset(seed=0, options={"goal": goal})
-    np.testing.assert_allclose(both.world.agent_position, 0.0)
-    with pytest.raises(ValueError, match="fetched_supply_prob"):
-        PlaygroundEnv(fetched_supply_prob=1.5)
-
-
-def test_near_supply_curriculum_starts_grow_episodes_beside_the_supply():
-    env = PlaygroundEnv(near_supply_prob=1.0)
-    for seed in range(20):
-        env.reset(seed=seed, options={"goal": "grow any cat"})
-        supply = next(obj for obj in env.world.objects if obj.category == "supply")
-        assert np.linalg.norm(env.world.agent_position - supply.position) <= NEAR_SUPPLY_RADIUS + 1e-9
         assert not env.world.gripper_closed and not any(obj.held for obj in env.world.objects)
-    # The agent starts away from the centre, where every other episode starts.
-    moved = [env.reset(seed=seed, options={"goal": "grow any plant"}) and env.world.agent_position.copy() for seed in range(5)]
-    assert not all(np.allclose(position, 0.0) for position in moved)
-    # Other goals start at the centre; the supply in hand comes first when both curricula are on.
-    env.reset(seed=0, options={"goal": "grasp any cat"})
-    np.testing.assert_allclose(env.world.agent_position, 0.0)
-    both = PlaygroundEnv(held_supply_prob=1.0, near_supply_prob=1.0)
-    both.reset(seed=0, options={"goal": "grow any cat"})
-    assert both.world.gripper_closed
-    with pytest.raises(ValueError, match="near_supply_prob"):
-        PlaygroundEnv(near_supply_prob=-0.1)
+        np.testing.assert_allclose(env.world.agent_position, 0.0)
+        assert not obs["observation"][OBS_FEATURES:].any()  # no change since reset yet
