@@ -150,7 +150,6 @@ def make_callbacks(args: Args, evaluated: dict[str, list[str]]) -> Callbacks:
         allowed_goals=allowed_goals(args),
         target_goals=target_goals(args),
         goal_selection=args.imagination.goal_selection,
-        subgoal_chaining=args.departures.subgoal_chaining,
         verbose=1,
     )
     feedback = args.social_partner.feedback_episodes

@@ -20,7 +20,6 @@ from sb3_imagine.language import Vocabulary
 from sb3_imagine.policies import ImaginePolicy
 from sb3_imagine.reward.memory import MEMORY_CAPACITY, RewardMemory
 from sb3_imagine.reward.trainer import RewardFitConfig, RewardMetrics, RewardTrainer
-from sb3_imagine.subgoals import SubgoalMap, subgoals_of_replay
 
 GOAL_SELECTIONS = ("uniform", "learning_progress")
 
@@ -74,9 +73,6 @@ class LearnedRewardCallback(BaseCallback):
         episodes of noise-free rounds: the partner's descriptions where they settle it, R's verdict otherwise.
     :param learning_progress_kwargs: forwarded to :class:`~sb3_imagine.goal_selection.LearningProgress`
         (``epsilon``, ``window``)
-    :param subgoal_chaining: after each reward fit, read from the replay memory which known goal comes before each goal
-        (the grasp of a supply before a grow, :mod:`sb3_imagine.subgoals`) and act on a goal through that subgoal until
-        it holds (``ImagineDDPG.set_subgoals``); False: the paper's agent, acting on its goals only
     :param seed: seed of the imagination variants and of the reward training (default: the model's)
     :param verbose: 1 to print each reward update
     """
@@ -96,7 +92,6 @@ class LearnedRewardCallback(BaseCallback):
         target_goals: list[str] | None = None,
         goal_selection: str = "uniform",
         learning_progress_kwargs: dict[str, Any] | None = None,
-        subgoal_chaining: bool = False,
         seed: int | None = None,
         verbose: int = 0,
     ) -> None:
@@ -128,7 +123,6 @@ class LearnedRewardCallback(BaseCallback):
         self.last_reward_metrics: RewardMetrics | None = None
         self.memory = RewardMemory(memory_capacity)
         self.goal_selection = goal_selection
-        self.subgoal_chaining = subgoal_chaining
         self.progress = LearningProgress(**(learning_progress_kwargs or {})) if goal_selection == "learning_progress" else None
         self._resumed_state: dict[str, Any] | None = None  # a checkpoint's state, applied when training starts
 
@@ -165,11 +159,6 @@ class LearnedRewardCallback(BaseCallback):
                 "LearnedRewardCallback needs the model's replay buffer to be ImagineReplayBuffer, got "
                 f"{type(buffer).__name__}: any other buffer would train the policy on the env's reward; pass "
                 "replay_buffer_class=ImagineReplayBuffer (ImagineDDPG does)"
-            )
-        if self.subgoal_chaining and not hasattr(self.model, "set_subgoals"):
-            raise ValueError(
-                f"subgoal_chaining acts through ImagineDDPG.set_subgoals; {type(self.model).__name__} has none: train "
-                "with ImagineDDPG"
             )
         env = self.training_env
         self.vocabulary = Vocabulary(env.get_attr("vocabulary", indices=[0])[0])
@@ -275,8 +264,6 @@ class LearnedRewardCallback(BaseCallback):
         if self.n_episodes >= self._next_reward_update:
             self._update_reward()
             self._next_reward_update = self._first_update_after(self.n_episodes)
-            if self.subgoal_chaining:
-                self._learn_subgoals()
             if getattr(self.model, "stepping_stones", None) is not None:
                 self.model.propose_stones()  # type: ignore[attr-defined]
         return True
@@ -324,18 +311,6 @@ class LearnedRewardCallback(BaseCallback):
                 f"(precision {metrics.precision:.3f}, recall {metrics.recall:.3f}), {metrics.n_epochs} epochs, "
                 f"{metrics.n_goals} goals, {metrics.seconds:.1f} s"
             )
-
-    def _learn_subgoals(self) -> None:
-        """Each candidate goal's subgoal, read from the replay memory as R (or the oracle) now judges it, on the model."""
-        buffer = getattr(self.model, "replay_buffer", None)
-        assert isinstance(buffer, ImagineReplayBuffer)
-        subgoals = subgoals_of_replay(buffer, self.vocabulary.decode)
-        subgoal_map = SubgoalMap.from_sentences(subgoals, self.vocabulary.encode_batch) if subgoals else None
-        self.model.set_subgoals(subgoal_map)  # type: ignore[attr-defined]
-        self.logger.record("imagine/n_subgoals", len(subgoals))
-        if self.verbose >= 1 and subgoals:
-            firsts = sorted(set(subgoals.values()))
-            print(f"subgoals at {self.n_episodes} episodes: {len(subgoals)} goals act first on {', '.join(firsts)}")
 
     def _publish_goals(self) -> None:
         """Push G_known and G_imagined to every env's goal pool and to the replay buffer; keep them on the model."""

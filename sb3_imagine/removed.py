@@ -46,6 +46,7 @@ SETTINGS: dict[str, Any] = {
     "held_supply_prob": 0.0,
     "fetched_supply_prob": 0.0,
     "near_supply_prob": 0.0,
+    "subgoal_chaining": False,
 }
 """``examples/train_imagine.py`` flags, as a run's ``args.json`` and its checkpoints' ``settings.json`` keep them."""
 

@@ -123,9 +123,6 @@ class Departures:
     """first gradient steps in which only the critic learns (for an --init-model whose critic is fresh)"""
     actor_learning_rate: float | None = _DDPG["actor_learning_rate"]
     """the actor's own learning rate (None: the critic's, the reference's 1e-3)"""
-    subgoal_chaining: bool = _LOOP["subgoal_chaining"]
-    """act on a goal through the known goal the agent's own episodes show to come before it (grasp a supply before a
-    grow), until that holds by its reward function; the map is read from the replay memory after each reward fit"""
     stepping_stones: bool = _DDPG["stepping_stones"]
     """learn by trial, judged by R, which known goal to reach first on the way to each goal, and act through it"""
 

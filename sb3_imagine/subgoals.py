@@ -1,31 +1,26 @@
-"""Subgoals the agent reads off its own episodes, and acting on a goal's subgoal until it holds.
+"""What the agent's episodes show to come before each goal, and acting on a goal through a subgoal until it holds.
 
 A grow goal takes two skills in a row: grasp a supply, then bring it to the animal or plant. The agent learns both
 as goals of their own ("grasp any supply" is a train goal) but, in 7,200 episodes, not their composition
-(docs/defaults.md, "Two-step skills: grow goals"). Subgoal chaining lets it compose them from what it has seen:
+(docs/defaults.md, "Two-step skills: grow goals"). The stepping stones (:mod:`sb3_imagine.stepping_stones`) compose
+them by trial, from two pieces defined here:
 
-- **Which goal comes first** (:func:`learn_subgoals`): in the replay memory, for every goal ``g``, the first step of
-  each episode where ``g`` becomes true (false at the episode's start; in the episodes the social partner said ``g``
-  of, since R alone mistakes where a goal holds until it is well fitted), and which goals held one step before, having
-  been false at the start (reached on the way; a goal R says holds almost everywhere holds from the start too). A
-  goal ``h`` reached so before at least ``min_share`` of ``g``'s events (``min_events`` of them at least) is ``g``'s
-  subgoal; only known goals, those the partner said, are subgoals. Among several, the one true in the most stored
-  states (the most general), unless another is followed by ``g`` in :data:`SHARPER` times as large a share of the
-  episodes where it held, over at least ``2 * min_events`` events (to grow a plant, "grasp any water" rather than
-  "grasp any supply": food never grows a plant). A goal with too few events of its own takes the subgoal that at
-  least half of its predicate's goals with enough events have (a "grow" goal never reached takes what reached grow
-  goals need), so that imagined goals have one too.
-- **Acting on it** (:class:`SubgoalMap.redirect`): while a goal's subgoal does not hold, by the agent's own judgement
-  (its reward function), the policy is given the subgoal instead of the goal; once it holds, the goal. One redirection
-  per step, no chains of subgoals. What the replay memory stores, and what the critic learns, is the episode's goal.
+- **What comes before a goal** (:func:`precondition_counts`, over a replay buffer :func:`replay_counts`): in the
+  stored episodes, for every goal ``g``, the first step of each episode where ``g`` becomes true (false at the
+  episode's start; in the episodes the social partner said ``g`` of, since R alone mistakes where a goal holds until it
+  is well fitted), and which goals held one step before, having been false at the start (reached on the way; a goal R
+  says holds almost everywhere holds from the start too). Whether a goal held is read from the replay buffer's
+  decision cache: R's verdicts (or the env's oracle with ``reward_source="oracle"``).
+- **Acting on a subgoal** (:class:`SubgoalMap.redirect`, :func:`act_on`): while a goal's subgoal does not hold, by the
+  agent's own judgement (its reward function), the policy is given the subgoal instead of the goal; once it holds, the
+  goal. One redirection per step, no chains of subgoals. What the replay memory stores, and what the critic learns, is
+  the episode's goal.
 
-Whether ``h`` held is read from the replay buffer's decision cache: R's verdicts (or the env's oracle with
-``reward_source="oracle"``). Not in the paper (docs/departures.md).
+Not in the paper (docs/departures.md).
 """
 
 from __future__ import annotations
 
-from collections import Counter
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -36,9 +31,6 @@ import torch as th
 if TYPE_CHECKING:
     from sb3_imagine.buffers import ImagineReplayBuffer
 
-SHARPER = 1.5
-"""How many times more often a narrower precondition must lead to the goal than the most general one to be chosen."""
-
 
 @dataclass(frozen=True)
 class PreconditionCounts:
@@ -47,14 +39,12 @@ class PreconditionCounts:
     :param before: (n_goals, n_goals): ``before[g, h]``, the events of goal g (first step it holds, false at step 0)
         where goal h held one step earlier, and not at step 0
     :param events: (n_goals,) events of each goal
-    :param states_true: (n_goals,) stored states where each goal holds
     :param episodes_held: (n_goals,) episodes where each goal holds at some step
     :param n_episodes: episodes counted
     """
 
     before: np.ndarray
     events: np.ndarray
-    states_true: np.ndarray
     episodes_held: np.ndarray
     n_episodes: int = 0
 
@@ -62,7 +52,6 @@ class PreconditionCounts:
         return PreconditionCounts(
             self.before + other.before,
             self.events + other.events,
-            self.states_true + other.states_true,
             self.episodes_held + other.episodes_held,
             self.n_episodes + other.n_episodes,
         )
@@ -93,66 +82,9 @@ def precondition_counts(bits: th.Tensor, lengths: th.Tensor, confirmed: np.ndarr
     return PreconditionCounts(
         before=before.cpu().numpy().astype(np.int64),
         events=first.sum(dim=(0, 1)).cpu().numpy().astype(np.int64),
-        states_true=held.sum(dim=(0, 1)).cpu().numpy().astype(np.int64),
         episodes_held=held.any(dim=1).sum(dim=0).cpu().numpy().astype(np.int64),
         n_episodes=int(bits.shape[0]),
     )
-
-
-def learn_subgoals(
-    counts: PreconditionCounts,
-    goals: list[str],
-    min_events: int = 5,
-    min_share: float = 0.9,
-    n_subgoal_candidates: int | None = None,
-) -> dict[str, str]:
-    """Each goal's subgoal from :func:`precondition_counts` (the module's docstring says how it is chosen).
-
-    :param counts: the counts, their goal axes in the order of ``goals``
-    :param goals: the goals' sentences
-    :param min_events: events a goal needs for a subgoal of its own
-    :param min_share: share of a goal's events its subgoal must have held before
-    :param n_subgoal_candidates: only the first this-many goals may be subgoals (the known goals, before the imagined
-        ones; None: all)
-    :return: goal -> subgoal, for the goals that have one
-    """
-    n_goals = len(goals)
-    if counts.before.shape != (n_goals, n_goals):
-        raise ValueError(f"counts are for {counts.before.shape[0]} goals, got {n_goals} sentences")
-    if min_events < 1 or not 0.0 < min_share <= 1.0:
-        raise ValueError(f"min_events must be >= 1 and min_share in (0, 1], got {min_events} and {min_share}")
-    subgoals: dict[str, str] = {}
-    for g in np.flatnonzero(counts.events >= min_events):
-        share = counts.before[g] / counts.events[g]
-        share[g] = -1.0
-        if n_subgoal_candidates is not None:
-            share[n_subgoal_candidates:] = -1.0
-        candidates = np.flatnonzero(share >= min_share - 1e-9)
-        if len(candidates):
-            # the largest share; among equal shares, the goal true in the most states (the most general) ...
-            best = max(candidates, key=lambda h: (share[h], counts.states_true[h]))
-            # ... unless a candidate leads to g far more often once it holds (water rather than any supply for a plant)
-            # (on at least twice min_events events, so that a few episodes with one supply do not narrow it)
-            lead = counts.before[g, candidates] / np.maximum(counts.episodes_held[candidates], 1)
-            lead[counts.before[g, candidates] < 2 * min_events] = 0.0
-            if lead.max() >= SHARPER * lead[candidates == best][0] > 0:
-                best = candidates[int(lead.argmax())]
-            subgoals[goals[g]] = goals[best]
-    # A goal with too few events takes the subgoal of at least half of its predicate's goals that have enough events.
-    votes: dict[str, Counter[str]] = {}
-    reached: Counter[str] = Counter()
-    for g in np.flatnonzero(counts.events >= min_events):
-        predicate = goals[g].split()[0]
-        reached[predicate] += 1
-        if goals[g] in subgoals:
-            votes.setdefault(predicate, Counter())[subgoals[goals[g]]] += 1
-    for g in np.flatnonzero(counts.events < min_events):
-        predicate = goals[g].split()[0]
-        if predicate in votes:
-            subgoal, n = votes[predicate].most_common(1)[0]
-            if 2 * n >= reached[predicate] and subgoal != goals[g]:
-                subgoals[goals[g]] = subgoal
-    return subgoals
 
 
 Holds = Callable[[np.ndarray, np.ndarray], np.ndarray]
@@ -257,20 +189,6 @@ def total_counts(batches: Iterable[tuple[th.Tensor, th.Tensor, np.ndarray | None
     return total
 
 
-def subgoals_from_episodes(
-    batches: Iterable[tuple[th.Tensor, th.Tensor, np.ndarray | None]],
-    goals: list[str],
-    min_events: int = 5,
-    min_share: float = 0.9,
-    n_subgoal_candidates: int | None = None,
-) -> dict[str, str]:
-    """:func:`learn_subgoals` over batches of (bits, lengths, confirmed) (:func:`precondition_counts`' arguments)."""
-    total = total_counts(batches)
-    if total is None:
-        return {}
-    return learn_subgoals(total, goals, min_events, min_share, n_subgoal_candidates)
-
-
 def replay_counts(
     buffer: ImagineReplayBuffer, decode: Callable[[np.ndarray], str]
 ) -> tuple[list[str], PreconditionCounts | None]:
@@ -284,28 +202,4 @@ def replay_counts(
     return goals, total_counts((bits, lengths, said[slots]) for slots, bits, lengths in buffer.candidate_bits())
 
 
-def subgoals_of_replay(
-    buffer: ImagineReplayBuffer, decode: Callable[[np.ndarray], str], min_events: int = 5, min_share: float = 0.9
-) -> dict[str, str]:
-    """:func:`learn_subgoals` over a replay buffer's episodes (:func:`replay_counts`); only known goals may be
-    subgoals.
-
-    :param decode: word ids (L,) -> sentence (``Vocabulary.decode``)
-    """
-    goals, counts = replay_counts(buffer, decode)
-    if counts is None:
-        return {}
-    return learn_subgoals(counts, goals, min_events, min_share, n_subgoal_candidates=buffer.n_known)
-
-
-__all__ = [
-    "PreconditionCounts",
-    "SubgoalMap",
-    "act_on",
-    "learn_subgoals",
-    "precondition_counts",
-    "replay_counts",
-    "subgoals_from_episodes",
-    "subgoals_of_replay",
-    "total_counts",
-]
+__all__ = ["PreconditionCounts", "SubgoalMap", "act_on", "precondition_counts", "replay_counts", "total_counts"]

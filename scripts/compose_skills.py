@@ -6,15 +6,16 @@
 Plays the final evaluation of ``examples/train_imagine.py`` (every train and test goal on its social-partner scenes,
 reset seeds from ``--seed`` on, success by the env's oracle) three ways, with no training in between:
 
-- **as trained**: the model as saved (with its own subgoals if it learned some, ``--subgoal-chaining``);
+- **as trained**: the model as saved (through its stepping stones if it learned some, ``--stepping-stones``);
 - **goals only**: acting on every goal directly (the paper's agent);
 - **given subgoal**: every grow goal acted on through ``--subgoal`` until the agent's reward function says it holds
   (``sb3_imagine.subgoals``), the other goals directly;
-- with ``--replay CHECKPOINT/replay_buffer.pkl`` (a checkpoint of the same run), **relearned**: through the subgoals
-  ``--subgoal-chaining``'s rule reads now from that replay memory, as the model's R judges it.
+- with ``--stone-episodes N``, **through stones learned by trial**: stepping stones learned on the agent as it is.
 
 The third is a probe, not a learned behaviour: it tells how far the agent's grasp and carry skills would go if it
-chained them, the ceiling of what subgoal chaining can learn from its own episodes.
+chained them, the ceiling of what the stones can learn. With ``--replay CHECKPOINT/replay_buffer.pkl`` (a checkpoint
+of the same run) it also prints, for the ``--explain`` goals, what the agent's own episodes reached on the way before
+their events, as the model's R judges them.
 """
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ from sb3_imagine import ImagineDDPG, ImagineReplayBuffer
 from sb3_imagine.evaluation import evaluate_agent, goal_sets
 from sb3_imagine.goals import GoalRepertoire
 from sb3_imagine.language import Vocabulary
-from sb3_imagine.subgoals import SubgoalMap, replay_counts, subgoals_of_replay
+from sb3_imagine.subgoals import SubgoalMap, replay_counts
 
 PRETRAINED = Path(__file__).resolve().parent.parent / "pretrained" / "imagine.zip"
 
@@ -51,12 +52,9 @@ class Args:
     seed: int = 1
     """reset seed of the first episode (1: the final evaluation's)"""
     replay: Path | None = None
-    """a checkpoint's replay_buffer.pkl of the same run: also act through the subgoals relearned from it"""
-    min_share: float = 0.9
-    """with --replay, the share of a goal's events its relearned subgoal must have been reached before
-    (``learn_subgoals``' ``min_share``; ``--subgoal-chaining`` uses 0.9)"""
+    """a checkpoint's replay_buffer.pkl of the same run: print what its episodes reached before the --explain goals"""
     explain: tuple[str, ...] = ("grow any animal",)
-    """with --replay, the goals whose events and most frequent preconditions to print"""
+    """with --replay, the goals whose events and most frequent preconditions to print; with stones, whose arms"""
     stone_episodes: int = 0
     """if positive, also learn stepping stones by trial on the agent as it is (no updates): this many exploring
     episodes on its known and imagined goals, the first third on the goals alone (the stones' candidates are read
@@ -86,16 +84,9 @@ def load_replay(model: ImagineDDPG, replay: Path) -> ImagineReplayBuffer:
     return buffer
 
 
-def relearned_subgoals(model: ImagineDDPG, replay: Path, min_share: float = 0.9) -> SubgoalMap | None:
-    """The subgoals ``--subgoal-chaining``'s rule reads from a saved replay buffer (:func:`load_replay`)."""
-    vocabulary = Vocabulary(playground_env.VOCABULARY)
-    subgoals = subgoals_of_replay(load_replay(model, replay), vocabulary.decode, min_share=min_share)
-    return SubgoalMap.from_sentences(subgoals, vocabulary.encode_batch) if subgoals else None
-
-
 def preconditions(buffer: ImagineReplayBuffer, goals: tuple[str, ...], top: int = 4) -> dict[str, tuple[int, dict]]:
-    """For each of ``goals`` among the buffer's candidates: its events (counted as the rule counts them) and the known
-    goals most often reached on the way, with the share of the events each held before."""
+    """For each of ``goals`` among the buffer's candidates: its events (counted as the stepping stones count them) and
+    the known goals most often reached on the way, with the share of the events each held before."""
     candidates, counts = replay_counts(buffer, Vocabulary(playground_env.VOCABULARY).decode)
     result = {}
     for goal in goals:
@@ -164,11 +155,10 @@ def compose(
     subgoal: str,
     n_episodes: int,
     seed: int,
-    relearned: SubgoalMap | None = None,
     by_trial: SubgoalMap | None = None,
 ) -> dict[str, dict[str, float]]:
     """Success rates per goal set and per (set, predicate): as trained, goals only, through ``subgoal`` and, when
-    given, through ``relearned`` and through the stones learned ``by_trial``."""
+    given, through the stones learned ``by_trial``."""
     vocabulary = Vocabulary(playground_env.VOCABULARY)
     vocabulary.encode(subgoal)  # an unknown word raises, naming it
     sets = goal_sets(playground_env.TRAIN_GOALS, playground_env.TEST_GOALS, playground_env.TEST_FAMILIES)
@@ -179,8 +169,6 @@ def compose(
         "goals only": None,
         f"grow through '{subgoal}'": SubgoalMap.from_sentences(dict.fromkeys(grow, subgoal), vocabulary.encode_batch),
     }
-    if relearned is not None:
-        ways["relearned from the replay memory"] = relearned
     if by_trial is not None:
         ways["through stones learned by trial"] = by_trial
     results = {}
@@ -206,17 +194,10 @@ def table(results: dict[str, dict[str, float]]) -> str:
 def main(args: Args) -> None:
     th.set_num_threads(args.torch_threads)
     model = ImagineDDPG.load(args.model, device="cpu")
-    relearned = None
     if args.replay is not None:
-        relearned = relearned_subgoals(model, args.replay, args.min_share)  # the model's own subgoals stay
-        for goal, (events, shares) in preconditions(model.replay_buffer, args.explain).items():
+        for goal, (events, shares) in preconditions(load_replay(model, args.replay), args.explain).items():
             listed = ", ".join(f"{first} {share:.2f}" for first, share in shares.items())
             print(f"{goal}: {events} events; reached on the way before them: {listed}")
-        grow = {goal: first for goal, first in (relearned.as_dict() if relearned else {}).items() if goal.startswith("grow")}
-        print(
-            f"relearned: {len(relearned or [])} goals with a subgoal, {len(grow)} grow goals, acting first on "
-            f"{sorted(set(grow.values()))}"
-        )
     by_trial = None
     if args.stone_episodes > 0:
         trial = stones_by_trial(model, args.stone_episodes, args.seed)
@@ -224,7 +205,7 @@ def main(args: Args) -> None:
         by_trial = trial.policy.subgoals
     elif model.stepping_stones is not None:
         print_stones(model, args.explain)
-    print(table(compose(model, args.subgoal, args.episodes, args.seed, relearned, by_trial)))
+    print(table(compose(model, args.subgoal, args.episodes, args.seed, by_trial)))
 
 
 if __name__ == "__main__":

@@ -38,7 +38,7 @@ def test_an_unknown_word_in_the_subgoal_is_named(compose_skills):
         compose_skills.compose(model, "grasp any unicorn", n_episodes=1, seed=1)
 
 
-def test_subgoals_are_relearned_from_a_saved_replay_buffer(compose_skills, tmp_path):
+def test_what_came_before_a_goal_is_read_from_a_saved_replay_buffer(compose_skills, tmp_path):
     from stable_baselines3.common.save_util import save_to_pkl
     from test_subgoals import expert_episodes_in_a_buffer
 
@@ -49,8 +49,8 @@ def test_subgoals_are_relearned_from_a_saved_replay_buffer(compose_skills, tmp_p
     buffer.env = None  # as SB3 pickles it
     save_to_pkl(tmp_path / "replay_buffer.pkl", buffer)
     model = ImagineDDPG.load(compose_skills.PRETRAINED, device="cpu")
-    relearned = compose_skills.relearned_subgoals(model, tmp_path / "replay_buffer.pkl")
-    # the buffer is the oracle's (reward_source="oracle"): the verdicts are the expert's episodes', the map theirs
-    assert relearned.as_dict() == dict.fromkeys(grow, "grasp any supply")
-    events, shares = compose_skills.preconditions(model.replay_buffer, ("grow any dog", "not a candidate"))["grow any dog"]
+    buffer = compose_skills.load_replay(model, tmp_path / "replay_buffer.pkl")
+    # the buffer is the oracle's (reward_source="oracle"): the verdicts are the expert's episodes'
+    assert buffer is model.replay_buffer and buffer.size() == 12 * 50
+    events, shares = compose_skills.preconditions(buffer, ("grow any dog", "not a candidate"))["grow any dog"]
     assert events == 4 and next(iter(shares)) == "grasp any supply" and shares["grasp any supply"] == 1.0

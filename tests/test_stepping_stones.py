@@ -82,10 +82,7 @@ def test_word_overlap_is_the_jaccard_index_of_the_word_sets():
 
 
 def counts(before, events, episodes_held, n_episodes):
-    n = len(events)
-    return PreconditionCounts(
-        np.array(before), np.array(events), np.zeros(n, dtype=np.int64), np.array(episodes_held), n_episodes
-    )
+    return PreconditionCounts(np.array(before), np.array(events), np.array(episodes_held), n_episodes)
 
 
 def test_candidates_are_what_most_often_precedes_a_goal_among_what_precedes_it_more_often_than_it_happens_anyway():
