@@ -149,7 +149,6 @@ def make_callbacks(args: Args, evaluated: dict[str, list[str]]) -> Callbacks:
         reward_fit=args.reward_fit.config(),
         allowed_goals=allowed_goals(args),
         target_goals=target_goals(args),
-        goal_selection=args.imagination.goal_selection,
         verbose=1,
     )
     feedback = args.social_partner.feedback_episodes

@@ -9,19 +9,15 @@ import dataclasses
 from typing import Any
 
 import numpy as np
-import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_imagine.buffers import ImagineReplayBuffer
-from sb3_imagine.goal_selection import FAMILIES, LearningProgress, family_of
-from sb3_imagine.goals import GoalRepertoire, read_feedback
+from sb3_imagine.goals import FAMILIES, GoalRepertoire, family_of, read_feedback
 from sb3_imagine.imagination import IMAGINATION_METHODS, GoalImagination
 from sb3_imagine.language import Vocabulary
 from sb3_imagine.policies import ImaginePolicy
 from sb3_imagine.reward.memory import MEMORY_CAPACITY, RewardMemory
 from sb3_imagine.reward.trainer import RewardFitConfig, RewardMetrics, RewardTrainer
-
-GOAL_SELECTIONS = ("uniform", "learning_progress")
 
 
 class LearnedRewardCallback(BaseCallback):
@@ -67,12 +63,6 @@ class LearnedRewardCallback(BaseCallback):
         for a sanity check); the reward memory still hears every description
     :param target_goals: if given, only these sentences are drawn as the episodes' goals (every heard sentence is
         still a known goal, a candidate for hindsight and a stepping stone)
-    :param goal_selection: ``"uniform"`` (the paper: targets drawn uniformly among known goals, and among imagined
-        ones) or ``"learning_progress"``: each half spread over the goal families by absolute learning progress
-        (:mod:`sb3_imagine.goal_selection`; not in the paper). Competence is the agent's own judgement of the
-        episodes of noise-free rounds: the partner's descriptions where they settle it, R's verdict otherwise.
-    :param learning_progress_kwargs: forwarded to :class:`~sb3_imagine.goal_selection.LearningProgress`
-        (``epsilon``, ``window``)
     :param seed: seed of the imagination variants and of the reward training (default: the model's)
     :param verbose: 1 to print each reward update
     """
@@ -90,14 +80,10 @@ class LearnedRewardCallback(BaseCallback):
         train_goals: list[str] | None = None,
         allowed_goals: list[str] | None = None,
         target_goals: list[str] | None = None,
-        goal_selection: str = "uniform",
-        learning_progress_kwargs: dict[str, Any] | None = None,
         seed: int | None = None,
         verbose: int = 0,
     ) -> None:
         super().__init__(verbose)
-        if goal_selection not in GOAL_SELECTIONS:
-            raise ValueError(f"unknown goal_selection {goal_selection!r}; choose one of {GOAL_SELECTIONS}")
         if imagination == "none":
             imagination = None
         if imagination is not None and imagination not in IMAGINATION_METHODS:
@@ -122,8 +108,6 @@ class LearnedRewardCallback(BaseCallback):
         self.seed = seed
         self.last_reward_metrics: RewardMetrics | None = None
         self.memory = RewardMemory(memory_capacity)
-        self.goal_selection = goal_selection
-        self.progress = LearningProgress(**(learning_progress_kwargs or {})) if goal_selection == "learning_progress" else None
         self._resumed_state: dict[str, Any] | None = None  # a checkpoint's state, applied when training starts
 
     @property
@@ -209,7 +193,6 @@ class LearnedRewardCallback(BaseCallback):
             "memory": self.memory,
             "trainer": trainer_state,
             "imaginer": self.imaginer,
-            "learning_progress": None if self.progress is None else self.progress.state_dict(),
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -235,8 +218,6 @@ class LearnedRewardCallback(BaseCallback):
         self.last_reward_metrics = state["last_reward_metrics"]
         self.trainer.load_state_dict(state["trainer"])
         self.imaginer = state["imaginer"]
-        if self.progress is not None and state.get("learning_progress") is not None:
-            self.progress.load_state_dict(state["learning_progress"])
 
     def _first_update_after(self, n_episodes: int) -> int:
         if n_episodes < self.first_reward_update:
@@ -276,29 +257,9 @@ class LearnedRewardCallback(BaseCallback):
             return False
         # Every sentence heard becomes a known goal, the negatives too; the memory hears all of them.
         final_state = info["terminal_observation"]["observation"]
-        if self.progress is not None and getattr(self.model, "_noise_free_round", True):
-            self._judge(final_state, info["terminal_observation"]["desired_goal"], feedback)
         new_goals = self.repertoire.hear(feedback.positives + (feedback.negatives or []))
         self.memory.add(final_state, feedback.positives, feedback.negatives)
         return bool(new_goals)
-
-    def _judge(self, final_state: np.ndarray, goal_ids: np.ndarray, feedback: Any) -> None:
-        """Count a noise-free episode's outcome for learning progress, as the agent can judge it: the partner's
-        descriptions where they settle it (said, or a known goal left unsaid by an exhaustive partner), else R."""
-        assert self.progress is not None
-        target = self.vocabulary.decode(goal_ids)
-        if not target:
-            return
-        if target in feedback.positives:
-            success = True
-        elif feedback.present and feedback.negatives is None and target in self.known_goals:
-            success = False
-        else:
-            network = self.trainer.network
-            device = next(network.parameters()).device
-            states = th.as_tensor(np.asarray(final_state, dtype=np.float32)[None], device=device)
-            success = bool(network.predict(states, th.as_tensor(np.asarray(goal_ids)[None], device=device)) > 0.5)
-        self.progress.record(target, success)
 
     def _update_reward(self) -> None:
         metrics = self.trainer.fit()
@@ -321,8 +282,8 @@ class LearnedRewardCallback(BaseCallback):
         setattr(self.model, GoalRepertoire.ATTRIBUTE, self.repertoire.to_dict())
 
     def _publish_pool(self) -> None:
-        """Every env's goal pool: the goals and their draw weights (uniform, or by learning progress)."""
-        goals, weights = self.repertoire.goal_pool(self.progress)
+        """Every env's goal pool: the goals and their draw weights; the share of the draws each family gets, logged."""
+        goals, weights = self.repertoire.goal_pool()
         self.training_env.env_method("set_goal_pool", goals, weights)
         shares = dict.fromkeys(FAMILIES, 0.0)
         for goal, weight in zip(goals, weights or [1.0 / max(len(goals), 1)] * len(goals), strict=True):
@@ -344,12 +305,6 @@ class LearnedRewardCallback(BaseCallback):
             self.logger.record("imagine/n_candidate_goals", buffer.last_stats.n_candidates)
         if self.last_reward_metrics is not None:
             self.logger.record("imagine/reward_f1", self.last_reward_metrics.f1)
-        if self.progress is not None:
-            self._publish_pool()  # the weights follow the progress
-            competence, progress = self.progress.competence(), self.progress.progress()
-            for family in FAMILIES:
-                self.logger.record(f"imagine/competence_{family}", competence[family])
-                self.logger.record(f"imagine/learning_progress_{family}", progress[family])
         for family, share in self._target_shares.items():
             self.logger.record(f"imagine/target_share_{family}", share)
         stones = getattr(self.model, "stepping_stones", None)

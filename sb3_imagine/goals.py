@@ -12,7 +12,15 @@ from __future__ import annotations
 from collections.abc import Iterable, Mapping
 from typing import Any, NamedTuple
 
-from sb3_imagine.goal_selection import LearningProgress
+FAMILIES = ("go", "grasp", "grow")
+"""The goal families: a goal sentence's first word, its predicate."""
+OTHER = "other"  # sentences of no family (random imagination makes some)
+
+
+def family_of(goal: str) -> str:
+    """The family of a goal sentence: its first word if that is a predicate, else ``"other"``."""
+    first = goal.split(" ", 1)[0]
+    return first if first in FAMILIES else OTHER
 
 
 class Feedback(NamedTuple):
@@ -76,12 +84,11 @@ class GoalRepertoire:
         self._known_set.update(new)
         return new
 
-    def goal_pool(self, progress: LearningProgress | None = None) -> tuple[list[str], list[float] | None]:
+    def goal_pool(self) -> tuple[list[str], list[float] | None]:
         """The goals to draw targets from and their weights (None: uniform).
 
-        Half of the draws go to known goals and half to imagined ones once some goal is imagined; nothing
-        (the empty goal) while no goal is known. With ``progress``, each half is spread over the goal families by
-        their learning progress (:class:`sb3_imagine.goal_selection.LearningProgress`) instead of uniformly.
+        Half of the draws go to known goals and half to imagined ones once some goal is imagined, uniformly within
+        each half; nothing (the empty goal) while no goal is known.
         """
         known, imagined = self.known_goals, self.imagined_goals
         if self.target_goals is not None:
@@ -89,14 +96,9 @@ class GoalRepertoire:
             imagined = [goal for goal in imagined if goal in self.target_goals]
         if not known:
             return [], None
-        if progress is None and not imagined:
+        if not imagined:
             return list(known), None
-        halves = [known, imagined] if imagined else [known]
-        weights = [
-            weight / len(halves)
-            for goals in halves
-            for weight in (progress.goal_weights(goals) if progress is not None else [1.0 / len(goals)] * len(goals))
-        ]
+        weights = [weight / 2 for goals in (known, imagined) for weight in [1.0 / len(goals)] * len(goals)]
         return known + imagined, weights
 
     def to_dict(self) -> dict[str, Any]:
@@ -129,4 +131,4 @@ class GoalRepertoire:
         )
 
 
-__all__ = ["Feedback", "GoalRepertoire", "read_feedback"]
+__all__ = ["FAMILIES", "OTHER", "Feedback", "GoalRepertoire", "family_of", "read_feedback"]

@@ -47,6 +47,7 @@ SETTINGS: dict[str, Any] = {
     "fetched_supply_prob": 0.0,
     "near_supply_prob": 0.0,
     "subgoal_chaining": False,
+    "goal_selection": "uniform",
 }
 """``examples/train_imagine.py`` flags, as a run's ``args.json`` and its checkpoints' ``settings.json`` keep them."""
 

@@ -48,8 +48,6 @@ class Imagination:
     CGH's), random sentences, or none (the baseline)"""
     imagination_onset: int = _LOOP["imagination_onset"]
     """episodes (all envs together) before imagination starts (paper: 6,000 early, 48,000 half-way)"""
-    goal_selection: Literal["uniform", "learning_progress"] = _LOOP["goal_selection"]
-    """targets drawn uniformly (the paper) or over the goal families by learning progress (not in the paper)"""
     goal_family: Literal["all", "go", "grasp", "grow"] = "all"
     """restrict the goals the agent can learn to one family (e.g. go, with the oracle, as a sanity check)"""
     target_family: Literal["all", "go", "grasp", "grow"] = "all"

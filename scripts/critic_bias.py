@@ -22,7 +22,7 @@ import tyro
 from playground_env import TRAIN_GOALS, PlaygroundEnv
 from playground_env.objects import EPISODE_LENGTH
 from sb3_imagine import ImagineDDPG
-from sb3_imagine.goal_selection import FAMILIES, family_of
+from sb3_imagine.goals import FAMILIES, family_of
 
 PRETRAINED = Path(__file__).resolve().parent.parent / "pretrained" / "imagine.zip"
 

@@ -104,6 +104,14 @@ def test_imagination_starts_at_its_onset_and_follows_known_goals():
     goals = [env.env_method("reset", indices=[0])[0][1]["goal"] for _ in range(400)]
     share_imagined = np.mean([g in callback.imagined_goals for g in goals])
     assert share_imagined == pytest.approx(0.5, abs=0.08)
+    # The families' shares of the draws, as logged: half known, half imagined, uniformly within each half.
+    known, imagined = callback.known_goals, callback.imagined_goals
+    expected = {
+        family: sum(goal.startswith(family + " ") for goal in known) / len(known) / 2
+        + sum(goal.startswith(family + " ") for goal in imagined) / len(imagined) / 2
+        for family in ("go", "grasp", "grow")
+    }
+    assert callback._target_shares == pytest.approx(expected)
 
 
 def test_reward_updates_follow_the_schedule(monkeypatch):

@@ -2,7 +2,7 @@
 
 import pytest
 
-from sb3_imagine.goals import Feedback, GoalRepertoire, read_feedback
+from sb3_imagine.goals import Feedback, GoalRepertoire, family_of, read_feedback
 
 
 def test_feedback_is_read_the_same_way_for_every_reader():
@@ -53,3 +53,7 @@ def test_target_goals_limit_the_pool_but_not_what_is_known():
     assert goals == ["grow any dog", "grow any cat"] and weights == [0.5, 0.5]
     with pytest.raises(ValueError, match="target_goals"):
         GoalRepertoire(target_goals="grow any dog")
+
+
+def test_families_are_the_first_word_of_a_predicate():
+    assert [family_of(g) for g in ["go left", "grasp any cat", "grow red dog", "red go"]] == ["go", "grasp", "grow", "other"]
