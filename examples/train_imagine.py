@@ -41,6 +41,7 @@ from sb3_imagine import (
     ImagineDDPG,
     InteractionCountCallback,
     LearnedRewardCallback,
+    removed,
 )
 from sb3_imagine.checkpoint import save_atomically
 from sb3_imagine.evaluation import evaluate_agent, goal_sets
@@ -74,7 +75,7 @@ def main(args: Args, given: Collection[str] | None = None) -> dict:
     # The folder is this process's until it ends: a second run, a resume or an overwrite meanwhile is refused.
     with running_in(folder):
         if args.run_folder.resume:
-            args = resumed_args(args, given, RESUME_OVERRIDES)
+            args = resumed_args(args, given, RESUME_OVERRIDES, removed.SETTINGS)
         else:
             prepare(folder, args.run_folder.overwrite)
         if args.total_episodes is None:
@@ -92,9 +93,6 @@ def run(args: Args) -> dict:
         env_kwargs={
             "sp_presence": args.social_partner.sp_presence,
             "sp_mode": args.social_partner.sp_mode,
-            "held_supply_prob": args.departures.held_supply_prob,
-            "near_supply_prob": args.departures.near_supply_prob,
-            "fetched_supply_prob": args.departures.fetched_supply_prob,
         },
         vec_env_cls=SubprocVecEnv if args.vec_env == "subproc" else DummyVecEnv,
         monitor_dir=str(args.run_folder.output_dir / "monitor"),
@@ -151,8 +149,6 @@ def make_callbacks(args: Args, evaluated: dict[str, list[str]]) -> Callbacks:
         reward_fit=args.reward_fit.config(),
         allowed_goals=allowed_goals(args),
         target_goals=target_goals(args),
-        goal_selection=args.imagination.goal_selection,
-        subgoal_chaining=args.departures.subgoal_chaining,
         verbose=1,
     )
     feedback = args.social_partner.feedback_episodes
@@ -189,27 +185,18 @@ def new_model(args: Args, env: VecEnv) -> ImagineDDPG:
         batch_size=args.batch_size,
         mixed_precision=args.mixed_precision,
         gradient_steps=args.gradient_steps,
-        target_update_interval=args.departures.target_update_interval,
         tau=args.departures.tau,
-        random_gripper_prob=args.departures.random_gripper_prob,
-        imitation_weight=args.departures.imitation_weight,
         stepping_stones=args.departures.stepping_stones,
         critic_warmup_steps=args.departures.critic_warmup_steps,
         action_l2=args.departures.action_l2,
         actor_learning_rate=args.departures.actor_learning_rate,
         replay_buffer_kwargs={
             "reward_source": args.reward_fit.reward_source,
-            "positive_choice": args.ablations.positive_choice,
-            "future_fraction": args.departures.future_fraction,
-            "n_steps": args.departures.n_steps,
             "seed": args.seed,
         },
         policy_kwargs={
             "architecture": args.architecture,
-            "goal_encoder": args.ablations.goal_encoder,
-            "normalize_goals": args.ablations.normalize_goals and args.ablations.goal_encoder == "reward",
             "critic_layer_norm": args.departures.critic_layer_norm,
-            "n_critics": args.departures.n_critics,
         },
         seed=args.seed,
         device=args.device,

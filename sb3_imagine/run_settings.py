@@ -48,8 +48,6 @@ class Imagination:
     CGH's), random sentences, or none (the baseline)"""
     imagination_onset: int = _LOOP["imagination_onset"]
     """episodes (all envs together) before imagination starts (paper: 6,000 early, 48,000 half-way)"""
-    goal_selection: Literal["uniform", "learning_progress"] = _LOOP["goal_selection"]
-    """targets drawn uniformly (the paper) or over the goal families by learning progress (not in the paper)"""
     goal_family: Literal["all", "go", "grasp", "grow"] = "all"
     """restrict the goals the agent can learn to one family (e.g. go, with the oracle, as a sanity check)"""
     target_family: Literal["all", "go", "grasp", "grow"] = "all"
@@ -115,51 +113,16 @@ class Departures:
 
     critic_layer_norm: bool = _POLICY["critic_layer_norm"]
     """a layer norm after every hidden layer of the critic (docs/defaults.md); --no-critic-layer-norm: the paper's"""
-    n_critics: int = 1  # DDPG's single critic (SB3's DDPG sets it; ImaginePolicy's own default is TD3's 2)
-    """critics trained side by side, the smallest target value bootstrapped (2: TD3's clipped double Q)"""
     tau: float = _DDPG["tau"]
     """polyak coefficient of the target-network updates"""
-    target_update_interval: int | None = _DDPG["target_update_interval"]
-    """gradient steps between two target-network updates (None: one per round)"""
-    future_fraction: float = _BUFFER["future_fraction"]
-    """share of each batch that may take a goal its episode achieves later (HER's "future")"""
-    n_steps: int = _BUFFER["n_steps"]
-    """steps of the critic's return before bootstrapping"""
-    random_gripper_prob: float = _DDPG["random_gripper_prob"]
-    """probability that an exploratory random action also redraws the gripper (0 keeps hold)"""
-    imitation_weight: float = _DDPG["imitation_weight"]
-    """weight of self-imitation in the actor loss (actions that led to a goal later; needs --future-fraction > 0)"""
     action_l2: float = _DDPG["action_l2"]
     """weight of the actor loss's action penalty, mean(pi(s)^2) (1.0: the reference's)"""
     critic_warmup_steps: int = _DDPG["critic_warmup_steps"]
     """first gradient steps in which only the critic learns (for an --init-model whose critic is fresh)"""
     actor_learning_rate: float | None = _DDPG["actor_learning_rate"]
     """the actor's own learning rate (None: the critic's, the reference's 1e-3)"""
-    held_supply_prob: float = _ENV["held_supply_prob"]
-    """probability that a training episode with a grow goal starts with its supply in hand (a curriculum)"""
-    fetched_supply_prob: float = _ENV["fetched_supply_prob"]
-    """probability that a training grow episode not started with its supply in hand starts as after a fetch: on the
-    supply's spot, holding it, its changes measured from the scene before (a curriculum)"""
-    subgoal_chaining: bool = _LOOP["subgoal_chaining"]
-    """act on a goal through the known goal the agent's own episodes show to come before it (grasp a supply before a
-    grow), until that holds by its reward function; the map is read from the replay memory after each reward fit"""
     stepping_stones: bool = _DDPG["stepping_stones"]
     """learn by trial, judged by R, which known goal to reach first on the way to each goal, and act through it"""
-    near_supply_prob: float = _ENV["near_supply_prob"]
-    """probability that a training grow episode not started with its supply in hand starts with the agent beside it
-    (a curriculum for fetching the supply)"""
-
-
-@dataclass
-class Ablations:
-    """variants that lost to the defaults (docs/defaults.md, "Goal embeddings that stay put"), kept to reproduce them"""
-
-    goal_encoder: Literal["reward", "own"] = _POLICY["goal_encoder"]
-    """the actor and critic read R's language encoder (the paper), or train their own"""
-    normalize_goals: bool = _POLICY["normalize_goals"]
-    """standardise R's goal embeddings before the actor and critic read them"""
-    positive_choice: Literal["uniform", "rarest"] = _BUFFER["positive_choice"]
-    """which transitions get a positive hindsight goal: uniformly (the reference) or the rarest goals first"""
 
 
 @dataclass
@@ -227,14 +190,12 @@ class Args:
     evaluation: tyro.conf.OmitArgPrefixes[Evaluation] = field(default_factory=Evaluation)
     run_folder: tyro.conf.OmitArgPrefixes[RunFolder] = field(default_factory=RunFolder)
     departures: tyro.conf.OmitArgPrefixes[Departures] = field(default_factory=Departures)
-    ablations: tyro.conf.OmitArgPrefixes[Ablations] = field(default_factory=Ablations)
     # The groups above take no comment: tyro would show it as each group's description, in place of its docstring.
 
 
 __all__ = [
     "DEFAULT_TOTAL_EPISODES",
     "RESUME_OVERRIDES",
-    "Ablations",
     "Args",
     "Departures",
     "Evaluation",

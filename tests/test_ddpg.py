@@ -1,28 +1,28 @@
 import copy
 import re
+import warnings
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
 from gymnasium.wrappers import FlattenObservation
-from scenes import far_objects, make_object, make_state
+from runs import REMOVED_AT_TODAYS_VALUES, saved_with, with_saved_data
 from stable_baselines3 import DDPG
 from stable_baselines3.common.env_util import make_vec_env
-from stable_baselines3.common.logger import configure
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
 import playground_env  # noqa: F401 (registers Playground-v1 for the subprocess workers)
 from playground_env import TEST_GOALS, TRAIN_GOALS, PlaygroundEnv
-from playground_env.grammar import VOCABULARY, encode_goal
-from sb3_imagine import ImagineDDPG, ImagineReplayBuffer, LearnedRewardCallback
+from sb3_imagine import ImagineDDPG, ImagineReplayBuffer, LearnedRewardCallback, removed
 from sb3_imagine.checkpoint import save_atomically
 from sb3_imagine.ddpg import bf16_is_fast
 from sb3_imagine.evaluation import success_rates
-from sb3_imagine.language import Vocabulary
 from sb3_imagine.play import play, run_episode_ends
 
 SENTENCES = [*TRAIN_GOALS, *TEST_GOALS]
+PRETRAINED = Path(__file__).resolve().parents[1] / "pretrained"
 SMALL = {"buffer_size": 20_000, "batch_size": 32, "gradient_steps": 5}
 FAST_REWARD = {"n_batches_per_epoch": 5, "max_epochs": 2, "batch_size": 64}
 
@@ -168,23 +168,6 @@ def test_the_actor_can_learn_at_a_rate_of_its_own():
             ImagineDDPG("ImaginePolicy", env, actor_learning_rate=bad, **SMALL)
 
 
-def test_target_update_interval_updates_targets_every_k_gradient_steps():
-    env = make_vec_env("playground_env:Playground-v1", n_envs=2, seed=0)
-    model = ImagineDDPG("ImaginePolicy", env, seed=0, target_update_interval=3, **SMALL)
-    model.learn(4 * 50, callback=LearnedRewardCallback(imagination=None, first_reward_update=10**6))
-    model._n_updates = 0
-    target = model.critic_target.q_networks[0].head[0].weight
-    expected = target.clone()
-    for _ in range(7):
-        model.train(gradient_steps=1, batch_size=32)
-        if model._n_updates % 3 == 0:
-            expected = 0.95 * expected + 0.05 * model.critic.q_networks[0].head[0].weight
-        th.testing.assert_close(target, expected)
-    for bad in (0, 2.5, True):
-        with pytest.raises(ValueError, match="target_update_interval"):
-            ImagineDDPG("ImaginePolicy", env, target_update_interval=bad, **SMALL)
-
-
 def test_exploration_modes():
     env = make_vec_env("playground_env:Playground-v1", n_envs=4, seed=0)
     model = ImagineDDPG("ImaginePolicy", env, seed=0, random_action_prob=0.0, noise_std=0.0, **SMALL)
@@ -199,28 +182,6 @@ def test_exploration_modes():
     model._noise_free_round, model.noise_std, model.random_action_prob = False, 0.0, 1.0
     random = np.stack([model._sample_action(0, n_envs=4)[0] for _ in range(200)])
     assert np.abs(random.mean()) < 0.1 and random.min() < -0.9 and random.max() > 0.9
-
-
-def test_random_actions_keep_the_gripper_unless_they_redraw_it():
-    env = make_vec_env("playground_env:Playground-v1", n_envs=4, seed=0)
-    model = ImagineDDPG("ImaginePolicy", env, seed=0, random_action_prob=1.0, noise_std=0.0, random_gripper_prob=0.0, **SMALL)
-    model._last_obs, model._noise_free_round = env.reset(), False
-    greedy, _ = model.predict(model._last_obs, deterministic=True)
-    actions = np.stack([model._sample_action(0, n_envs=4)[0] for _ in range(100)])
-    np.testing.assert_allclose(actions[:, :, 2], np.broadcast_to(greedy[:, 2], (100, 4)), atol=1e-6)  # held as it was
-    assert actions[:, :, :2].std() > 0.5  # the movement is redrawn
-    model.random_gripper_prob = 0.25
-    actions = np.stack([model._sample_action(0, n_envs=4)[0] for _ in range(400)])
-    redrawn = np.abs(actions[:, :, 2] - greedy[:, 2]) > 1e-6
-    assert redrawn.mean() == pytest.approx(0.25, abs=0.05)
-    with pytest.raises(ValueError, match="random_gripper_prob"):
-        ImagineDDPG("ImaginePolicy", env, random_gripper_prob=1.5, **SMALL)
-
-
-def test_n_step_returns_train_with_the_algorithm_s_discount():
-    model, _ = small_run(n_episodes=8, gamma=0.9, replay_buffer_kwargs={"n_steps": 3})
-    assert model.replay_buffer.n_steps == 3 and model.replay_buffer.gamma == 0.9
-    assert model.replay_buffer.sample(16).discounts is not None
 
 
 def test_save_and_load_keep_actions_and_goals(tmp_path):
@@ -281,42 +242,50 @@ def test_plain_ddpg_load_of_an_imagine_model_says_to_load_it_with_imagine_ddpg(t
     assert type(DDPG.load(tmp_path / "plain", env=model.get_env())) is DDPG
 
 
-def test_self_imitation_pulls_the_actor_towards_actions_that_reached_their_goal_later():
-    env = make_vec_env("playground_env:Playground-v1", n_envs=1, seed=0)
-    buffer_kwargs = {"reward_source": "oracle", "future_fraction": 0.5, "max_episode_steps": 5}
-    model = ImagineDDPG("ImaginePolicy", env, seed=0, replay_buffer_kwargs=buffer_kwargs, **SMALL)
-    model.set_logger(configure(None, []))
-    # One 5-step episode: the agent walks right onto a red cat and grasps it at the last step, always acting (0.9, 0, 1).
-    goal, action = encode_goal("grasp red cat")[None], np.array([[0.9, 0.0, 1.0]], dtype=np.float32)
-    cat, others, states = make_object("cat", "red", position=(0.5, 0.0)), far_objects("door", "sofa"), []
-    for t in range(6):
-        cat.held = t == 5
-        states.append(make_state(agent=(t / 10, 0.0), gripper_closed=cat.held, objects=[cat, *others]))
-    for t in range(5):
-        obs, nxt = ({"observation": s[None], "achieved_goal": s[None], "desired_goal": goal} for s in states[t : t + 2])
-        info = [{"descriptions": ["grasp red cat"], "sp_present": True}] if t == 4 else [{}]
-        model.replay_buffer.add(obs, nxt, action, np.array([-1.0]), np.array([t == 4]), info)
-    model.replay_buffer.set_goals(Vocabulary(VOCABULARY).encode_batch(["grasp red cat", "go center"]), np.zeros((0, 4)))
-    batch = model.replay_buffer.sample(256)
-    imitated = batch.reached_later
-    assert imitated.sum() > 20  # the steps before the grasp, paired with the goal reached later
-    start, errors = model.get_parameters(), {}
-    for weight in (0.0, 10.0):  # the same networks and replay memory, trained with and without self-imitation
-        model.set_parameters(start)
-        model.imitation_weight = weight
-        model.train(gradient_steps=50, batch_size=64)
-        with th.no_grad():
-            actions = model.actor(batch.observations)
-        errors[weight] = (actions - batch.actions).pow(2).sum(dim=1)[imitated].mean().item()
-    assert errors[10.0] < 0.5 * errors[0.0]
-
-
-def test_self_imitation_needs_goals_of_later_in_the_episode():
+def test_a_model_saved_with_options_that_left_the_package_loads_without_them(tmp_path):
+    model, _ = small_run(n_episodes=8, imagination=None)
+    path = save_atomically(model, tmp_path / "imagine")
+    obs, _ = PlaygroundEnv().reset(seed=0, options={"goal": "grasp any animal"})
     env = make_vec_env("playground_env:Playground-v1", n_envs=2, seed=0)
-    with pytest.raises(ValueError, match="future_fraction > 0"):
-        ImagineDDPG("ImaginePolicy", env, imitation_weight=1.0, **SMALL)
-    with pytest.raises(ValueError, match="imitation_weight"):
-        ImagineDDPG("ImaginePolicy", env, imitation_weight=-1.0, replay_buffer_kwargs={"future_fraction": 0.5}, **SMALL)
+    # At the values that are the package's behaviour now: dropped, without a word.
+    older = with_saved_data(path, tmp_path / "older.zip", saved_with(REMOVED_AT_TODAYS_VALUES))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        loaded = ImagineDDPG.load(older, env=env)
+    assert not any(hasattr(loaded, name) for name in removed.MODEL_ATTRIBUTES)
+    assert not set(loaded.replay_buffer_kwargs) & set(removed.BUFFER_KWARGS)
+    assert not set(loaded.policy_kwargs) & set(removed.POLICY_KWARGS)
+    np.testing.assert_array_equal(loaded.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0])
+    loaded.learn(4 * 50, callback=LearnedRewardCallback(imagination=None, first_reward_update=10**6))
+    # Trained with other values: it acts as trained, and says that it trains on without them.
+    trained = with_saved_data(path, tmp_path / "trained.zip", saved_with({"future_fraction": 0.25, "imitation_weight": 1.0}))
+    left = f"imitation_weight=1.0, future_fraction=0.25, which left sb3_imagine \\(commit {removed.COMMIT}"
+    with pytest.warns(UserWarning, match=left):
+        loaded = ImagineDDPG.load(trained, env=env)
+    np.testing.assert_array_equal(loaded.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0])
+
+
+def test_one_critic_is_trained_and_twin_critics_are_refused_with_the_commit_that_has_them(tmp_path):
+    env = make_vec_env("playground_env:Playground-v1", n_envs=2, seed=0)
+    twin = f"not policy_kwargs' n_critics=2: twin critics left the package \\(commit {removed.COMMIT}"
+    with pytest.raises(ValueError, match=twin):
+        ImagineDDPG("ImaginePolicy", env, policy_kwargs={"n_critics": 2}, **SMALL)
+    model = ImagineDDPG("ImaginePolicy", env, seed=0, **SMALL)
+    assert model.policy.critic.n_critics == 1
+    path = save_atomically(model, tmp_path / "imagine")
+    trained_with_twins = with_saved_data(path, tmp_path / "twins.zip", lambda data: data["policy_kwargs"].update(n_critics=2))
+    with pytest.raises(ValueError, match=twin):
+        ImagineDDPG.load(trained_with_twins, env=env)
+
+
+@pytest.mark.parametrize("name", ["imagine.zip", "imagine_2020_release.zip"])
+def test_the_committed_models_load_without_the_options_that_left_the_package(name):
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        model = ImagineDDPG.load(PRETRAINED / name, device="cpu")
+    assert not any(hasattr(model, attribute) for attribute in removed.MODEL_ATTRIBUTES)
+    assert not set(model.policy_kwargs) & set(removed.POLICY_KWARGS)
+    assert not set(model.replay_buffer_kwargs) & set(removed.BUFFER_KWARGS)
 
 
 def test_oracle_reward_source_trains_without_a_reward_fit():
@@ -419,17 +388,16 @@ def test_a_flattened_playground_is_named(make_env):
         ImagineDDPG("ImaginePolicy", make_env(), **SMALL)
 
 
-def test_raw_goal_embeddings_by_default_and_standardised_ones_load_as_saved(tmp_path):
-    env = make_vec_env("playground_env:Playground-v1", n_envs=2, seed=0)
-    assert ImagineDDPG("ImaginePolicy", env, **SMALL).policy.normalize_goals is False  # the paper's
-    assert DDPG("ImaginePolicy", env, batch_size=32).policy.normalize_goals is False
-    model = ImagineDDPG("ImaginePolicy", env, policy_kwargs={"normalize_goals": True}, **SMALL)
-    assert model.policy.normalize_goals is True
-    model.save(tmp_path / "standardised")
-    assert ImagineDDPG.load(tmp_path / "standardised", env=env).policy.normalize_goals is True
-    model = ImagineDDPG("ImaginePolicy", env, **SMALL)
-    model.save(tmp_path / "raw")
-    assert ImagineDDPG.load(tmp_path / "raw", env=env).policy.normalize_goals is False
+@pytest.mark.parametrize("options", [{"goal_encoder": "own"}, {"normalize_goals": True}], ids=["own-encoders", "standardised"])
+def test_a_model_whose_networks_were_built_with_an_option_that_left_is_refused_with_its_commit(tmp_path, options):
+    model, _ = small_run(n_episodes=8, imagination=None)
+    path = with_saved_data(save_atomically(model, tmp_path / "imagine"), tmp_path / "older.zip", saved_with(options))
+    [(name, value)] = options.items()
+    built = (
+        f"saved with {name}={value!r}, which sb3_imagine no longer builds: load it with the package at commit {removed.COMMIT}"
+    )
+    with pytest.raises(ValueError, match=re.escape(built)):
+        ImagineDDPG.load(path)
 
 
 def test_the_critic_is_normalised_by_default_and_older_models_load_as_saved(tmp_path):
