@@ -55,9 +55,15 @@ def main() -> None:
     with th.no_grad():
         embeddings = network.embed(goal_ids)
         pairwise = best_time(lambda: network.pairwise(states, embeddings), args.n_repeats)
+        # Every goal in one block of the matrix product: the pass before it took goals in chunks.
+        one_block = best_time(lambda: network.pairwise(states, embeddings, goal_chunk_size=args.n_goals), args.n_repeats)
     n_pairs = args.n_states * args.n_goals
     print(f"torch threads: {th.get_num_threads()}")
-    print(f"pairwise {args.n_states} states x {args.n_goals} goals ({n_pairs} pairs): {pairwise * 1e3:.2f} ms")
+    print(
+        f"pairwise {args.n_states} states x {args.n_goals} goals ({n_pairs} pairs): {pairwise * 1e3:.2f} ms "
+        f"({n_pairs / pairwise / 1e6:.2f} M pairs/s; every goal in one block: {one_block * 1e3:.2f} ms, "
+        f"{n_pairs / one_block / 1e6:.2f} M pairs/s)"
+    )
 
     # A full memory whose goals each hold in about 10% of the states, labelled exhaustively.
     goals = [f"goal {i}" for i in range(args.n_known_goals)]

@@ -130,6 +130,19 @@ def test_pairwise_equals_forward_on_every_pair() -> None:
     th.testing.assert_close(pairwise, loop, rtol=1e-6, atol=1e-6)
 
 
+@pytest.mark.parametrize(("chunk_size", "goal_chunk_size"), [(5, 3), (64, 16), (7, 40), (1, 1)])
+def test_pairwise_scores_every_pair_whatever_the_chunks(chunk_size: int, goal_chunk_size: int) -> None:
+    """Chunks of states and goals (ragged at the ends included) cover every pair once: the same probabilities as
+    one pass over all of them."""
+    net = network(2)
+    states, ids = th.randn(23, STATE_FEATURES), th.randint(0, VOCABULARY_SIZE, (37, 4))
+    embeddings = net.embed(ids).detach()
+    whole = net.pairwise(states, embeddings, chunk_size=len(states), goal_chunk_size=len(ids))
+    chunked = net.pairwise(states, embeddings, chunk_size=chunk_size, goal_chunk_size=goal_chunk_size)
+    th.testing.assert_close(chunked, whole, rtol=1e-6, atol=1e-7)
+    assert net.pairwise(states[:0], embeddings).shape == (0, len(ids))
+
+
 def permute_objects(states: th.Tensor, order: list[int]) -> th.Tensor:
     """Reorder the object blocks of o_t and of o_t - o_0 alike."""
     halves = []

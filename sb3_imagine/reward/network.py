@@ -103,7 +103,9 @@ class RewardNetwork(nn.Module):
         object_scores = self.object_mlp(objects * attention).squeeze(-1)
         return self.or_net(object_scores)
 
-    def pairwise(self, states: th.Tensor, goal_embeddings: th.Tensor, chunk_size: int = 64) -> th.Tensor:
+    def pairwise(
+        self, states: th.Tensor, goal_embeddings: th.Tensor, chunk_size: int = 64, goal_chunk_size: int = 16
+    ) -> th.Tensor:
         """R for every (state, goal) pair in one batched pass: the hot path of hindsight relabelling.
 
         The gate folds into the first layer of the object MLP, W (x * alpha_g) = (W * alpha_g) x, so all
@@ -113,7 +115,10 @@ class RewardNetwork(nn.Module):
 
         :param states: (n_states, state_dim)
         :param goal_embeddings: (n_goals, embedding_dim)
-        :param chunk_size: states per matrix product (keeps the hidden activations in cache)
+        :param chunk_size: states per matrix product
+        :param goal_chunk_size: goals per matrix product: with the states', it keeps the hidden activations
+            (chunk_size * n_objects, goal_chunk_size * n_hidden) in the CPU's cache, which made the pass 1.4-1.9x
+            faster on the AVX2 machine with every probability unchanged (docs/benchmarks.md)
         :return: (n_states, n_goals) probabilities
         """
         objects = self._objects(states)
@@ -131,12 +136,16 @@ class RewardNetwork(nn.Module):
         # (n_states, n_objects, object_dim) -> (n_states * n_objects, object_dim)
         flat = objects.reshape(-1, self.object_dim)
         rows = chunk_size * self.n_objects
-        logits = []
+        logits = flat.new_empty((len(flat), n_goals))
         for start in range(0, len(flat), rows):
-            # (rows, object_dim) -> (rows, n_goals * n_hidden) -> (rows, n_goals, n_hidden) -> (rows, n_goals)
-            hidden = th.addmm(bias, flat[start : start + rows], weights.T).relu_()
-            logits.append(hidden.view(-1, n_goals, n_hidden) @ output_layer.weight[0])
-        object_scores = th.sigmoid(th.cat(logits) + output_layer.bias) if logits else flat.new_zeros((0, n_goals))
+            block = flat[start : start + rows]
+            for first in range(0, n_goals, goal_chunk_size):
+                last = min(first + goal_chunk_size, n_goals)
+                columns = slice(first * n_hidden, last * n_hidden)
+                # (rows, object_dim) -> (rows, goals * n_hidden) -> (rows, goals, n_hidden) -> (rows, goals)
+                hidden = th.addmm(bias[columns], block, weights[columns].T).relu_()
+                logits[start : start + rows, first:last] = hidden.view(-1, last - first, n_hidden) @ output_layer.weight[0]
+        object_scores = th.sigmoid(logits + output_layer.bias)
         # (n_states * n_objects, n_goals) -> (n_states, n_goals, n_objects) -> (n_states, n_goals)
         return self.or_net(object_scores.view(-1, self.n_objects, n_goals).transpose(1, 2))
 
