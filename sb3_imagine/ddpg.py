@@ -420,7 +420,7 @@ class ImagineDDPG(DDPG):
             q_values.append(current_q.detach().float().mean())
             if self._n_updates > self.critic_warmup_steps:
                 actor_losses.append(self._actor_step(data, use_bf16))
-            if self._n_updates <= self.critic_warmup_steps:
+            else:
                 # The actor stays put: only the critic's target follows, every step (see critic_warmup_steps).
                 polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
         if not (self.critic_warmup_steps and self._n_updates <= self.critic_warmup_steps):
