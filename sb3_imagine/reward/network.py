@@ -117,7 +117,7 @@ class RewardNetwork(nn.Module):
         :param goal_embeddings: (n_goals, embedding_dim)
         :param chunk_size: states per matrix product
         :param goal_chunk_size: goals per matrix product: with the states', it keeps the hidden activations
-            (chunk_size * n_objects, goal_chunk_size * n_hidden) in the CPU's cache, which made the pass 1.4-1.9x
+            (chunk_size * n_objects, goal_chunk_size * n_hidden) in the CPU's cache, which made the pass 1.3-1.5x
             faster on the AVX2 machine with every probability unchanged (docs/benchmarks.md)
         :return: (n_states, n_goals) probabilities
         """
