@@ -13,6 +13,7 @@ from collections.abc import Callable
 import numpy as np
 import torch as th
 
+from playground_env.objects import EPISODE_CONSTANT_FEATURES, EPISODE_LENGTH
 from sb3_imagine.buffers import ImagineReplayBuffer
 from sb3_imagine.defaults import defaults_of
 from sb3_imagine.reward.memory import MEMORY_CAPACITY, RewardMemory
@@ -41,6 +42,7 @@ def main() -> None:
     parser.add_argument("--n-states", type=int, default=256, help="states per relabelling call")
     n_candidate_goals = defaults_of(ImagineReplayBuffer)["n_candidate_goals"]
     parser.add_argument("--n-goals", type=int, default=n_candidate_goals, help="candidate goals per relabelling call")
+    parser.add_argument("--n-episodes", type=int, default=40, help="whole episodes per rescoring call (the buffer's chunk)")
     parser.add_argument("--n-known-goals", type=int, default=191, help="goals in the reward memory")
     parser.add_argument("--memory-size", type=int, default=MEMORY_CAPACITY, help="labelled final states in the reward memory")
     parser.add_argument("--n-repeats", type=int, default=20, help="timed repeats (the fastest is reported)")
@@ -58,11 +60,29 @@ def main() -> None:
         # Every goal in one block of the matrix product: the pass before it took goals in chunks.
         one_block = best_time(lambda: network.pairwise(states, embeddings, goal_chunk_size=args.n_goals), args.n_repeats)
     n_pairs = args.n_states * args.n_goals
-    print(f"torch threads: {th.get_num_threads()}")
+    print(f"torch threads: {th.get_num_threads()}, CPU capability: {th.backends.cpu.get_cpu_capability()}")
     print(
         f"pairwise {args.n_states} states x {args.n_goals} goals ({n_pairs} pairs): {pairwise * 1e3:.2f} ms "
         f"({n_pairs / pairwise / 1e6:.2f} M pairs/s; every goal in one block: {one_block * 1e3:.2f} ms, "
         f"{n_pairs / one_block / 1e6:.2f} M pairs/s)"
+    )
+
+    # The replay memory's rescoring: whole episodes whose episode-constant features (Playground-v1's object types and
+    # colours, and their changes) keep one value, as the buffer stores them, scored by pairwise and by episode.
+    n_rows = EPISODE_LENGTH + 1
+    episodes = th.as_tensor(rng.normal(size=(args.n_episodes, n_rows, STATE_DIM)), dtype=th.float32)
+    constant = list(EPISODE_CONSTANT_FEATURES)
+    episodes[:, :, constant] = episodes[:, :1, constant]
+    episodes[:, :, [index for index in constant if index >= STATE_DIM // 2]] = 0.0
+    flat_states = episodes.reshape(-1, STATE_DIM)
+    with th.no_grad():
+        flat = best_time(lambda: network.pairwise(flat_states, embeddings), args.n_repeats // 4 + 1)
+        by_episode = best_time(lambda: network.pairwise_episodes(episodes, embeddings), args.n_repeats // 4 + 1)
+    n_pairs = len(flat_states) * args.n_goals
+    print(
+        f"rescoring {args.n_episodes} episodes of {n_rows} states x {args.n_goals} goals ({n_pairs} pairs): pairwise "
+        f"{flat * 1e3:.1f} ms ({n_pairs / flat / 1e6:.2f} M pairs/s), by episode {by_episode * 1e3:.1f} ms "
+        f"({n_pairs / by_episode / 1e6:.2f} M pairs/s, {flat / by_episode:.2f}x)"
     )
 
     # A full memory whose goals each hold in about 10% of the states, labelled exhaustively.

@@ -446,7 +446,13 @@ class ImagineReplayBuffer(HerReplayBuffer):
         n_rows = self.max_episode_steps + 1
         slot_tensor = th.as_tensor(slots, device=self.device).repeat_interleave(n_rows)
         step_tensor = th.arange(n_rows, device=self.device).repeat(len(slots))
-        return self._holds(self._states(slot_tensor, step_tensor), goal_ids)
+        states = self._states(slot_tensor, step_tensor)
+        if self.reward_source == "oracle":
+            return self._holds(states, goal_ids)
+        # R by episode: the inputs that keep their value over an episode enter its first layer once per episode
+        episodes = states.view(len(slots), n_rows, self.state_dim)
+        probabilities = self._attached_network().predict_episodes(episodes, th.as_tensor(goal_ids, device=self.device))
+        return probabilities.view(len(states), len(goal_ids)) > 0.5
 
     def _holds(self, states: th.Tensor, goal_ids: np.ndarray) -> th.Tensor:
         """Whether each goal holds in each state: (n_states, state_dim), (n_goals, L) -> (n_states, n_goals) bool."""

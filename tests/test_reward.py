@@ -8,6 +8,8 @@ import torch as th
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+import playground_env
+from playground_env.expert import expert_action
 from playground_env.grammar import VOCABULARY_SIZE, encode_goal, holds
 from playground_env.objects import (
     BODY_FEATURES,
@@ -141,6 +143,59 @@ def test_pairwise_scores_every_pair_whatever_the_chunks(chunk_size: int, goal_ch
     chunked = net.pairwise(states, embeddings, chunk_size=chunk_size, goal_chunk_size=goal_chunk_size)
     th.testing.assert_close(chunked, whole, rtol=1e-6, atol=1e-7)
     assert net.pairwise(states[:0], embeddings).shape == (0, len(ids))
+
+
+def playground_episodes(n_episodes: int, n_steps: int, seed: int) -> th.Tensor:
+    """(n_episodes, n_steps + 1, 240) states of real Playground-v1 episodes played by the scripted expert on the env's
+    goals (objects get grasped, carried and grown after the first steps)."""
+    env = playground_env.PlaygroundEnv()
+    rng = np.random.default_rng(seed)
+    episodes = []
+    for episode in range(n_episodes):
+        observation, _ = env.reset(seed=seed + episode)
+        rows = [observation["observation"]]
+        for _ in range(n_steps):
+            observation = env.step(expert_action(observation["observation"], env.goal) + rng.normal(0, 0.1, size=3))[0]
+            rows.append(observation["observation"])
+        episodes.append(np.stack(rows))
+    return th.as_tensor(np.stack(episodes), dtype=th.float32)
+
+
+@pytest.mark.parametrize(("chunk_size", "goal_chunk_size"), [(4, 32), (3, 5), (1, 1), (10, 40)])
+def test_pairwise_episodes_equals_pairwise_on_real_episodes(chunk_size: int, goal_chunk_size: int) -> None:
+    """Scoring by episode (the first layer's steady part once per episode) gives pairwise's probabilities on every
+    state of every episode, whatever the chunks (ragged at the ends included)."""
+    net = network(3)
+    episodes, ids = playground_episodes(5, 30, seed=0), th.randint(0, VOCABULARY_SIZE, (37, 4))
+    embeddings = net.embed(ids).detach()
+    with th.no_grad():
+        by_episode = net.pairwise_episodes(episodes, embeddings, chunk_size=chunk_size, goal_chunk_size=goal_chunk_size)
+        flat = net.pairwise(episodes.reshape(-1, STATE_FEATURES), embeddings)
+    assert by_episode.shape == (5, 31, 37)
+    th.testing.assert_close(by_episode.reshape(-1, 37), flat, rtol=1e-5, atol=1e-6)
+    with th.no_grad():
+        th.testing.assert_close(
+            net.predict_episodes(episodes, ids), net.pairwise_episodes(episodes, embeddings), rtol=0, atol=0
+        )
+
+
+def test_pairwise_episodes_multiplies_only_what_changes_and_stays_right_when_everything_does() -> None:
+    net = network(4)
+    episodes = playground_episodes(3, 20, seed=1)
+    objects = net._objects(episodes.reshape(-1, STATE_FEATURES)).view(3, 21, N_OBJECTS, -1)
+    changing = (objects != objects[:, :1]).flatten(0, 2).any(dim=0)
+    # Playground-v1: the body's position and grasp, the objects' positions, size and grasp, and their changes
+    assert 6 <= int(changing.sum()) <= 14
+    # Random states: every input changes, and the scores still match.
+    noisy, ids = th.randn(4, 9, STATE_FEATURES), th.randint(0, VOCABULARY_SIZE, (6, 4))
+    embeddings = net.embed(ids).detach()
+    with th.no_grad():
+        th.testing.assert_close(
+            net.pairwise_episodes(noisy, embeddings).reshape(-1, 6),
+            net.pairwise(noisy.reshape(-1, STATE_FEATURES), embeddings),
+        )
+    with pytest.raises(ValueError, match="episodes must have shape"):
+        net.pairwise_episodes(noisy[0], embeddings)
 
 
 def permute_objects(states: th.Tensor, order: list[int]) -> th.Tensor:

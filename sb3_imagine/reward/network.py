@@ -103,6 +103,21 @@ class RewardNetwork(nn.Module):
         object_scores = self.object_mlp(objects * attention).squeeze(-1)
         return self.or_net(object_scores)
 
+    def _goal_layers(self, goal_embeddings: th.Tensor) -> tuple[th.Tensor, th.Tensor, nn.Linear]:
+        """Every goal's first layer of the object MLP with its gate folded in, W (x * alpha_g) = (W * alpha_g) x:
+        (n_goals * n_hidden, object_dim) weights, (n_goals * n_hidden,) bias, and the output layer."""
+        if goal_embeddings.dim() != 2 or goal_embeddings.shape[1] != self.encoder.embedding_dim:
+            raise ValueError(
+                f"goal embeddings must have shape (n_goals, {self.encoder.embedding_dim}), got {tuple(goal_embeddings.shape)}"
+            )
+        hidden_layer, output_layer = self.object_mlp[0], self.object_mlp[2]
+        assert isinstance(hidden_layer, nn.Linear) and isinstance(output_layer, nn.Linear)
+        n_goals, n_hidden = len(goal_embeddings), hidden_layer.out_features
+        attention = self.cast(goal_embeddings)
+        # (n_goals, 1, object_dim) * (1, n_hidden, object_dim) -> (n_goals * n_hidden, object_dim)
+        weights = (attention[:, None, :] * hidden_layer.weight[None]).reshape(n_goals * n_hidden, self.object_dim)
+        return weights, hidden_layer.bias.repeat(n_goals), output_layer
+
     def pairwise(
         self, states: th.Tensor, goal_embeddings: th.Tensor, chunk_size: int = 64, goal_chunk_size: int = 16
     ) -> th.Tensor:
@@ -122,17 +137,8 @@ class RewardNetwork(nn.Module):
         :return: (n_states, n_goals) probabilities
         """
         objects = self._objects(states)
-        if goal_embeddings.dim() != 2 or goal_embeddings.shape[1] != self.encoder.embedding_dim:
-            raise ValueError(
-                f"goal embeddings must have shape (n_goals, {self.encoder.embedding_dim}), got {tuple(goal_embeddings.shape)}"
-            )
-        hidden_layer, output_layer = self.object_mlp[0], self.object_mlp[2]
-        assert isinstance(hidden_layer, nn.Linear) and isinstance(output_layer, nn.Linear)
-        n_goals, n_hidden = len(goal_embeddings), hidden_layer.out_features
-        attention = self.cast(goal_embeddings)
-        # (n_goals, 1, object_dim) * (1, n_hidden, object_dim) -> (n_goals * n_hidden, object_dim)
-        weights = (attention[:, None, :] * hidden_layer.weight[None]).reshape(n_goals * n_hidden, self.object_dim)
-        bias = hidden_layer.bias.repeat(n_goals)
+        weights, bias, output_layer = self._goal_layers(goal_embeddings)
+        n_goals, n_hidden = len(goal_embeddings), output_layer.in_features
         # (n_states, n_objects, object_dim) -> (n_states * n_objects, object_dim)
         flat = objects.reshape(-1, self.object_dim)
         rows = chunk_size * self.n_objects
@@ -148,6 +154,57 @@ class RewardNetwork(nn.Module):
         object_scores = th.sigmoid(logits + output_layer.bias)
         # (n_states * n_objects, n_goals) -> (n_states, n_goals, n_objects) -> (n_states, n_goals)
         return self.or_net(object_scores.view(-1, self.n_objects, n_goals).transpose(1, 2))
+
+    def pairwise_episodes(
+        self, episodes: th.Tensor, goal_embeddings: th.Tensor, chunk_size: int = 4, goal_chunk_size: int = 32
+    ) -> th.Tensor:
+        """R for every state of whole episodes and every goal: :meth:`pairwise` for states that come in episodes.
+
+        Most of an object slot keeps one value over an episode (in the Playground the object's type and colour, and
+        their changes, which are 0: 70 of its 84 inputs). The first layer's product with those inputs is computed
+        once per episode and object, and only the inputs that change are multiplied at every step, about a fifth of
+        the work. Which inputs keep their value is read from ``episodes`` itself: an input that changes within any of
+        them is multiplied at every step. Equal to :meth:`pairwise` up to float rounding (the first layer's sum is
+        split in two).
+
+        :param episodes: (n_episodes, n_rows, state_dim) states, each episode's in step order
+        :param goal_embeddings: (n_goals, embedding_dim)
+        :param chunk_size: episodes scored together (their logits are kept in the CPU's cache for the OR)
+        :param goal_chunk_size: goals per matrix product
+        :return: (n_episodes, n_rows, n_goals) probabilities
+        """
+        if episodes.dim() != 3:
+            raise ValueError(f"episodes must have shape (n_episodes, n_rows, {self.state_dim}), got {tuple(episodes.shape)}")
+        n_episodes, n_rows = episodes.shape[:2]
+        # (n_episodes, n_rows, state_dim) -> (n_episodes, n_objects, n_rows, object_dim): one matrix per episode and object
+        objects = self._objects(episodes.reshape(-1, episodes.shape[2])).view(n_episodes, n_rows, self.n_objects, -1)
+        objects = objects.transpose(1, 2)
+        weights, bias, output_layer = self._goal_layers(goal_embeddings)
+        n_goals, n_hidden, output_weights = len(goal_embeddings), output_layer.in_features, output_layer.weight[0]
+        changing = (objects != objects[:, :, :1]).flatten(0, 2).any(dim=0)
+        steady_inputs, changing_inputs = th.nonzero(~changing).squeeze(1), th.nonzero(changing).squeeze(1)
+        # (object_dim, n_goals * n_hidden) -> the rows of the inputs that keep their value, and of those that change
+        steady_weights, step_weights = weights.T[steady_inputs].contiguous(), weights.T[changing_inputs].contiguous()
+        probabilities = episodes.new_empty((n_episodes, n_rows, n_goals))
+        # A few episodes at a time, so that their logits stay in the CPU's cache until the OR has read them.
+        for first_episode in range(0, n_episodes, chunk_size):
+            block = objects[first_episode : first_episode + chunk_size]
+            # (episodes, n_objects, n_rows, object_dim) -> (episodes * n_objects, ...): once per episode and object,
+            # the first layer's part from the inputs that keep their value
+            base = th.addmm(bias, block[:, :, 0, steady_inputs].flatten(0, 1), steady_weights)
+            moving = block[..., changing_inputs].flatten(0, 1)
+            logits = episodes.new_empty((len(moving), n_rows, n_goals))
+            for row in range(len(moving)):
+                for first in range(0, n_goals, goal_chunk_size):
+                    last = min(first + goal_chunk_size, n_goals)
+                    columns = slice(first * n_hidden, last * n_hidden)
+                    # plus, at every step, the part from the inputs that change: (n_rows, goals * n_hidden)
+                    hidden = th.addmm(base[row, columns], moving[row], step_weights[:, columns]).relu_()
+                    logits[row, :, first:last] = hidden.view(n_rows, last - first, n_hidden) @ output_weights
+            object_scores = th.sigmoid(logits + output_layer.bias).view(len(block), self.n_objects, n_rows, n_goals)
+            # (episodes, n_objects, n_rows, n_goals) -> (episodes, n_rows, n_goals, n_objects) -> R
+            probabilities[first_episode : first_episode + len(block)] = self.or_net(object_scores.permute(0, 2, 3, 1))
+        return probabilities
 
     def predict(self, states: th.Tensor, goal_ids: th.Tensor, batch_size: int | None = None) -> th.Tensor:
         """R over states x goals, without gradient: the one helper for scoring stored or evaluated states.
@@ -168,6 +225,16 @@ class RewardNetwork(nn.Module):
                 self.pairwise(states[start : start + batch_size], embeddings) for start in range(0, len(states), batch_size)
             ]
             return th.cat(chunks) if chunks else states.new_zeros((0, len(goal_ids)))
+
+    def predict_episodes(self, episodes: th.Tensor, goal_ids: th.Tensor) -> th.Tensor:
+        """R over the states of whole episodes x goals, without gradient (:meth:`pairwise_episodes`).
+
+        :param episodes: (n_episodes, n_rows, state_dim) states, on the network's device
+        :param goal_ids: (n_goals, max_length) word ids, on the network's device
+        :return: (n_episodes, n_rows, n_goals) probabilities
+        """
+        with th.no_grad():
+            return self.pairwise_episodes(episodes, self.embed(goal_ids))
 
     def forward(self, states: th.Tensor, goal_ids: th.Tensor) -> th.Tensor:
         """
