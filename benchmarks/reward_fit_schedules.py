@@ -23,7 +23,14 @@ Schedules (each with the rest of the agent's recipe, ``RewardFitConfig``'s defau
 - ``paper_held_240``: the paper's schedule with its held-out set, the 240 most recent states (Supp. Section 11.2:
   20% of the last 1,200 episodes) instead of the release's 120;
 - ``warm_30``: the paper's epochs, at most 30, from a tenth of the learning rate and without a drop (a fit that
-  refines the weights it starts from rather than restarting at the full rate).
+  refines the weights it starts from rather than restarting at the full rate);
+- ``recent_1000``: the release's schedule with the 1,000 most recent states held out (at most a fifth of the memory);
+- ``spread_1000``, ``spread_1000_paper``, ``spread_1000_p5``, ``spread_1000_30``: 1,000 states held out, drawn over
+  the whole memory (``held_out="spread"``), with the release's schedule, the paper's, the paper's epochs with a
+  patience of 5, and the paper's capped at 30 epochs.
+
+With ``--replay-states N`` R is also scored on N states drawn from every step of the episodes the run stored between
+the two checkpoints (the later one's replay buffer), the states whose rewards R decides in hindsight relabelling.
 
 The first row, ``before the fit``, scores R as the run left it, on the same states.
 
@@ -34,6 +41,7 @@ from __future__ import annotations
 
 import argparse
 import copy
+import pickle
 import platform
 import time
 from pathlib import Path
@@ -50,6 +58,8 @@ from sb3_imagine.evaluation import reward_function_scores
 from sb3_imagine.language import Vocabulary
 from sb3_imagine.reward.trainer import RewardFitConfig, RewardTrainer
 
+# A held-out set of 1,000 final states drawn over the whole memory (at most a fifth of it), not the most recent ones.
+SPREAD: dict[str, Any] = {"n_held_out": 1000, "held_out": "spread"}
 SCHEDULES: dict[str, dict[str, Any]] = {
     "reference": {"n_batches_per_epoch": 200, "patience": 15, "max_epochs": 100},
     "paper": {"n_batches_per_epoch": 100, "patience": 10, "max_epochs": 100},
@@ -63,6 +73,11 @@ SCHEDULES: dict[str, dict[str, Any]] = {
     "wide_batches": {"batch_size": 1024, "n_batches_per_epoch": 100, "patience": 15, "max_epochs": 100},
     "paper_held_240": {"n_batches_per_epoch": 100, "patience": 10, "max_epochs": 100, "n_held_out": 240},
     "warm_30": {"n_batches_per_epoch": 100, "patience": 10, "max_epochs": 30, "learning_rate": 3e-4, "lr_drops": 0},
+    "recent_1000": {"n_batches_per_epoch": 200, "patience": 15, "max_epochs": 100, "n_held_out": 1000},
+    "spread_1000": {"n_batches_per_epoch": 200, "patience": 15, "max_epochs": 100, **SPREAD},
+    "spread_1000_paper": {"n_batches_per_epoch": 100, "patience": 10, "max_epochs": 100, **SPREAD},
+    "spread_1000_p5": {"n_batches_per_epoch": 100, "patience": 5, "max_epochs": 100, **SPREAD},
+    "spread_1000_30": {"n_batches_per_epoch": 100, "patience": 10, "max_epochs": 30, **SPREAD},
 }
 
 
@@ -72,10 +87,28 @@ def reward_state(checkpoint: Path) -> dict[str, Any]:
     return next(callback_state for name, callback_state in state["callbacks"] if name == "LearnedRewardCallback")
 
 
-def labelled_states(states: np.ndarray, goals: list[str]) -> np.ndarray:
+def labelled_states(states: np.ndarray, goals: list[str], chunk: int = 500) -> np.ndarray:
     """(n_states, n_goals) bool oracle labels: the grammar's truth of every goal in every state."""
-    n_states, n_goals = len(states), len(goals)
-    return holds(np.repeat(states, n_goals, axis=0), goals * n_states).reshape(n_states, n_goals)
+    n_goals = len(goals)
+    parts = [
+        holds(np.repeat(part, n_goals, axis=0), goals * len(part)).reshape(len(part), n_goals)
+        for part in np.array_split(states, max(1, -(-len(states) // chunk)))
+    ]
+    return np.concatenate(parts)
+
+
+def replay_states(checkpoint: Path, n_episodes: int, n_states: int, seed: int = 0) -> np.ndarray:
+    """``n_states`` states drawn uniformly from every step of the last ``n_episodes`` complete episodes of the
+    checkpoint's replay buffer."""
+    with open(checkpoint / "replay_buffer.pkl", "rb") as file:
+        buffer = pickle.load(file)
+    episodes = np.arange(max(buffer.n_allocated - n_episodes, 0), buffer.n_allocated)
+    slots = episodes % buffer.n_slots
+    slots = slots[buffer.lengths[slots] > 0]
+    rng = np.random.default_rng(seed)
+    chosen = rng.choice(len(slots) * (buffer.max_episode_steps + 1), size=n_states, replace=False)
+    picked_slots, steps = slots[chosen // (buffer.max_episode_steps + 1)], chosen % (buffer.max_episode_steps + 1)
+    return buffer._states(th.as_tensor(picked_slots), th.as_tensor(steps)).numpy()
 
 
 def main() -> None:
@@ -84,6 +117,9 @@ def main() -> None:
     parser.add_argument("later", type=Path, help="a later checkpoint of the same run: its newer states are the test set")
     parser.add_argument("--schedules", nargs="+", choices=sorted(SCHEDULES), default=list(SCHEDULES), help="schedules to run")
     parser.add_argument("--torch-threads", type=int, default=1, help="torch threads")
+    parser.add_argument(
+        "--replay-states", type=int, default=0, help="also score R on this many states of the later replay buffer"
+    )
     args = parser.parse_args()
     th.set_num_threads(args.torch_threads)
 
@@ -102,11 +138,22 @@ def main() -> None:
         f"known goals; test set: the {len(test_states)} final states of episodes {before['n_episodes']}-"
         f"{after['n_episodes']}"
     )
-    print("| schedule | epochs | seconds | held-out F1 | F1 train goals | F1 test goals without flower |")
-    print("| --- | --- | --- | --- | --- | --- |")
     subsets = {"train": train_goals, "zero_shot": zero_shot}
-    scores = reward_function_scores(saved, encode, test_states, goals, labels, subsets)
-    print(f"| before the fit | 0 | 0 | | {scores['train'].f1:.3f} | {scores['zero_shot'].f1:.3f} |")
+    test_sets = [(test_states, labels)]
+    header = "| schedule | epochs | seconds | held-out F1 | F1 train goals | F1 test goals without flower |"
+    if args.replay_states:
+        replay = replay_states(args.later, n_new, args.replay_states)
+        test_sets.append((replay, labelled_states(replay, goals)))
+        header += " replay states: F1 train goals | zero-shot |"
+        print(f"replay states: {len(replay)} drawn from every step of the last {n_new} episodes of the later buffer")
+
+    def scored(network: Any) -> str:
+        scores = [reward_function_scores(network, encode, states, goals, truth, subsets) for states, truth in test_sets]
+        return " | ".join(f"{score['train'].f1:.3f} | {score['zero_shot'].f1:.3f}" for score in scores)
+
+    print(header)
+    print("|" + " --- |" * (header.count("|") - 1))
+    print(f"| before the fit | 0 | 0 | | {scored(saved)} |")
     for name in args.schedules:
         network = copy.deepcopy(saved)
         trainer = RewardTrainer(network, copy.deepcopy(before["memory"]), encode, RewardFitConfig(), **SCHEDULES[name])
@@ -114,10 +161,8 @@ def main() -> None:
         start = time.process_time()
         metrics = trainer.fit()
         cpu = time.process_time() - start
-        scores = reward_function_scores(network, encode, test_states, goals, labels, subsets)
         print(
-            f"| {name} | {metrics.n_epochs} | {metrics.seconds:.1f} ({cpu:.1f} CPU) | {metrics.f1:.3f} | "
-            f"{scores['train'].f1:.3f} | {scores['zero_shot'].f1:.3f} |"
+            f"| {name} | {metrics.n_epochs} | {metrics.seconds:.1f} ({cpu:.1f} CPU) | {metrics.f1:.3f} | {scored(network)} |"
         )
 
 

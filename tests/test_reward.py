@@ -489,6 +489,7 @@ def test_a_gain_below_min_improvement_is_a_plateau(train_states: np.ndarray) -> 
         ({"learning_rate": float("nan")}, r"learning_rate must be positive, got nan$"),
         ({"min_improvement": -0.01}, r"min_improvement must lie in \[0, 1\), got -0.01$"),
         ({"min_improvement": 1.0}, r"min_improvement must lie in \[0, 1\), got 1.0$"),
+        ({"held_out": "oldest"}, r"unknown held_out 'oldest'; choose one of \('recent', 'spread'\)"),
     ],
 )
 def test_trainer_rejects_bad_optimiser_settings(kwargs: dict, match: str) -> None:
@@ -504,6 +505,20 @@ def test_held_out_states_and_one_sided_goals_are_not_trained() -> None:
     metrics = small_trainer(memory, max_epochs=1).fit()
     assert metrics.n_states == 9
     assert metrics.n_goals == 2, "'grasp any cat' has a positive only in the held-out set"
+
+
+def test_a_spread_held_out_set_is_drawn_over_the_whole_memory() -> None:
+    """'grasp any cat' holds only in the 20 newest states: held out whole with "recent", so never trained on; with
+    "spread" the 20 held-out states are drawn over the memory and the cat's states are trained on."""
+    memory = RewardMemory()
+    for i in range(80):
+        memory.add(state(i), ["go left"] if i % 2 else ["go right"])
+    for i in range(80, 100):
+        memory.add(state(i), ["go left", "grasp any cat"])
+    recent = small_trainer(memory, max_epochs=1, n_held_out=20).fit()
+    spread = small_trainer(memory, max_epochs=1, n_held_out=20, held_out="spread").fit()
+    assert recent.n_states == spread.n_states == 80
+    assert (recent.n_goals, spread.n_goals) == (2, 3)
 
 
 def test_fit_without_trainable_goals_trains_nothing() -> None:

@@ -22,6 +22,8 @@ from sb3_imagine.metrics import ClassificationMetrics, macro_f1
 from sb3_imagine.reward.memory import RewardMemory
 from sb3_imagine.reward.network import RewardNetwork
 
+HELD_OUT_SETS = ("recent", "spread")
+
 
 @dataclass(frozen=True)
 class RewardFitConfig:
@@ -37,7 +39,9 @@ class RewardFitConfig:
     :param n_batches_per_epoch: batches between two held-out evaluations
     :param max_epochs: epochs per fit at most
     :param patience: epochs without held-out improvement before a learning-rate drop or the end of the fit
-    :param n_held_out: most recent states held out of training for early stopping (at most a fifth of the memory)
+    :param n_held_out: states held out of training for early stopping (at most a fifth of the memory)
+    :param held_out: which states: ``"recent"``, the most recent ones (the release's), or ``"spread"``, drawn anew for
+        each fit uniformly over the whole memory (the final states of the whole run, as R is used on the replay memory)
     :param learning_rate: learning rate at the start of every fit
     :param weight_decay: AdamW's decoupled weight decay (0: plain Adam, the release's)
     :param lr_drops: plateaus at which the learning rate is divided by 10 instead of stopping
@@ -51,6 +55,7 @@ class RewardFitConfig:
     max_epochs: int = 100
     patience: int = 15
     n_held_out: int = 120
+    held_out: str = "recent"
     learning_rate: float = 3e-3
     weight_decay: float = 0.5
     lr_drops: int = 1
@@ -64,6 +69,8 @@ class RewardFitConfig:
             raise ValueError(f"positive_ratio must lie in (0, 1), got {self.positive_ratio}")
         if self.patience < 1 or self.n_held_out < 0:
             raise ValueError(f"patience must be >= 1 and n_held_out >= 0, got {self.patience} and {self.n_held_out}")
+        if self.held_out not in HELD_OUT_SETS:
+            raise ValueError(f"unknown held_out {self.held_out!r}; choose one of {HELD_OUT_SETS}")
         if not self.learning_rate > 0.0:
             raise ValueError(f"learning_rate must be positive, got {self.learning_rate}")
         if not self.weight_decay >= 0.0 or self.lr_drops < 0:
@@ -111,7 +118,8 @@ class RewardTrainer:
     slots hold every trainable goal at least once (goals with both a positive and a negative), the
     rest drawn uniformly over goals; each slot is a positive with probability ``positive_ratio``,
     its state drawn uniformly among that goal's. After each epoch the macro F1 over goals on the
-    held-out set (the ``n_held_out`` most recent states, at most a fifth of the memory) picks the
+    held-out set (the ``n_held_out`` most recent states, at most a fifth of the memory, or as many drawn over the
+    whole memory with ``held_out="spread"``) picks the
     weights to keep; training stops after ``patience`` epochs without improvement. The Adam state
     and the sampling generator persist across fits. Goal embeddings used by :meth:`predict` are
     cached until the next fit.
@@ -207,7 +215,11 @@ class RewardTrainer:
         if len(self.memory) == 0:
             raise ValueError("the reward memory is empty: add labelled final states before fitting")
         goals, labels = self.memory.known_goals, self.memory.labels
-        held_out = self.memory.recent_ids(min(self.config.n_held_out, len(self.memory) // 5))
+        n_held_out = min(self.config.n_held_out, len(self.memory) // 5)
+        if self.config.held_out == "recent":
+            held_out = self.memory.recent_ids(n_held_out)
+        else:
+            held_out = np.sort(self._rng.choice(len(self.memory), size=n_held_out, replace=False))
         train_ids = np.setdiff1d(np.arange(len(self.memory)), held_out)
         samples = self._goal_samples(labels, train_ids)
         nan_metrics = ClassificationMetrics(float("nan"), float("nan"), float("nan"))
