@@ -60,7 +60,7 @@ from sb3_imagine.run_folder import (
     write_json,
 )
 from sb3_imagine.run_report import print_summary, run_summary
-from sb3_imagine.run_settings import DEFAULT_TOTAL_EPISODES, RESUME_OVERRIDES, Args
+from sb3_imagine.run_settings import DEFAULT_TOTAL_EPISODES, RESUME_OVERRIDES, Args, as_flags_now
 
 
 def main(args: Args, given: Collection[str] | None = None) -> dict:
@@ -75,7 +75,7 @@ def main(args: Args, given: Collection[str] | None = None) -> dict:
     # The folder is this process's until it ends: a second run, a resume or an overwrite meanwhile is refused.
     with running_in(folder):
         if args.run_folder.resume:
-            args = resumed_args(args, given, RESUME_OVERRIDES, removed.SETTINGS)
+            args = resumed_args(args, given, RESUME_OVERRIDES, removed.SETTINGS, as_flags_now)
         else:
             prepare(folder, args.run_folder.overwrite)
         if args.total_episodes is None:

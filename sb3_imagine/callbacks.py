@@ -5,7 +5,6 @@ Karch, Lair, Colas et al. (2020), Algorithm 1 and Supp. Section 11.2; the path o
 
 from __future__ import annotations
 
-import dataclasses
 from typing import Any
 
 import numpy as np
@@ -52,10 +51,8 @@ class LearnedRewardCallback(BaseCallback):
     :param reward_update_freq: episodes between two reward updates
     :param first_reward_update: episodes before the first reward update
     :param memory_capacity: final states kept in the reward memory
-    :param reward_fit: the settings of every reward fit (default: :class:`RewardFitConfig`'s, the agent's recipe:
-        AdamW 3e-3, weight decay 0.5, one learning-rate drop); ``RewardFitConfig.release()`` is the 2020 release's fit
-    :param reward_trainer_kwargs: fields of :class:`RewardFitConfig` that replace those of ``reward_fit`` (batch size,
-        epochs, patience, ...)
+    :param reward_fit: the settings of every reward fit (None: :class:`RewardFitConfig`'s defaults, the agent's
+        recipe); ``RewardFitConfig.of("release")`` is the 2020 release's fit
     :param test_goals: G_test for the ``oracle`` and ``low_precision`` variants (default: the env's
         ``test_goals`` attribute); the other methods never look at it
     :param train_goals: G_train for the ``oracle`` variant (default: the env's ``train_goals``)
@@ -75,7 +72,6 @@ class LearnedRewardCallback(BaseCallback):
         first_reward_update: int = 600,
         memory_capacity: int = MEMORY_CAPACITY,
         reward_fit: RewardFitConfig | None = None,
-        reward_trainer_kwargs: dict[str, Any] | None = None,
         test_goals: list[str] | None = None,
         train_goals: list[str] | None = None,
         allowed_goals: list[str] | None = None,
@@ -102,7 +98,7 @@ class LearnedRewardCallback(BaseCallback):
         self.reward_update_freq = reward_update_freq
         self.first_reward_update = first_reward_update
         self.memory_capacity = memory_capacity
-        self.reward_fit = dataclasses.replace(reward_fit or RewardFitConfig(), **(reward_trainer_kwargs or {}))
+        self.reward_fit = RewardFitConfig() if reward_fit is None else reward_fit
         self.test_goals = test_goals
         self.train_goals = train_goals
         self.seed = seed

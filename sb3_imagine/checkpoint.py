@@ -239,13 +239,19 @@ def _loading(file: Path) -> Iterator[None]:
         ) from error
 
 
-# Classes that moved since checkpoints were first written: (old module, name) -> new module. A checkpoint's state.pkl
-# names classes by module path, so a run checkpointed before a move still resumes after it.
-_MOVED_CLASSES = {("sb3_imagine.reward", "RewardMetrics"): "sb3_imagine.reward.trainer"}
+# A checkpoint's state.pkl names classes by module path: modules and classes that moved since checkpoints were first
+# written are found where they are now, so a run checkpointed before a move still resumes after it.
+_MOVED_MODULES = {
+    "sb3_imagine.reward_memory": "sb3_imagine.reward.memory",
+    "sb3_imagine.reward_trainer": "sb3_imagine.reward.trainer",
+    "sb3_imagine.neural_or": "sb3_imagine.reward.neural_or",
+}
+_MOVED_CLASSES = {("sb3_imagine.reward", "RewardMetrics"): "sb3_imagine.reward.trainer"}  # (old module, name) -> module
 
 
 class _StateUnpickler(pickle.Unpickler):
     def find_class(self, module: str, name: str) -> Any:
+        module = _MOVED_MODULES.get(module, module)
         return super().find_class(_MOVED_CLASSES.get((module, name), module), name)
 
 

@@ -15,8 +15,6 @@ from collections.abc import Iterable
 
 import numpy as np
 
-# The goal repertoire and the partner's feedback lived here: still importable from here, for code written then.
-from sb3_imagine.goals import Feedback, GoalRepertoire, read_feedback  # noqa: F401
 from sb3_imagine.language import split_words
 
 IMAGINATION_METHODS = ("cgh", "low_coverage", "low_precision", "oracle", "random")

@@ -36,7 +36,7 @@ import signal
 import socket
 import time
 import warnings
-from collections.abc import Collection, Iterator, Mapping, Sequence
+from collections.abc import Callable, Collection, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, NamedTuple, TypeVar
@@ -404,6 +404,7 @@ def resumed_args(
     given: Collection[str] | None,
     overrides: Sequence[str],
     removed_settings: Mapping[str, Any] | None = None,
+    as_flags_now: Callable[[Mapping[str, Any]], dict[str, Any]] | None = None,
 ) -> SettingsT:
     """A script's ``Args`` for ``--resume``: the settings of the run in its ``output_dir`` (:func:`saved_settings`), with
     those of ``overrides`` that the command line gives (:func:`resumed_settings`).
@@ -413,12 +414,16 @@ def resumed_args(
     :param given: the flags the command line gives (None: those unlike the defaults)
     :param overrides: the settings a resumed run may change
     :param removed_settings: settings the script no longer has, with the value that is its behaviour now
+    :param as_flags_now: turns a run's saved settings into the script's flags of today, where flags were folded into
+        others (``sb3_imagine.run_settings.as_flags_now`` for ``train_imagine.py``)
     """
     asked, defaults = flat_settings(args), flat_settings(type(args)())
     if given is None:
         given = {name for name in asked if asked[name] != defaults[name]}
     folder = Path(asked["output_dir"])
     saved = saved_settings(folder, folder / "checkpoints")
+    if as_flags_now is not None:
+        saved = as_flags_now(saved)
     merged = resumed_settings(saved, asked, defaults, set(given) - {"output_dir", "resume"}, overrides, removed_settings)
     merged.update(output_dir=folder, resume=True, overwrite=False)
     return grouped_settings(type(args), merged)

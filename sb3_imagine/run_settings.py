@@ -1,12 +1,13 @@
 """The settings of a training run, as the flags of ``examples/train_imagine.py``: :class:`Args` and its groups.
 
 ``--help`` shows the core settings, then one group of flags per part of the agent and the run; tyro's
-``OmitArgPrefixes`` keeps their names flat (``--reward-patience``, not ``--reward-fit.reward-patience``), and
-``args.json`` keeps one key per flag (:func:`sb3_imagine.run_folder.flat_settings`). Each default of the agent or the
-env is read from the class that takes it, with :func:`sb3_imagine.defaults.defaults_of` (``ImagineDDPG``,
-``ImaginePolicy``, ``ImagineReplayBuffer``, ``LearnedRewardCallback``, ``PlaygroundEnv``), or from
-:class:`~sb3_imagine.reward.trainer.RewardFitConfig` for the reward fit; only the script's own settings (the budget,
-the envs, the seed, the evaluations, the run folder) are written here.
+``OmitArgPrefixes`` keeps their names flat (``--reward-fit``, not ``--reward-fit.reward-fit``), and ``args.json``
+keeps one key per flag (:func:`sb3_imagine.run_folder.flat_settings`). Each default of the agent or the env is read
+from the class that takes it, with :func:`sb3_imagine.defaults.defaults_of` (``ImagineDDPG``, ``ImaginePolicy``,
+``ImagineReplayBuffer``, ``LearnedRewardCallback``, ``PlaygroundEnv``); the reward fit is one recipe of
+:class:`~sb3_imagine.reward.trainer.RewardFitConfig` (:meth:`~sb3_imagine.reward.trainer.RewardFitConfig.of`), whose
+defaults are the agent's. Only the script's own settings (the budget, the envs, the seed, the evaluations, the run
+folder) are written here.
 
 It needs tyro (``pip install "sb3-imagine[examples]"``). It is the one module of ``sb3_imagine`` that imports
 ``playground_env``, for the env's defaults; ``import sb3_imagine`` does not load it, and the agent never reads the
@@ -15,10 +16,10 @@ env's code (docs/architecture.md).
 
 from __future__ import annotations
 
-import dataclasses
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import tyro
 
@@ -31,12 +32,34 @@ from sb3_imagine.policies import ImaginePolicy
 from sb3_imagine.reward.trainer import RewardFitConfig
 
 _DDPG, _POLICY, _BUFFER = defaults_of(ImagineDDPG), defaults_of(ImaginePolicy), defaults_of(ImagineReplayBuffer)
-_LOOP, _ENV, _FIT = defaults_of(LearnedRewardCallback), defaults_of(PlaygroundEnv), RewardFitConfig()
+_LOOP, _ENV = defaults_of(LearnedRewardCallback), defaults_of(PlaygroundEnv)
 
 DEFAULT_TOTAL_EPISODES = 100_200
 """A fresh run's ``--total-episodes``: the paper's 167 epochs of 600 episodes."""
 RESUME_OVERRIDES = ("total_episodes", "progress_bar", "device", "strict_resume")
 """What a resumed run may set anew (when the command line gives it); every other setting comes from its args.json."""
+FOLDED_INTO_REWARD_FIT = {
+    "reward_learning_rate": "learning_rate",
+    "reward_weight_decay": "weight_decay",
+    "reward_lr_drops": "lr_drops",
+    "reward_batches_per_epoch": "n_batches_per_epoch",
+    "reward_patience": "patience",
+    "reward_max_epochs": "max_epochs",
+    "reward_min_improvement": "min_improvement",
+}
+"""The flags that ``--reward-fit`` replaced, as a run's args.json may still hold them, and the fields they set."""
+
+
+def as_flags_now(saved: Mapping[str, Any]) -> dict[str, Any]:
+    """A run's settings (its args.json) in today's flags: the reward fit's former flags become the ``--reward-fit``
+    recipe they make, the agent's with the fields that differ from it (``agent:learning_rate=0.001,...``)."""
+    settings = {name: value for name, value in saved.items() if name not in FOLDED_INTO_REWARD_FIT}
+    fields = {field: saved[name] for name, field in FOLDED_INTO_REWARD_FIT.items() if name in saved}
+    if fields:
+        agent = RewardFitConfig()
+        changed = [f"{field}={value}" for field, value in fields.items() if value != getattr(agent, field)]
+        settings["reward_fit"] = ":".join(["agent", ",".join(changed)]) if changed else "agent"
+    return settings
 
 
 @dataclass
@@ -77,33 +100,14 @@ class RewardFit:
     """episodes between two fits of R"""
     first_reward_update: int = _LOOP["first_reward_update"]
     """episodes before the first fit; above --total-episodes, R keeps its initial weights"""
-    reward_learning_rate: float = _FIT.learning_rate
-    """learning rate at the start of each fit"""
-    reward_weight_decay: float = _FIT.weight_decay
-    """AdamW's decoupled weight decay (0: plain Adam)"""
-    reward_lr_drops: int = _FIT.lr_drops
-    """held-out plateaus met by a tenfold learning-rate drop in each fit"""
-    reward_batches_per_epoch: int = _FIT.n_batches_per_epoch
-    """batches between two held-out evaluations"""
-    reward_patience: int = _FIT.patience
-    """epochs without held-out improvement that end a fit or drop its learning rate"""
-    reward_max_epochs: int = _FIT.max_epochs
-    """epochs per fit at most"""
-    reward_min_improvement: float = _FIT.min_improvement
-    """held-out F1 gain an epoch needs to count as an improvement (0: any gain)"""
+    reward_fit: str = "agent"
+    """each fit's settings: agent (AdamW 3e-3, weight decay 0.5, one learning-rate drop), release (Adam 1e-3) or paper
+    (the release's, epochs of 100 batches, patience 10), with fields of RewardFitConfig replaced after a colon, e.g.
+    paper:max_epochs=30 or agent:n_batches_per_epoch=4,patience=5"""
 
     def config(self) -> RewardFitConfig:
-        """The fit's settings: :class:`RewardFitConfig`'s defaults, with this group's flags in place of theirs."""
-        return dataclasses.replace(
-            _FIT,
-            learning_rate=self.reward_learning_rate,
-            weight_decay=self.reward_weight_decay,
-            lr_drops=self.reward_lr_drops,
-            n_batches_per_epoch=self.reward_batches_per_epoch,
-            patience=self.reward_patience,
-            max_epochs=self.reward_max_epochs,
-            min_improvement=self.reward_min_improvement,
-        )
+        """The fit's settings that ``reward_fit`` names (:meth:`RewardFitConfig.of`)."""
+        return RewardFitConfig.of(self.reward_fit)
 
 
 @dataclass
@@ -195,6 +199,7 @@ class Args:
 
 __all__ = [
     "DEFAULT_TOTAL_EPISODES",
+    "FOLDED_INTO_REWARD_FIT",
     "RESUME_OVERRIDES",
     "Args",
     "Departures",
@@ -203,4 +208,5 @@ __all__ = [
     "RewardFit",
     "RunFolder",
     "SocialPartner",
+    "as_flags_now",
 ]

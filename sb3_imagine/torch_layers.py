@@ -17,9 +17,6 @@ import torch as th
 from stable_baselines3.common.torch_layers import create_mlp
 from torch import nn
 
-# The language encoder lived here: still importable from here, for code written then.
-from sb3_imagine.language import LanguageEncoder  # noqa: F401
-
 
 def he_uniform_init(module: nn.Module) -> None:
     """He-uniform weights (ReLU gain) and zero biases for every linear layer of ``module``.

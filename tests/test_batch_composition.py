@@ -6,6 +6,7 @@ from stable_baselines3.common.env_util import make_vec_env
 from sb3_imagine import ImagineDDPG, LearnedRewardCallback
 from sb3_imagine.checkpoint import EpisodeCheckpointCallback
 from sb3_imagine.goals import GoalRepertoire
+from sb3_imagine.reward.trainer import RewardFitConfig
 
 
 @pytest.fixture(scope="module")
@@ -28,7 +29,7 @@ def checkpoint(tmp_path_factory):
         imagination_onset=2,
         first_reward_update=8,
         reward_update_freq=8,
-        reward_trainer_kwargs={"n_batches_per_epoch": 5, "max_epochs": 2, "batch_size": 64},
+        reward_fit=RewardFitConfig(n_batches_per_epoch=5, max_epochs=2, batch_size=64),
     )
     model.learn(16 * 50, callback=[reward, EpisodeCheckpointCallback(16, folder, callbacks=[reward])])
     return folder / "model_16_episodes"

@@ -8,6 +8,7 @@ from playground_env import PlaygroundEnv
 from playground_env.grammar import TRAIN_GOALS
 from sb3_imagine import ImagineDDPG, LearnedRewardCallback, construction_grammar_heuristic
 from sb3_imagine.callbacks import FeedbackScheduleCallback
+from sb3_imagine.reward.trainer import RewardFitConfig
 
 
 def start(callback, n_envs=2, **env_kwargs):
@@ -119,7 +120,7 @@ def test_reward_updates_follow_the_schedule(monkeypatch):
         imagination=None,
         first_reward_update=2,
         reward_update_freq=3,
-        reward_trainer_kwargs={"n_batches_per_epoch": 2, "max_epochs": 1},
+        reward_fit=RewardFitConfig(n_batches_per_epoch=2, max_epochs=1),
     )
     start(callback)
     updates = []

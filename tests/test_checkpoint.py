@@ -32,10 +32,11 @@ from sb3_imagine.checkpoint import (
 )
 from sb3_imagine.evaluation import GoalEvalCallback
 from sb3_imagine.reward.memory import RewardMemory
-from sb3_imagine.reward.trainer import RewardMetrics
+from sb3_imagine.reward.neural_or import NeuralOR
+from sb3_imagine.reward.trainer import RewardFitConfig, RewardMetrics
 
 SMALL = {"buffer_size": 20_000, "batch_size": 32, "gradient_steps": 3}
-FAST_REWARD = {"n_batches_per_epoch": 5, "max_epochs": 2, "batch_size": 64}
+FAST_REWARD = RewardFitConfig(n_batches_per_epoch=5, max_epochs=2, batch_size=64)
 
 
 def make_env(n_envs=2, vec_env_cls=DummyVecEnv):
@@ -52,7 +53,7 @@ def make_callbacks(folder, save_freq=8):
         imagination_onset=4,
         first_reward_update=6,
         reward_update_freq=8,
-        reward_trainer_kwargs=FAST_REWARD,
+        reward_fit=FAST_REWARD,
     )
     interactions = InteractionCountCallback(TRAIN_GOALS, TEST_GOALS, EXTRA_DESCRIPTIONS, window=10)
     evaluation = GoalEvalCallback(
@@ -288,15 +289,29 @@ def test_misuse_is_refused_clearly(tmp_path, monkeypatch):
         latest_checkpoint(tmp_path / "checkpoints")
 
 
-@pytest.mark.parametrize("old_module", ["sb3_imagine.reward", "sb3_imagine.reward_trainer"])
-def test_a_state_file_naming_a_class_by_its_old_module_still_loads(old_module):
-    metrics = RewardMetrics(0.9, 0.8, 0.7, 3, 4, 5, 1.5)
-    old = pickle.dumps(metrics, protocol=0).replace(b"sb3_imagine.reward.trainer\n", old_module.encode() + b"\n")
-    assert old_module.encode() + b"\n" in old and b"reward.trainer" not in old
-    assert _StateUnpickler(io.BytesIO(old)).load() == metrics
-    memory = RewardMemory(10)
-    old = pickle.dumps(memory, protocol=0).replace(b"sb3_imagine.reward.memory\n", b"sb3_imagine.reward_memory\n")
-    assert b"sb3_imagine.reward_memory\n" in old and type(_StateUnpickler(io.BytesIO(old)).load()) is RewardMemory
+@pytest.mark.parametrize(
+    ("value", "module", "old_module"),
+    [
+        (RewardMetrics(0.9, 0.8, 0.7, 3, 4, 5, 1.5), "sb3_imagine.reward.trainer", "sb3_imagine.reward"),
+        (RewardMetrics(0.9, 0.8, 0.7, 3, 4, 5, 1.5), "sb3_imagine.reward.trainer", "sb3_imagine.reward_trainer"),
+        (RewardFitConfig(patience=5), "sb3_imagine.reward.trainer", "sb3_imagine.reward_trainer"),
+        (RewardMemory(10), "sb3_imagine.reward.memory", "sb3_imagine.reward_memory"),
+        (NeuralOR(), "sb3_imagine.reward.neural_or", "sb3_imagine.neural_or"),
+    ],
+    ids=["metrics-in-reward", "metrics-in-reward_trainer", "fit-in-reward_trainer", "memory-in-reward_memory", "or"],
+)
+def test_a_state_file_naming_a_class_by_its_old_module_still_loads(value, module, old_module):
+    # Those modules are gone: the unpickler finds their classes where they are now.
+    old = pickle.dumps(value, protocol=0).replace(module.encode() + b"\n", old_module.encode() + b"\n")
+    assert old_module.encode() + b"\n" in old and module.encode() + b"\n" not in old
+    loaded = _StateUnpickler(io.BytesIO(old)).load()
+    assert type(loaded) is type(value)
+    if isinstance(value, RewardMemory):
+        assert loaded.capacity == value.capacity
+    elif isinstance(value, NeuralOR):
+        assert loaded.state_dict().keys() == value.state_dict().keys()
+    else:
+        assert loaded == value
 
 
 WHOLE_STATE = {"format": 1, "algorithm": ImagineDDPG, "callbacks": [], "random": {}, "envs": [], "decision_cache": None}

@@ -20,11 +20,12 @@ from sb3_imagine.checkpoint import save_atomically
 from sb3_imagine.ddpg import bf16_is_fast
 from sb3_imagine.evaluation import success_rates
 from sb3_imagine.play import play, run_episode_ends
+from sb3_imagine.reward.trainer import RewardFitConfig
 
 SENTENCES = [*TRAIN_GOALS, *TEST_GOALS]
 PRETRAINED = Path(__file__).resolve().parents[1] / "pretrained"
 SMALL = {"buffer_size": 20_000, "batch_size": 32, "gradient_steps": 5}
-FAST_REWARD = {"n_batches_per_epoch": 5, "max_epochs": 2, "batch_size": 64}
+FAST_REWARD = RewardFitConfig(n_batches_per_epoch=5, max_epochs=2, batch_size=64)
 
 
 class NoisyOracle(gym.Wrapper):
@@ -56,7 +57,7 @@ def small_run(n_episodes=16, seed=0, wrapper=None, vec_env_cls=DummyVecEnv, imag
         imagination_onset=4,
         first_reward_update=6,
         reward_update_freq=6,
-        reward_trainer_kwargs=FAST_REWARD,
+        reward_fit=FAST_REWARD,
     )
     model.learn(n_episodes * 50, callback=callback)
     return model, callback
@@ -306,7 +307,7 @@ def test_plain_ddpg_trains_with_the_imagine_pieces():
         learning_starts=0,
         seed=0,
     )
-    callback = LearnedRewardCallback(imagination=None, first_reward_update=4, reward_trainer_kwargs=FAST_REWARD)
+    callback = LearnedRewardCallback(imagination=None, first_reward_update=4, reward_fit=FAST_REWARD)
     model.learn(8 * 50, callback=callback)
     assert model._n_updates == 10 and callback.last_reward_metrics is not None
 

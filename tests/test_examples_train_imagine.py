@@ -70,8 +70,8 @@ def test_train_imagine_go_family_with_oracle_and_reward_schedule(tmp_path):
     command += ["--final-eval-episodes", "1", "--checkpoint-freq", "0", "--no-progress-bar", "--batch-size", "32"]
     command += ["--gradient-steps", "2", "--reward-source", "oracle", "--goal-family", "go", "--imagination", "none"]
     command += ["--first-reward-update", "4", "--torch-threads", "1", "--output-dir", str(out)]
-    # The reward-fit settings reach RewardTrainer (a misnamed keyword would fail the fit).
-    command += ["--reward-learning-rate", "3e-3", "--reward-weight-decay", "0.5", "--reward-lr-drops", "1"]
+    # The reward-fit recipe reaches RewardTrainer (a misnamed field would fail the run).
+    command += ["--reward-fit", "release:lr_drops=1,n_batches_per_epoch=4"]
     result = subprocess.run(command, capture_output=True, text=True, timeout=TIMEOUT)
     assert result.returncode == 0, result.stderr[-3000:]
     assert "reward update at 4 episodes" in result.stdout
@@ -212,7 +212,7 @@ def test_resume_refuses_what_would_not_continue_the_same_run(tmp_path):
 # after checking that main's code passes there, WRITE_FINGERPRINT=1 adds that kind's exact record.
 FINGERPRINT = Path(__file__).parent / "data" / "fingerprint.json"
 FINGERPRINT_FLAGS = ["--total-episodes", "24", "--n-envs", "2", "--batch-size", "32", "--gradient-steps", "2"]
-FINGERPRINT_FLAGS += ["--imagination-onset", "2", "--first-reward-update", "16", "--reward-batches-per-epoch", "4"]
+FINGERPRINT_FLAGS += ["--imagination-onset", "2", "--first-reward-update", "16", "--reward-fit", "agent:n_batches_per_epoch=4"]
 FINGERPRINT_FLAGS += ["--eval-freq", "0", "--checkpoint-freq", "0", "--final-eval-episodes", "1"]
 FINGERPRINT_FLAGS += ["--mixed-precision", "fp32", "--torch-threads", "1", "--no-progress-bar"]
 

@@ -1,4 +1,5 @@
 import copy
+import dataclasses
 import io
 import pickle
 
@@ -22,7 +23,7 @@ from playground_env.objects import (
 from sb3_imagine.metrics import ClassificationMetrics, macro_f1, per_goal_metrics
 from sb3_imagine.reward.memory import RewardMemory
 from sb3_imagine.reward.network import RewardNetwork, binary_reward
-from sb3_imagine.reward.trainer import RewardTrainer
+from sb3_imagine.reward.trainer import RewardFitConfig, RewardTrainer
 
 GOALS = ("grasp red cat", "grasp any dog", "grasp any blue thing", "grow any cactus", "go left", "grasp any animal")
 TYPES = ("cat", "dog", "cactus", "door")
@@ -92,9 +93,14 @@ def train_states() -> np.ndarray:
     return playground_states(1_000, seed=0)
 
 
-def small_trainer(memory: RewardMemory, seed: int = 0, **kwargs) -> RewardTrainer:
-    settings = {"batch_size": 128, "n_batches_per_epoch": 5, "max_epochs": 2, "n_held_out": 100, "seed": seed}
-    return RewardTrainer(network(seed), memory, encode, **{**settings, **kwargs})
+def small_fit(**fields) -> RewardFitConfig:
+    """The release's fit, small (the tests' fits measure the trainer, not the agent's recipe)."""
+    small = {"batch_size": 128, "n_batches_per_epoch": 5, "max_epochs": 2, "n_held_out": 100}
+    return dataclasses.replace(RewardFitConfig.release(), **{**small, **fields})
+
+
+def small_trainer(memory: RewardMemory, seed: int = 0, **fields) -> RewardTrainer:
+    return RewardTrainer(network(seed), memory, encode, small_fit(**fields), seed)
 
 
 def weights(net: th.nn.Module) -> dict[str, th.Tensor]:
@@ -165,7 +171,7 @@ def test_only_the_or_is_frozen() -> None:
     net = network()
     frozen = {name for name, param in net.named_parameters() if not param.requires_grad}
     assert frozen == {name for name, _ in net.or_net.named_parameters(prefix="or_net")}
-    trainer = RewardTrainer(net, RewardMemory(), encode)
+    trainer = RewardTrainer(net, RewardMemory(), encode, RewardFitConfig())
     optimised = {id(param) for group in trainer.optimizer.param_groups for param in group["params"]}
     assert optimised == {id(param) for param in net.parameters() if param.requires_grad}
     assert not optimised & {id(param) for param in net.or_net.parameters()}
@@ -436,9 +442,41 @@ def test_a_gain_below_min_improvement_is_a_plateau(train_states: np.ndarray) -> 
         ({"min_improvement": 1.0}, r"min_improvement must lie in \[0, 1\), got 1.0$"),
     ],
 )
-def test_trainer_rejects_bad_optimiser_settings(kwargs: dict, match: str) -> None:
+def test_fit_config_rejects_bad_optimiser_settings(kwargs: dict, match: str) -> None:
     with pytest.raises(ValueError, match=match):
-        RewardTrainer(network(), RewardMemory(), encode, **kwargs)
+        dataclasses.replace(RewardFitConfig.release(), **kwargs)
+
+
+@pytest.mark.parametrize(
+    ("recipe", "expected"),
+    [
+        ("agent", RewardFitConfig()),
+        ("release", RewardFitConfig.release()),
+        ("paper", RewardFitConfig.paper()),
+        ("paper:max_epochs=30", dataclasses.replace(RewardFitConfig.paper(), max_epochs=30)),
+        ("agent:n_batches_per_epoch=4,min_improvement=0.01", RewardFitConfig(n_batches_per_epoch=4, min_improvement=0.01)),
+    ],
+    ids=["agent", "release", "paper", "paper-capped", "agent-two-fields"],
+)
+def test_a_recipe_names_its_fit_with_the_fields_it_replaces(recipe: str, expected: RewardFitConfig) -> None:
+    assert RewardFitConfig.of(recipe) == expected
+    assert RewardFitConfig.of("release") == RewardFitConfig(learning_rate=1e-3, weight_decay=0.0, lr_drops=0)
+
+
+@pytest.mark.parametrize(
+    ("recipe", "match"),
+    [
+        ("papr", r"unknown reward-fit recipe 'papr' in 'papr'; choose one of agent, release, paper"),
+        ("agent:patiance=5", r"'patiance=5' in 'agent:patiance=5' is not FIELD=VALUE with a field of batch_size, "),
+        ("agent:patience", r"'patience' in 'agent:patience' is not FIELD=VALUE"),
+        ("agent:patience=2.5", r"patience takes an integer, got '2.5' in 'agent:patience=2.5'"),
+        ("agent:patience=0", r"patience must be >= 1"),
+    ],
+    ids=["recipe", "field", "no-value", "type", "range"],
+)
+def test_a_bad_recipe_is_refused_naming_what_is_known(recipe: str, match: str) -> None:
+    with pytest.raises(ValueError, match=match):
+        RewardFitConfig.of(recipe)
 
 
 def test_held_out_states_and_one_sided_goals_are_not_trained() -> None:
@@ -480,7 +518,7 @@ def test_trainer_rejects_a_bad_encoder() -> None:
     memory = RewardMemory()
     memory.add(state(0), ["go left"])
     memory.add(state(1), ["go right"])  # go left now has a negative too: trainable, so the fit encodes it
-    trainer = RewardTrainer(network(), memory, lambda goals: np.zeros((len(goals), 3), dtype=np.int64))
+    trainer = RewardTrainer(network(), memory, lambda goals: np.zeros((len(goals), 3), dtype=np.int64), RewardFitConfig())
     with pytest.raises(ValueError, match=r"encode must return word ids of shape \(2, 4\)"):
         trainer.fit()
 

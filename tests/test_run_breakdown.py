@@ -13,7 +13,7 @@ SCRIPT = Path(__file__).parents[1] / "benchmarks" / "run_breakdown.py"
 # of the go goals only, at 24 and 48: every piece runs, in a few seconds.
 FLAGS = ["--total-episodes", "60", "--n-envs", "2", "--batch-size", "32", "--gradient-steps", "2", "--goal-family", "go"]
 FLAGS += ["--eval-freq", "24", "--eval-episodes", "1", "--final-eval-episodes", "1", "--first-reward-update", "24"]
-FLAGS += ["--reward-update-freq", "1000", "--reward-batches-per-epoch", "2", "--reward-max-epochs", "1"]
+FLAGS += ["--reward-update-freq", "1000", "--reward-fit", "agent:n_batches_per_epoch=2,max_epochs=1"]
 
 
 def test_segments_cover_the_run_and_add_up_to_its_totals(tmp_path):

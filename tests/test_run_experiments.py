@@ -210,10 +210,10 @@ def test_a_finished_run_counts_as_done_only_with_the_settings_asked_for(runner, 
     # Asking for another budget does not silently reuse it.
     with pytest.raises(SystemExit, match=r"total_episodes: 7200 != 14400"):
         runner.plan_runs(runner.Args(runs_dir=tmp_path / "runs", conditions=("never",), seeds=(0,), total_episodes=14400))
-    # Numbers compare by value: --train-args may spell 0.001 as 1e-3 and 0.0 as 0.
-    recorded.update(reward_learning_rate=0.001, reward_weight_decay=0.0, batch_size=512)
+    # Numbers compare by value: --train-args may spell 0.05 as 5e-2 and 1.0 as 1.
+    recorded.update(tau=0.05, sp_presence=1.0, batch_size=512)
     (run_dir / "args.json").write_text(json.dumps(recorded))
-    flags = "--reward-learning-rate 1e-3 --reward-weight-decay 0 --batch-size 512"
+    flags = "--tau 5e-2 --sp-presence 1 --batch-size 512"
     asked = runner.Args(runs_dir=tmp_path / "runs", conditions=("never",), seeds=(0,), total_episodes=7200, train_args=flags)
     assert runner.plan_runs(asked).runs[0].status == "done"
     with pytest.raises(SystemExit, match=r"batch_size: 512 != 1536"):

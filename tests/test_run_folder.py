@@ -16,6 +16,7 @@ from runs import REMOVED_AT_TODAYS_VALUES, SCRIPT, TIMEOUT, assert_same_model, s
 
 from sb3_imagine import removed
 from sb3_imagine.checkpoint import latest_checkpoint
+from sb3_imagine.reward.trainer import RewardFitConfig
 from sb3_imagine.run_folder import (
     LOCK_FILE,
     Owner,
@@ -29,6 +30,7 @@ from sb3_imagine.run_folder import (
     read_final,
     write_json,
 )
+from sb3_imagine.run_settings import FOLDED_INTO_REWARD_FIT
 
 # A tiny run with a checkpoint every 4 episodes; seed 1, --device cpu and no progress bar, none of them the defaults.
 TINY = ["--n-envs", "2", "--checkpoint-freq", "4", "--eval-freq", "0", "--final-eval-episodes", "1", "--batch-size", "32"]
@@ -401,6 +403,19 @@ def test_a_run_made_with_settings_that_left_the_package_resumes_at_their_values_
     assert not set(json.loads((out / "args.json").read_text())) & set(removed.SETTINGS)
 
 
+def test_a_run_saved_with_the_reward_fits_former_flags_resumes_with_the_recipe_they_make(finished, tmp_path):
+    out = copy_of(finished, tmp_path)
+    settings = {name: value for name, value in json.loads((out / "args.json").read_text()).items() if name != "reward_fit"}
+    release = {"reward_learning_rate": 0.001, "reward_weight_decay": 0.0, "reward_lr_drops": 0, "reward_patience": 15}
+    (out / "args.json").write_text(json.dumps({**settings, **release}))
+    resumed = trained(out, "--resume")
+    assert "trained 24 episodes" in resumed.stdout
+    saved = json.loads((out / "args.json").read_text())
+    assert not set(saved) & set(FOLDED_INTO_REWARD_FIT)
+    assert saved["reward_fit"] == "agent:learning_rate=0.001,weight_decay=0.0,lr_drops=0"
+    assert RewardFitConfig.of(saved["reward_fit"]) == RewardFitConfig.release()
+
+
 # ---------------------------------------------------------------------------------------------------
 # Torn files and a full disk
 # ---------------------------------------------------------------------------------------------------
@@ -510,7 +525,7 @@ def test_a_row_dumped_without_its_timesteps_is_placed_at_its_step_and_kept_up_to
 # Evaluations every 20 episodes, checkpoints every 32; SB3's logger writes its own row every 120 episodes.
 PROGRESS = ["--n-envs", "2", "--eval-freq", "20", "--eval-episodes", "1", "--final-eval-episodes", "1"]
 PROGRESS += ["--checkpoint-freq", "32", "--batch-size", "32", "--gradient-steps", "2", "--imagination-onset", "4"]
-PROGRESS += ["--first-reward-update", "16", "--reward-batches-per-epoch", "4", "--reward-max-epochs", "2"]
+PROGRESS += ["--first-reward-update", "16", "--reward-fit", "agent:n_batches_per_epoch=4,max_epochs=2"]
 PROGRESS += ["--no-progress-bar", "--torch-threads", "1"]
 
 

@@ -30,7 +30,8 @@ class RewardFitConfig:
     The defaults are the agent's recipe (docs/defaults.md, "Learning the reward function"): the 2020 release's
     schedule (epochs of 200 batches, patience 15) with AdamW from 3e-3, decoupled weight decay 0.5 and one tenfold
     learning-rate drop. :meth:`release` is the 2020 release's fit (Adam 1e-3, no drop), :meth:`paper` the paper's
-    schedule (Supp. Section 11.2: epochs of 100 batches, patience 10) with the release's optimiser.
+    schedule (Supp. Section 11.2: epochs of 100 batches, patience 10) with the release's optimiser; :meth:`of` reads
+    a recipe by name (``train_imagine.py --reward-fit``).
 
     :param batch_size: goal slots per batch
     :param positive_ratio: probability that a slot is a positive example
@@ -42,7 +43,7 @@ class RewardFitConfig:
     :param weight_decay: AdamW's decoupled weight decay (0: plain Adam, the release's)
     :param lr_drops: plateaus at which the learning rate is divided by 10 instead of stopping
     :param min_improvement: held-out F1 gain over the best epoch so far that an epoch needs to count as an improvement
-        (0: any gain, the reference's); a larger one ends fits whose held-out F1 has saturated sooner
+        (0: any gain, the reference's)
     """
 
     batch_size: int = 512
@@ -81,6 +82,35 @@ class RewardFitConfig:
         """The paper's schedule (Supp. Section 11.2: epochs of 100 batches, patience 10) with the release's optimiser."""
         return dataclasses.replace(cls.release(), n_batches_per_epoch=100, patience=10)
 
+    @classmethod
+    def of(cls, recipe: str) -> RewardFitConfig:
+        """The fit a recipe names: ``"agent"`` (the defaults), ``"release"`` or ``"paper"``, optionally followed by
+        fields that replace the recipe's, as ``"paper:max_epochs=30"`` or ``"agent:n_batches_per_epoch=4,patience=5"``.
+
+        :raises ValueError: naming the unknown recipe or field and the known ones
+        """
+        name, _, replaced = recipe.partition(":")
+        recipes: dict[str, Callable[[], RewardFitConfig]] = {"agent": cls, "release": cls.release, "paper": cls.paper}
+        if name not in recipes:
+            raise ValueError(
+                f"unknown reward-fit recipe {name!r} in {recipe!r}; choose one of {', '.join(recipes)}, optionally "
+                "followed by :FIELD=VALUE,... (e.g. paper:max_epochs=30)"
+            )
+        types: dict[str, type[int] | type[float]] = {
+            field.name: {"int": int, "float": float}[str(field.type)] for field in dataclasses.fields(cls)
+        }
+        values: dict[str, Any] = {}
+        for item in filter(None, replaced.split(",")):
+            field, equals, value = item.partition("=")
+            if field not in types or not equals:
+                raise ValueError(f"{item!r} in {recipe!r} is not FIELD=VALUE with a field of {', '.join(types)}")
+            try:
+                values[field] = types[field](value)
+            except ValueError:
+                kind = "an integer" if types[field] is int else "a number"
+                raise ValueError(f"{field} takes {kind}, got {value!r} in {recipe!r}") from None
+        return dataclasses.replace(recipes[name](), **values)
+
 
 class RewardMetrics(NamedTuple):
     """What one reward fit reports (logged after every fit as ``imagine/reward_*``)."""
@@ -116,25 +146,22 @@ class RewardTrainer:
     and the sampling generator persist across fits. Goal embeddings used by :meth:`predict` are
     cached until the next fit.
 
-    The settings are a :class:`RewardFitConfig`; the trainer's default is the 2020 release's
-    (:meth:`RewardFitConfig.release`), the agent's recipe is the config's own default, which
-    :class:`~sb3_imagine.callbacks.LearnedRewardCallback` fits with. Two departures from the reference, both off in
-    the release's fit: ``weight_decay`` makes the optimiser AdamW (decoupled decay of every trained weight), which
-    keeps the goal gates away from the saturated sigmoid where they stop learning; ``lr_drops`` turns the first
-    plateaus into learning-rate drops: when ``patience`` runs out, training goes on from the best weights at a tenth
-    of the learning rate, and stops at the plateau after the last drop. Each fit starts at ``learning_rate``
+    The settings are a :class:`RewardFitConfig`. Two departures from the reference, both off in the release's fit
+    (:meth:`RewardFitConfig.release`): ``weight_decay`` makes the optimiser AdamW (decoupled decay of every trained
+    weight), which keeps the goal gates away from the saturated sigmoid where they stop learning; ``lr_drops`` turns
+    the first plateaus into learning-rate drops: when ``patience`` runs out, training goes on from the best weights at
+    a tenth of the learning rate, and stops at the plateau after the last drop. Each fit starts at ``learning_rate``
     (docs/defaults.md, "Learning the reward function").
     Why not torch's ``ReduceLROnPlateau``: it would time the drops the same (``mode="max"``, ``threshold=0``,
-    ``patience - 1``), but a plateau here does two more things, going back to the best weights and ending the fit
-    after the last drop, which it does not do; and it multiplies by 0.1 where this divides by 10, which differs in the
-    last bit for some rates (3e-4 at its second drop), so fits would stop being bit-identical to earlier ones.
+    ``patience - 1``), but a plateau here also goes back to the best weights and ends the fit after the last drop,
+    which it does not do; and it multiplies by 0.1 where this divides by 10, which differs in the last bit for some
+    rates (3e-4 at its second drop).
 
     :param network: the reward network (its encoder, cast and object MLP are trained, the OR is not)
     :param memory: labelled final states
     :param encode: turns goal sentences into (n_goals, max_length) word ids
-    :param config: the fit's settings (default: :meth:`RewardFitConfig.release`)
+    :param config: the fit's settings
     :param seed: seed of the batch sampling
-    :param settings: fields of :class:`RewardFitConfig` that replace those of ``config`` (e.g. ``patience=5``)
     """
 
     def __init__(
@@ -142,11 +169,9 @@ class RewardTrainer:
         network: RewardNetwork,
         memory: RewardMemory,
         encode: Callable[[Sequence[str]], np.ndarray],
-        config: RewardFitConfig | None = None,
+        config: RewardFitConfig,
         seed: int = 0,
-        **settings: Any,
     ) -> None:
-        config = dataclasses.replace(config or RewardFitConfig.release(), **settings)
         self.config = config
         self.network = network
         self.memory = memory
