@@ -45,6 +45,7 @@ from sb3_imagine import (
 )
 from sb3_imagine.checkpoint import save_atomically
 from sb3_imagine.evaluation import evaluate_agent, goal_sets
+from sb3_imagine.goal_choice import GoalChooser, SteppingStoneChooser
 from sb3_imagine.goals import GoalRepertoire
 from sb3_imagine.policies import ImaginePolicy
 from sb3_imagine.run_folder import (
@@ -138,6 +139,13 @@ def target_goals(args: Args) -> list[str] | None:
     return [g for g in playground_env.TRAIN_GOALS + playground_env.TEST_GOALS if g.split()[0] == family]
 
 
+def goal_chooser(args: Args) -> GoalChooser:
+    """How each episode's goal is chosen: the paper's goal generator, or with --stepping-stones through a stone."""
+    if args.departures.stepping_stones:
+        return SteppingStoneChooser(target_goals(args), seed=args.seed)
+    return GoalChooser(target_goals(args))
+
+
 def make_callbacks(args: Args, evaluated: dict[str, list[str]]) -> Callbacks:
     """The IMAGINE loop, the partner's schedule, the evaluations (oracle only, the paper's Section 4), the checkpoints."""
     full = "T5" in evaluated
@@ -147,8 +155,8 @@ def make_callbacks(args: Args, evaluated: dict[str, list[str]]) -> Callbacks:
         reward_update_freq=args.reward_fit.reward_update_freq,
         first_reward_update=args.reward_fit.first_reward_update,
         reward_fit=args.reward_fit.config(),
+        goal_chooser=goal_chooser(args),
         allowed_goals=allowed_goals(args),
-        target_goals=target_goals(args),
         verbose=1,
     )
     feedback = args.social_partner.feedback_episodes
@@ -186,7 +194,6 @@ def new_model(args: Args, env: VecEnv) -> ImagineDDPG:
         mixed_precision=args.mixed_precision,
         gradient_steps=args.gradient_steps,
         tau=args.departures.tau,
-        stepping_stones=args.departures.stepping_stones,
         critic_warmup_steps=args.departures.critic_warmup_steps,
         action_l2=args.departures.action_l2,
         actor_learning_rate=args.departures.actor_learning_rate,

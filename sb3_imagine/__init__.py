@@ -19,6 +19,7 @@ from sb3_imagine.callbacks import FeedbackScheduleCallback, LearnedRewardCallbac
 from sb3_imagine.checkpoint import EpisodeCheckpointCallback
 from sb3_imagine.ddpg import ImagineDDPG
 from sb3_imagine.evaluation import GoalEvalCallback
+from sb3_imagine.goal_choice import GoalChooser, SteppingStoneChooser
 from sb3_imagine.goals import GoalRepertoire
 from sb3_imagine.imagination import IMAGINATION_METHODS, GoalImagination, construction_grammar_heuristic, imagine_goals
 from sb3_imagine.language import Vocabulary
@@ -39,6 +40,7 @@ __all__ = [
     "IMAGINATION_METHODS",
     "EpisodeCheckpointCallback",
     "FeedbackScheduleCallback",
+    "GoalChooser",
     "GoalEvalCallback",
     "GoalImagination",
     "GoalRepertoire",
@@ -47,6 +49,7 @@ __all__ = [
     "ImagineReplayBuffer",
     "InteractionCountCallback",
     "LearnedRewardCallback",
+    "SteppingStoneChooser",
     "Vocabulary",
     "construction_grammar_heuristic",
     "imagine_goals",

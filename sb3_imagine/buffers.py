@@ -22,6 +22,8 @@ from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
 from sb3_imagine import removed
 from sb3_imagine.decision_cache import DecisionCache
 from sb3_imagine.goals import read_feedback
+from sb3_imagine.reached_goals import ReachedGoals
+from sb3_imagine.relabelling import HindsightRelabelling
 from sb3_imagine.reward.network import RewardNetwork
 
 REWARD_SOURCES = ("learned", "oracle")
@@ -40,21 +42,12 @@ class ImagineReplayBuffer(HerReplayBuffer):
     """Replay memory of IMAGINE's policy: whole episodes, relabelled with goals scored by a reward function.
 
     Karch, Lair, Colas et al. (2020), section 3.2 (Hindsight Replay, modular batch generator) and
-    Supp. Section 11.2. Sampling a batch:
-
-    1. episodes are balanced across goals: a goal is drawn uniformly among the goals that some
-       stored episode reached (by the social partner's descriptions of its final state), then an
-       episode that reached it, then a step (uniformly over stored episodes while none is labelled);
-    2. up to ``n_candidate_goals`` candidate goals are drawn from the known goals, half of them
-       from the imagined goals once there are some;
-    3. the reward function's verdict on every (transition, candidate) pair is read;
-    4. each transition gets a candidate goal: positives for half of the batch where possible,
-       negatives for the rest; rewards are 0 (positive) or -1 (negative).
-
-    Which transitions get a positive goal, and which of the goals they achieve, is left open by the paper and
-    the reference; both are drawn uniformly. Goals that hold in most states (the go goals: the agent is always
-    somewhere) then take most of the positives: at the end of a 7,200-episode run go sentences (the 9 known go goals
-    and imagined ones) took 61% of them and grow sentences 9% (RESULTS.md, "What would be tried next").
+    Supp. Section 11.2. Sampling a batch: episodes are balanced across goals (a goal is drawn uniformly among the
+    goals that some stored episode reached, by the social partner's descriptions of its final state, then an episode
+    that reached it, then a step; uniformly over stored episodes while none is labelled); then the relabelling rule
+    (``relabelling_class``: :class:`~sb3_imagine.relabelling.HindsightRelabelling`) draws candidate goals among the
+    known and imagined ones and gives each transition one, reading the reward function's verdicts on every
+    (transition, candidate) pair; rewards are 0 where the goal holds, -1 elsewhere.
 
     The reward function is the learned R of the policy (attach it with :meth:`attach_reward_network`,
     which ``LearnedRewardCallback`` does) or, with ``reward_source="oracle"``, the env's
@@ -64,11 +57,9 @@ class ImagineReplayBuffer(HerReplayBuffer):
     episodes end by time limit only.
 
     **Decision cache** (:class:`~sb3_imagine.decision_cache.DecisionCache`, ``decisions``). R changes only when it
-    is refitted (every 1,200 episodes), so its verdict "R(s, g) > 0.5" on every stored state and every candidate goal
-    is computed once and kept as bits; a batch reads bits instead of running R on batch x candidates pairs. The
-    cache follows the reward network's ``version`` (bumped by every fit and load): after a fit, the first
-    sample rescores the stored states; new episodes and new goals are scored when first needed.
-    Decisions equal those of running R on the sampled pairs (up to float rounding at exactly 0.5).
+    is refitted, so its verdict "R(s, g) > 0.5" on every stored state and candidate goal is kept as bits, rescored
+    where the reward network's ``version`` (bumped by every fit and load) moved on; a batch reads bits instead of
+    running R on batch x candidates pairs, with the same decisions (up to float rounding at exactly 0.5).
 
     **Layout.** Each episode's T + 1 states are stored once (the env's ``achieved_goal`` must
     equal its ``observation``, as in Playground-v1); the state features that the env lists in
@@ -95,6 +86,8 @@ class ImagineReplayBuffer(HerReplayBuffer):
     :param reward_source: ``"learned"`` (R) or ``"oracle"`` (the env's ``compute_reward``)
     :param reward_state: ``"current"`` (s_t, the reference) or ``"next"`` (s_{t+1})
     :param goal_balanced: balance episodes across reached goals (else uniform over episodes)
+    :param relabelling_class: the relabelling rule, built with ``n_candidate_goals``, ``imagined_fraction`` and
+        ``positive_fraction`` (:class:`~sb3_imagine.relabelling.HindsightRelabelling`, IMAGINE's)
     :param seed: seed of the buffer's sampling generators (default: drawn from NumPy's global generator,
         which the algorithm seeds with its own seed)
     """
@@ -118,34 +111,15 @@ class ImagineReplayBuffer(HerReplayBuffer):
         reward_source: str = "learned",
         reward_state: str = "current",
         goal_balanced: bool = True,
+        relabelling_class: type[HindsightRelabelling] = HindsightRelabelling,
         seed: int | None = None,
     ) -> None:
-        if not (
-            isinstance(observation_space, spaces.Dict)
-            and isinstance(observation_space.spaces.get("observation"), spaces.Box)
-            and isinstance(observation_space.spaces.get("achieved_goal"), spaces.Box)
-            and isinstance(observation_space.spaces.get("desired_goal"), spaces.MultiDiscrete)
-        ):
-            raise ValueError(_not_a_goal_env(observation_space, env))
-        if optimize_memory_usage:
-            raise ValueError("ImagineReplayBuffer does not support optimize_memory_usage (it stores each state once already)")
-        if reward_source not in REWARD_SOURCES:
-            raise ValueError(f"unknown reward_source {reward_source!r}; choose one of {REWARD_SOURCES}")
-        if reward_state not in REWARD_STATES:
-            raise ValueError(f"unknown reward_state {reward_state!r}; choose one of {REWARD_STATES}")
-        for name, fraction in (("imagined_fraction", imagined_fraction), ("positive_fraction", positive_fraction)):
-            if not 0.0 <= fraction <= 1.0:
-                raise ValueError(f"{name} must lie in [0, 1], got {fraction}")
-        if n_candidate_goals < 1 or max_episode_steps < 1:
-            raise ValueError(
-                f"n_candidate_goals and max_episode_steps must be positive, got {n_candidate_goals}, {max_episode_steps}"
-            )
-        # Why subclass HerReplayBuffer but skip its __init__: being one is what SB3 keys on. OffPolicyAlgorithm builds a
-        # HerReplayBuffer subclass with env=self.env (this buffer reads episode_constant_features from it and needs it
-        # for reward_source="oracle"), and load_replay_buffer calls set_env on one. Its __init__, though, allocates
-        # per-transition arrays (observations, next observations, goals and episode bookkeeping: 3.9 GB per million
-        # Playground transitions) that the layout below replaces, and its sampling is overridden whole: so only
-        # BaseBuffer's part of the set-up runs.
+        _check_arguments(observation_space, env, optimize_memory_usage, max_episode_steps, reward_source, reward_state)
+        relabelling = relabelling_class(n_candidate_goals, imagined_fraction, positive_fraction)
+        # Why subclass HerReplayBuffer but skip its __init__: being one is what SB3 keys on (OffPolicyAlgorithm builds a
+        # HerReplayBuffer subclass with env=self.env, load_replay_buffer calls set_env on one); its __init__ allocates
+        # per-transition arrays (3.9 GB per million Playground transitions) that the layout below replaces, and its
+        # sampling is overridden whole: so only BaseBuffer's part of the set-up runs.
         BaseBuffer.__init__(self, buffer_size, observation_space, action_space, device, n_envs=n_envs)
         state_space, goal_space = observation_space["observation"], observation_space["desired_goal"]
         assert isinstance(state_space, spaces.Box) and isinstance(goal_space, spaces.MultiDiscrete)
@@ -154,9 +128,7 @@ class ImagineReplayBuffer(HerReplayBuffer):
         self.env = env
         self.handle_timeout_termination = False  # read by SB3's load_replay_buffer; episodes end by time limit only
         self.max_episode_steps = max_episode_steps
-        self.n_candidate_goals = n_candidate_goals
-        self.imagined_fraction = imagined_fraction
-        self.positive_fraction = positive_fraction
+        self.relabelling = relabelling
         self.reward_source = reward_source
         self.reward_state = reward_state
         self.goal_balanced = goal_balanced
@@ -164,8 +136,7 @@ class ImagineReplayBuffer(HerReplayBuffer):
         self.n_slots = max(buffer_size // max_episode_steps, n_envs)
         self.state_dim = int(state_space.shape[0])
         self.goal_length = len(goal_space.nvec)
-        constant = _episode_constant_features(env, self.state_dim)
-        self.constant_features = constant
+        self.constant_features = constant = _episode_constant_features(env, self.state_dim)
         self.varying_features = np.setdiff1d(np.arange(self.state_dim), constant)
         # [constant, varying] columns -> state order
         self._state_order = th.as_tensor(np.argsort(np.concatenate([constant, self.varying_features])), device=self.device)
@@ -178,9 +149,7 @@ class ImagineReplayBuffer(HerReplayBuffer):
         self._env_episode = np.full(n_envs, -1, dtype=np.int64)  # episode each env is writing, -1 = none yet
         self._env_step = np.zeros(n_envs, dtype=np.int64)
         self._env_constants = np.zeros((n_envs, len(constant)), dtype=np.float32)
-        # Goal-balanced sampling: per reached goal (the sentence heard), the episodes that reached it, in order.
-        self._reached: dict[str, list[int]] = {}
-        self._reached_start: dict[str, int] = {}
+        self.reached = ReachedGoals()  # goal-balanced sampling: the episodes that reached each goal, by the partner
         self._known_ids = np.zeros((0, self.goal_length), dtype=np.int64)
         self._imagined_ids = np.zeros((0, self.goal_length), dtype=np.int64)
         self._reward_network: RewardNetwork | None = None
@@ -220,8 +189,7 @@ class ImagineReplayBuffer(HerReplayBuffer):
         state["_reward_network"] = None
         state["_generator"] = self._generator.get_state()
         state["_last_stats"] = tuple(self.last_stats)
-        # Only the slots written so far travel (SB3's save_replay_buffer pickles the buffer); the decision
-        # bits are recomputed by the network attached next.
+        # Only the slots written so far travel; the decision bits are recomputed by the network attached next.
         n_stored = min(self.n_allocated, self.n_slots)
         for name in ("constants", "varying", "actions"):
             state[name] = getattr(self, name)[:n_stored].cpu().clone()
@@ -230,10 +198,7 @@ class ImagineReplayBuffer(HerReplayBuffer):
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         generator_state, n_stored = state.pop("_generator"), state.pop("_n_slots_stored")
-        state = removed.without(state, removed.BUFFER_KWARGS)  # a buffer pickled with options the package no longer has
-        if "decisions" not in state:  # pickled before the decision cache was a class of its own
-            state["decisions"] = _cache_of_old_buffer(state)
-        self.__dict__.update(state)
+        self.__dict__.update(_as_pickled_now(state))
         self.env = None  # as in HerReplayBuffer: call set_env() (SB3's load_replay_buffer does)
         for name in ("constants", "varying", "actions"):
             stored = getattr(self, name)
@@ -243,23 +208,10 @@ class ImagineReplayBuffer(HerReplayBuffer):
         self._generator = th.Generator(device=self.device)
         self._generator.set_state(generator_state)
 
-    def decision_cache(self) -> dict[str, Any]:
-        """The decision bits of the stored episodes and the scorer version they hold for, for a checkpoint that also
-        keeps the reward network (``sb3_imagine.checkpoint``); the pickled buffer leaves them out.
-
-        Rescoring after a load would give the same bits but for float rounding at exactly 0.5, which depends on how
-        states are grouped into matrix products: keeping them is what makes a resumed run bit-identical.
-        """
-        scorer_version = None if self.reward_source == "learned" and self._reward_network is None else self._scorer_version()
-        return {**self.decisions.state_dict(min(self.n_allocated, self.n_slots)), "scorer_version": scorer_version}
-
-    def restore_decision_cache(self, cache: dict[str, Any], network: RewardNetwork | None) -> None:
-        """Put back the bits of :meth:`decision_cache`, which ``network`` computed (it is attached here, whatever
-        its ``version`` now): the episodes scored at the saved scorer version count as scored at the current one."""
-        if network is not None:
-            self.attach_reward_network(network)
-        if cache["scorer_version"] is not None:
-            self.decisions.load_state_dict(cache, cache["scorer_version"], self._scorer_version())
+    @property
+    def scorer_version(self) -> int | None:
+        """The version of the scorer the decision bits follow (R's, 0 for the oracle); None while no R is attached."""
+        return None if self.reward_source == "learned" and self._reward_network is None else self._scorer_version()
 
     @property
     def n_episodes_in_progress(self) -> int:
@@ -267,10 +219,8 @@ class ImagineReplayBuffer(HerReplayBuffer):
         return int((self._env_episode >= 0).sum())
 
     def truncate_last_trajectory(self) -> None:
-        """Drop the episodes that were being written (SB3 calls it after ``load_replay_buffer``).
-
-        They were never complete, so they were never sampled; the next ``add`` starts new episodes.
-        """
+        """Drop the episodes that were being written (SB3 calls it after ``load_replay_buffer``): never complete, they
+        were never sampled; the next ``add`` starts new episodes."""
         if (self._env_episode >= 0).any():
             warnings.warn(
                 "The episodes in progress when the replay buffer was saved are dropped; their transitions are not "
@@ -333,9 +283,7 @@ class ImagineReplayBuffer(HerReplayBuffer):
     def _finish_episode(self, env_index: int, descriptions: list[str]) -> None:
         episode = int(self._env_episode[env_index])
         self.lengths[episode % self.n_slots] = self._env_step[env_index]
-        for goal in descriptions:
-            self._reached.setdefault(goal, []).append(episode)
-            self._reached_start.setdefault(goal, 0)
+        self.reached.add(episode, descriptions)
         self._env_episode[env_index] = -1
 
     @property
@@ -365,13 +313,7 @@ class ImagineReplayBuffer(HerReplayBuffer):
     def described(self, sentences: list[str]) -> np.ndarray:
         """(n_slots, len(sentences)) bool: whether the social partner said each sentence at the end of the episode
         stored in each slot (what the episode reached, by the partner's word)."""
-        said = np.zeros((self.n_slots, len(sentences)), dtype=bool)
-        oldest_valid = self.n_allocated - self.n_slots
-        for column, sentence in enumerate(sentences):
-            episodes = np.asarray(self._reached.get(sentence, []), dtype=np.int64)
-            episodes = episodes[episodes >= oldest_valid]
-            said[episodes % self.n_slots, column] = True
-        return said
+        return self.reached.said(sentences, self.n_allocated - self.n_slots, self.n_slots)
 
     def episode_states(self, slot: int) -> np.ndarray:
         """The (T + 1, state_dim) states of the episode in ``slot``, as the env emitted them."""
@@ -399,8 +341,7 @@ class ImagineReplayBuffer(HerReplayBuffer):
         self.lengths[:] = 0
         self.n_allocated = 0
         self._env_episode[:] = -1
-        self._reached.clear()
-        self._reached_start.clear()
+        self.reached.clear()
         self.decisions.forget_scores()
         super().reset()
 
@@ -482,17 +423,8 @@ class ImagineReplayBuffer(HerReplayBuffer):
 
     def _sample_transitions(self, batch_size: int) -> tuple[np.ndarray, np.ndarray]:
         """(slots, steps) of ``batch_size`` transitions of complete episodes."""
-        oldest_valid = self.n_allocated - self.n_slots
-        reached = [goal for goal in self._reached if self._prune(goal, oldest_valid)] if self.goal_balanced else []
-        if reached:
-            # A goal uniformly among the reached ones, then an episode that reached it.
-            chosen = self.rng.integers(len(reached), size=batch_size)
-            episodes = np.empty(batch_size, dtype=np.int64)
-            for index in np.unique(chosen):
-                where = np.flatnonzero(chosen == index)
-                candidates = self._reached[reached[index]]
-                start = self._reached_start[reached[index]]
-                episodes[where] = [candidates[i] for i in self.rng.integers(start, len(candidates), size=len(where))]
+        episodes = self.reached.sample(batch_size, self.n_allocated - self.n_slots, self.rng) if self.goal_balanced else None
+        if episodes is not None:
             slots = episodes % self.n_slots
         else:
             complete = np.flatnonzero(self.lengths > 0)
@@ -502,17 +434,6 @@ class ImagineReplayBuffer(HerReplayBuffer):
         steps = (self.rng.random(batch_size) * self.lengths[slots]).astype(np.int64)
         return slots, steps
 
-    def _prune(self, goal: str, oldest_valid: int) -> bool:
-        """Skip the episodes of this goal that were overwritten (a prefix, since episodes are appended in order)."""
-        episodes, start = self._reached[goal], self._reached_start[goal]
-        while start < len(episodes) and episodes[start] < oldest_valid:
-            start += 1
-        if start > 4096:  # drop the stale prefix now and then
-            del episodes[:start]
-            start = 0
-        self._reached_start[goal] = start
-        return start < len(episodes)
-
     def _relabel(
         self, slots: np.ndarray, slot_tensor: th.Tensor, steps: th.Tensor, states: th.Tensor
     ) -> tuple[th.Tensor, th.Tensor]:
@@ -521,48 +442,48 @@ class ImagineReplayBuffer(HerReplayBuffer):
         n_known, n_imagined = len(self._known_ids), len(self._imagined_ids)
         if n_known == 0:
             # Nothing known yet: keep the episodes' own goals, scored like any other.
-            own_goals = th.as_tensor(self.goals[slots], device=self.device)
-            if self.reward_source == "oracle":
-                positive = th.as_tensor(self._oracle_holds(states.cpu().numpy(), self.goals[slots]), device=self.device)
-            else:
-                with th.no_grad():
-                    positive = self._attached_network()(states, own_goals) > 0.5
+            positive = th.as_tensor(self.judge(states.cpu().numpy(), self.goals[slots]), device=self.device)
             self._last_stats = (0, 0, positive.float().mean())
-            return own_goals, th.where(positive, 0.0, -1.0)
-        n_from_imagined = min(n_imagined, round(self.n_candidate_goals * self.imagined_fraction)) if n_imagined else 0
-        n_from_known = min(n_known, self.n_candidate_goals - n_from_imagined)
-        candidates = np.concatenate(
-            [
-                self.rng.choice(n_known, size=n_from_known, replace=False),
-                n_known + self.rng.choice(n_imagined, size=n_from_imagined, replace=False),
-            ]
-        ).astype(np.int64)
-        self._refresh_decisions(slots)
-        columns = th.as_tensor(self._candidate_columns[candidates], device=self.device)
-        # (batch, n_candidates): the bits of the candidates' columns
-        positive = self.decisions.holds(slot_tensor, steps, columns)
-        choice, is_positive = self._assign(positive)
-        candidate_ids = th.as_tensor(np.concatenate([self._known_ids, self._imagined_ids])[candidates], device=self.device)
-        self._last_stats = (len(candidates), n_from_imagined, is_positive.float().mean())
-        return candidate_ids[choice], th.where(is_positive, 0.0, -1.0)
+            return th.as_tensor(self.goals[slots], device=self.device), th.where(positive, 0.0, -1.0)
 
-    def _assign(self, positive: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
-        """For each transition a candidate index and whether it holds there: (batch, n_candidates) -> (batch,), (batch,).
-        Up to ``positive_fraction`` of the batch gets a candidate that holds, where there is one; the rest one that
-        does not."""
-        batch = len(positive)
-        has_positive, has_negative = positive.any(dim=1), (~positive).any(dim=1)
-        # The transitions to relabel positively: a random subset of those that can be (random keys, those first).
-        keys = th.rand(batch, generator=self._generator, device=self.device) - has_positive.float()
-        rank = th.empty(batch, dtype=th.long, device=self.device)
-        rank[th.argsort(keys)] = th.arange(batch, device=self.device)
-        wants_positive = has_positive & (rank < round(self.positive_fraction * batch))
-        wants_positive |= ~has_negative  # nothing negative to give: all candidates hold
-        # A random candidate of the wanted sign: the argmax of random keys masked by the sign.
-        wanted = th.where(wants_positive[:, None], positive, ~positive)
-        candidate_keys = th.rand(positive.shape, generator=self._generator, device=self.device)
-        choice = th.argmax(th.where(wanted, candidate_keys, -1.0), dim=1)
-        return choice, wants_positive
+        def holds(candidates: np.ndarray) -> th.Tensor:
+            self._refresh_decisions(slots)
+            # (batch, n_candidates): the bits of the candidates' columns
+            return self.decisions.holds(
+                slot_tensor, steps, th.as_tensor(self._candidate_columns[candidates], device=self.device)
+            )
+
+        relabelled = self.relabelling.relabel(n_known, n_imagined, holds, self.rng, self._generator)
+        candidate_ids = self.candidate_ids[relabelled.candidates]
+        self._last_stats = (len(relabelled.candidates), relabelled.n_imagined, relabelled.is_positive.float().mean())
+        goals = th.as_tensor(candidate_ids, device=self.device)[relabelled.choice]
+        return goals, th.where(relabelled.is_positive, 0.0, -1.0)
+
+
+def _check_arguments(
+    observation_space: spaces.Space,
+    env: VecEnv | None,
+    optimize_memory_usage: bool,
+    max_episode_steps: int,
+    reward_source: str,
+    reward_state: str,
+) -> None:
+    """Refuse what :class:`ImagineReplayBuffer` cannot store or score, saying what to pass instead."""
+    if not (
+        isinstance(observation_space, spaces.Dict)
+        and isinstance(observation_space.spaces.get("observation"), spaces.Box)
+        and isinstance(observation_space.spaces.get("achieved_goal"), spaces.Box)
+        and isinstance(observation_space.spaces.get("desired_goal"), spaces.MultiDiscrete)
+    ):
+        raise ValueError(_not_a_goal_env(observation_space, env))
+    if optimize_memory_usage:
+        raise ValueError("ImagineReplayBuffer does not support optimize_memory_usage (it stores each state once already)")
+    if max_episode_steps < 1:
+        raise ValueError(f"max_episode_steps must be positive, got {max_episode_steps}")
+    if reward_source not in REWARD_SOURCES:
+        raise ValueError(f"unknown reward_source {reward_source!r}; choose one of {REWARD_SOURCES}")
+    if reward_state not in REWARD_STATES:
+        raise ValueError(f"unknown reward_state {reward_state!r}; choose one of {REWARD_STATES}")
 
 
 def _not_a_goal_env(observation_space: spaces.Space, env: VecEnv | None) -> str:
@@ -594,6 +515,22 @@ def _episode_constant_features(env: VecEnv | None, state_dim: int) -> np.ndarray
     if len(features) and (features.min() < 0 or features.max() >= state_dim):
         raise ValueError(f"the env's episode_constant_features must be indices of the {state_dim}-value state")
     return features
+
+
+def _as_pickled_now(state: dict[str, Any]) -> dict[str, Any]:
+    """A pickled buffer's state as this version pickles it: without the options that left the package
+    (:mod:`sb3_imagine.removed`), and with the parts that became classes of their own (the decision cache, the
+    relabelling rule, the reached goals) built from the attributes that held them."""
+    state = removed.without(state, removed.BUFFER_KWARGS)
+    if "decisions" not in state:
+        state["decisions"] = _cache_of_old_buffer(state)
+    if "relabelling" not in state:
+        settings = [state.pop(name) for name in ("n_candidate_goals", "imagined_fraction", "positive_fraction")]
+        state["relabelling"] = HindsightRelabelling(*settings)
+    if "reached" not in state:
+        state["reached"] = ReachedGoals()
+        state["reached"].episodes, state["reached"].start = state.pop("_reached"), state.pop("_reached_start")
+    return state
 
 
 def _cache_of_old_buffer(state: dict[str, Any]) -> DecisionCache:

@@ -46,6 +46,7 @@ from stable_baselines3.common.type_aliases import GymEnv, TrainFrequencyUnit
 from sb3_imagine.buffers import ImagineReplayBuffer
 from sb3_imagine.clock import TrainingClock
 from sb3_imagine.policies import ImaginePolicy
+from sb3_imagine.reward.network import RewardNetwork
 
 CHECKPOINT_FILES = ("model.zip", "replay_buffer.pkl", "state.pkl")
 SETTINGS_FILE = "settings.json"  # optional, beside CHECKPOINT_FILES
@@ -198,7 +199,7 @@ def save_checkpoint(
         "callbacks": [(type(callback).__name__, callback.state_dict()) for callback in callbacks],  # type: ignore[attr-defined]
         "random": _random_states(model),
         "envs": env_states,
-        "decision_cache": buffer.decision_cache(),
+        "decision_cache": _decision_cache(buffer),
     }
     path = Path(path)
     with _atomic_folder(path) as tmp:
@@ -356,8 +357,27 @@ def _load_model(path: Path, state: dict[str, Any], env: GymEnv, device: th.devic
     with (path / "replay_buffer.pkl").open("rb") as file, _loading(path / "replay_buffer.pkl"):
         model.load_replay_buffer(file, truncate_last_traj=False)
     network = model.policy.reward_network if isinstance(model.policy, ImaginePolicy) else None
-    model.replay_buffer.restore_decision_cache(state["decision_cache"], network)
+    _restore_decision_cache(model.replay_buffer, state["decision_cache"], network)
     return model
+
+
+def _decision_cache(buffer: ImagineReplayBuffer) -> dict[str, Any]:
+    """The decision bits of the stored episodes and the scorer version they hold for; the pickled buffer leaves them
+    out. Rescoring after a load would give the same bits but for float rounding at exactly 0.5, which depends on how
+    states are grouped into matrix products: keeping them is what makes a resumed run bit-identical."""
+    n_stored = min(buffer.n_allocated, buffer.n_slots)
+    return {**buffer.decisions.state_dict(n_stored), "scorer_version": buffer.scorer_version}
+
+
+def _restore_decision_cache(buffer: ImagineReplayBuffer, cache: dict[str, Any], network: RewardNetwork | None) -> None:
+    """Put back the bits of :func:`_decision_cache`, which ``network`` computed (it is attached here, whatever its
+    ``version`` now): the episodes scored at the saved scorer version count as scored at the current one."""
+    if network is not None:
+        buffer.attach_reward_network(network)
+    if cache["scorer_version"] is not None:
+        current = buffer.scorer_version
+        assert current is not None
+        buffer.decisions.load_state_dict(cache, cache["scorer_version"], current)
 
 
 def latest_checkpoint(folder: str | os.PathLike) -> Path | None:

@@ -30,16 +30,18 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_imagine import removed
 from sb3_imagine.buffers import ImagineReplayBuffer
-from sb3_imagine.language import Vocabulary
+from sb3_imagine.goal_choice import GoalChooser
 from sb3_imagine.policies import ImaginePolicy
-from sb3_imagine.stepping_stones import NO_STONE, SteppingStones, propose_stones
-from sb3_imagine.subgoals import SubgoalMap, act_on, replay_counts
+from sb3_imagine.subgoals import SubgoalMap
 
 SelfImagineDDPG = TypeVar("SelfImagineDDPG", bound="ImagineDDPG")
 MIXED_PRECISION = ("auto", "bf16", "fp32")
 # ImaginePolicy's keywords whose default changed, with the value that models saved without the key were built with:
 # such a model loads as it was saved.
 SAVED_WITHOUT_KEY = {"critic_layer_norm": False}
+# What models once saved of the stepping stones, which the goal chooser keeps now (sb3_imagine.goal_choice): dropped on
+# load; the table such a model acts through is its saved `subgoals`.
+CHOOSER_ATTRIBUTES = ("stepping_stones", "_episode_stones")
 
 
 class LoadWithImagineDDPG:
@@ -84,6 +86,27 @@ def bf16_is_fast(device: th.device) -> bool:
     return False
 
 
+def _check_settings(model: ImagineDDPG, action_noise: ActionNoise | None) -> None:
+    """Refuse the settings that :class:`ImagineDDPG` would not train with, saying what to pass instead."""
+    for name in ("random_action_prob", "noise_free_fraction"):
+        if not 0.0 <= getattr(model, name) <= 1.0:
+            raise ValueError(f"{name} must be a probability, got {getattr(model, name)}")
+    if action_noise is not None:
+        raise ValueError(
+            "ImagineDDPG explores as the reference does (noise_std, random_action_prob, noise_free_fraction); "
+            "action_noise is not used: leave it None, or use DDPG('ImaginePolicy', ...) for SB3's action noise"
+        )
+    if model.mixed_precision not in MIXED_PRECISION:
+        raise ValueError(f"unknown mixed_precision {model.mixed_precision!r}; choose one of {MIXED_PRECISION}")
+    if model.actor_learning_rate is not None and not model.actor_learning_rate > 0:
+        raise ValueError(f"actor_learning_rate must be positive or None, got {model.actor_learning_rate!r}")
+    warmup = model.critic_warmup_steps
+    if isinstance(warmup, bool) or not isinstance(warmup, int) or warmup < 0:
+        raise ValueError(f"critic_warmup_steps must be a non-negative integer, got {warmup!r}")
+    if model.noise_std < 0 or model.action_l2 < 0:
+        raise ValueError(f"noise_std and action_l2 must be non-negative, got {model.noise_std} and {model.action_l2}")
+
+
 class ImagineDDPG(DDPG):
     """DDPG with hindsight goal substitution and the reference schedule of IMAGINE.
 
@@ -94,8 +117,7 @@ class ImagineDDPG(DDPG):
     gamma 0.98, polyak 0.95 once per round (``tau=0.05``), action L2 1.0, exploration noise 0.2
     with 30% random actions and 10% noise-free rounds, targets clipped to [-50, 0], and no
     terminal masking. Updates run in bf16 autocast where the hardware supports it (``mixed_precision``).
-    ``ImagineDDPG.load(path)`` without an env gives a model that acts (as rl_zoo3's ``enjoy`` loads it); to train it,
-    load it with ``env=`` or give it one with ``set_env``.
+    ``ImagineDDPG.load(path)`` without an env gives a model that acts; to train it, give it one (``env=``, ``set_env``).
 
     :param policy: the policy (``"ImaginePolicy"`` by default)
     :param env: the env (a goal env with word-id goals, such as ``Playground-v1``)
@@ -113,29 +135,19 @@ class ImagineDDPG(DDPG):
     :param noise_std: std of the Gaussian exploration noise, in units of the action range
     :param random_action_prob: probability of a uniform random action instead
     :param noise_free_fraction: probability that a whole round of rollouts uses the plain policy
-    :param stepping_stones: learn by trial which known goal to reach first on the way to each goal, and act through it
-        (:mod:`sb3_imagine.stepping_stones`): each episode's stone is drawn by Thompson sampling once R has been fitted,
-        its outcome judged on the final state as hindsight judges (R; the oracle with ``reward_source="oracle"``);
-        ``predict`` acts through each goal's best stone (``policy.use_subgoals = False``: the flat policy). False: the
-        paper's agent, acting on its goals only
-    :param critic_warmup_steps: gradient steps, counted from the model's first update, in which only the critic learns
-        and the actor and its target stay as they are (0: the reference). For a model whose actor is already good and
-        whose critic is fresh (``sb3_imagine.release``): the critic learns the actor's values for N steps before the
-        actor follows its action gradients. During those steps the critic's target follows every gradient step (polyak
-        ``tau``), so that its values reach the actor's in a few thousand steps instead of the ~100,000 that one target
-        update a round needs (not in the paper; docs/defaults.md, "Continuing the release's agent")
-    :param actor_learning_rate: the actor's own learning rate (None: ``learning_rate``, the critic's, the reference's).
-        Adam moves every weight by about its learning rate a step whatever the gradient's size, so a good actor
-        follows a fresh critic's biases at full speed (not in the paper; docs/defaults.md, "Continuing the release's
-        agent")
+    :param critic_warmup_steps: gradient steps, counted from the model's first update, in which only the critic learns,
+        its target following every step, while the actor and its target stay as they are (0: the reference); for a
+        model whose actor is trained and whose critic is fresh (``sb3_imagine.release``; not in the paper,
+        docs/defaults.md, "Continuing the release's agent")
+    :param actor_learning_rate: the actor's own learning rate (None: ``learning_rate``, the critic's, the reference's;
+        not in the paper, docs/defaults.md, "Continuing the release's agent")
     :param clip_target: clip critic targets to [-1 / (1 - gamma), 0] (rewards are in {-1, 0})
     :param mixed_precision: ``"auto"`` (bf16 autocast of the updates' matrix products where the device
         runs bf16 fast: a GPU with bf16, or a CPU with AMX or AVX512-BF16; fp32 elsewhere), ``"bf16"``
         or ``"fp32"``. Weights, optimiser states, losses and targets stay fp32 in every case.
     :param action_noise: not used (SB3's argument, refused with a clear error): exploration is the reference's
     :param policy_kwargs: forwarded to the policy (e.g. ``architecture="flat"``, or ``{"critic_layer_norm": False}``,
-        the paper's critic). A model saved before ``critic_layer_norm`` became :class:`ImaginePolicy`'s default has
-        no such key: :meth:`load` builds it as it was saved, without the layer norm.
+        the paper's critic); :meth:`load` builds a saved model's policy with the keywords it was saved with
     :param stats_window_size: episodes averaged in the rollout logs (SB3's)
     :param tensorboard_log: tensorboard log folder
     :param verbose: verbosity level
@@ -166,7 +178,6 @@ class ImagineDDPG(DDPG):
         noise_std: float = 0.2,
         random_action_prob: float = 0.3,
         noise_free_fraction: float = 0.1,
-        stepping_stones: bool = False,
         critic_warmup_steps: int = 0,
         actor_learning_rate: float | None = None,
         clip_target: bool = True,
@@ -180,26 +191,6 @@ class ImagineDDPG(DDPG):
         device: th.device | str = "auto",
         _init_setup_model: bool = True,
     ) -> None:
-        probabilities = (
-            ("random_action_prob", random_action_prob),
-            ("noise_free_fraction", noise_free_fraction),
-        )
-        for name, value in probabilities:
-            if not 0.0 <= value <= 1.0:
-                raise ValueError(f"{name} must be a probability, got {value}")
-        if action_noise is not None:
-            raise ValueError(
-                "ImagineDDPG explores as the reference does (noise_std, random_action_prob, noise_free_fraction); "
-                "action_noise is not used: leave it None, or use DDPG('ImaginePolicy', ...) for SB3's action noise"
-            )
-        if mixed_precision not in MIXED_PRECISION:
-            raise ValueError(f"unknown mixed_precision {mixed_precision!r}; choose one of {MIXED_PRECISION}")
-        if actor_learning_rate is not None and not actor_learning_rate > 0:
-            raise ValueError(f"actor_learning_rate must be positive or None, got {actor_learning_rate!r}")
-        if isinstance(critic_warmup_steps, bool) or not isinstance(critic_warmup_steps, int) or critic_warmup_steps < 0:
-            raise ValueError(f"critic_warmup_steps must be a non-negative integer, got {critic_warmup_steps!r}")
-        if noise_std < 0 or action_l2 < 0:
-            raise ValueError(f"noise_std and action_l2 must be non-negative, got {noise_std} and {action_l2}")
         super().__init__(
             policy,
             env,  # type: ignore[arg-type]
@@ -228,15 +219,14 @@ class ImagineDDPG(DDPG):
         self.actor_learning_rate = actor_learning_rate
         self.clip_target = clip_target
         self.mixed_precision = mixed_precision
+        _check_settings(self, action_noise)
         self._stats_window_size = stats_window_size  # TD3 takes it; SB3's DDPG does not pass it on
         self._noise_free_round: bool | None = None  # drawn at a round's first action
         # Goals acted on through a subgoal (sb3_imagine.subgoals), as plain lists so that they save with the model;
         # the policy holds them as a SubgoalMap (set_subgoals, load).
         self.subgoals: dict[str, list] | None = None
-        # The stones' table and trials (saved with the model), and each env's stone for its episode (zeros: none).
-        self.stepping_stones = SteppingStones(seed=seed or 0) if stepping_stones else None
-        self._episode_stones: np.ndarray | None = None
-        self._vocabulary: Vocabulary | None = None  # the env's, for the stones' sentences (_stone_vocabulary)
+        # What the actions of training act on (LearnedRewardCallback sets its own); not saved: the callback's.
+        self.goal_chooser: GoalChooser | None = None
         self.load_with = LoadWithImagineDDPG()
         if _init_setup_model:
             self._setup_model()
@@ -255,15 +245,7 @@ class ImagineDDPG(DDPG):
             # HerReplayBuffer; ImagineReplayBuffer needs one only for its compact layout and the oracle reward, so it
             # is built here without (SB3 then keeps it) and gets the env from set_env.
             self.set_random_seed(self.seed)  # the draws SB3's own construction would see
-            self.replay_buffer = buffer_class(
-                self.buffer_size,
-                self.observation_space,  # type: ignore[arg-type]
-                self.action_space,
-                device=self.device,
-                n_envs=self.n_envs,
-                optimize_memory_usage=self.optimize_memory_usage,
-                **self.replay_buffer_kwargs,
-            )
+            self.replay_buffer = _buffer_without_env(self, buffer_class)
         super()._setup_model()
         if isinstance(self.policy, ImaginePolicy):
             # Saved with the model, so that load builds it with the value it has now, whatever the default then.
@@ -273,7 +255,6 @@ class ImagineDDPG(DDPG):
 
     def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
         super().set_env(env, force_reset)
-        self._vocabulary = None
         if isinstance(self.replay_buffer, ImagineReplayBuffer) and self.replay_buffer.env is None:
             self.replay_buffer.set_env(self.env)  # type: ignore[arg-type]
 
@@ -300,11 +281,12 @@ class ImagineDDPG(DDPG):
         if self.num_timesteps < learning_starts:
             return super()._sample_action(learning_starts, action_noise, n_envs)
         assert self._last_obs is not None
-        if self._episode_stones is not None and self._episode_stones.any():
+        # The goals the chooser gives (a stepping stone), or the episodes' own goals.
+        acted = None
+        if self.goal_chooser is not None and isinstance(self.policy, ImaginePolicy) and isinstance(self._last_obs, dict):
+            acted = self.goal_chooser.acted_goals(self._last_obs, self.policy.reward_holds)
+        if acted is not None:
             assert isinstance(self.policy, ImaginePolicy) and isinstance(self._last_obs, dict)
-            acted = act_on(
-                self._last_obs["observation"], self._last_obs["desired_goal"], self._episode_stones, self.policy.reward_holds
-            )
             action, _ = self.policy.predict({**self._last_obs, "desired_goal": acted}, deterministic=True, subgoals=False)
         else:
             action, _ = self.predict(self._last_obs, deterministic=True)
@@ -317,68 +299,8 @@ class ImagineDDPG(DDPG):
         scaled = scaled.astype(np.float32)
         return self.policy.unscale_action(scaled), scaled
 
-    def _store_transition(
-        self,
-        replay_buffer: ReplayBuffer,
-        buffer_action: np.ndarray,
-        new_obs: np.ndarray | dict[str, np.ndarray],
-        reward: np.ndarray,
-        dones: np.ndarray,
-        infos: list[dict[str, Any]],
-    ) -> None:
-        if self.stepping_stones is not None and np.any(dones):
-            self._end_stone_trials(new_obs, dones, infos)  # type: ignore[arg-type]
-        super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
-
-    def _end_stone_trials(self, new_obs: dict[str, np.ndarray], dones: np.ndarray, infos: list[dict[str, Any]]) -> None:
-        """Record the ended episodes' trials, judged on their final states by the replay buffer's scorer (R, or the
-        oracle with ``reward_source="oracle"``), and draw the next episodes' stones."""
-        assert self.stepping_stones is not None and isinstance(self.policy, ImaginePolicy)
-        vocabulary = self._stone_vocabulary()
-        ended = np.flatnonzero(dones)
-        if self._episode_stones is None:
-            self._episode_stones = np.zeros_like(np.asarray(new_obs["desired_goal"], dtype=np.int64))
-        finals = np.stack([infos[i]["terminal_observation"]["observation"] for i in ended])
-        goal_ids = np.stack([infos[i]["terminal_observation"]["desired_goal"] for i in ended]).astype(np.int64)
-        # judged as hindsight judges: R, or the env's oracle with reward_source="oracle"
-        assert isinstance(self.replay_buffer, ImagineReplayBuffer)
-        reached = self.replay_buffer.judge(finals, goal_ids)
-        for index, goal_row, success in zip(ended, goal_ids, reached, strict=True):
-            goal = vocabulary.decode(goal_row)
-            if goal and self.policy.reward_network.version > 0:
-                self.stepping_stones.record(goal, vocabulary.decode(self._episode_stones[index]), bool(success))
-        for index in ended:
-            goal = vocabulary.decode(new_obs["desired_goal"][index])
-            stone = self.stepping_stones.choose(goal) if goal and self.policy.reward_network.version > 0 else NO_STONE
-            self._episode_stones[index] = vocabulary.encode(stone) if stone else 0
-        self.act_through_stones()
-
-    def _stone_vocabulary(self) -> Vocabulary:
-        """The env's vocabulary, read once per env (a SubprocVecEnv answers ``get_attr`` with a round trip)."""
-        if self._vocabulary is None:
-            assert self.env is not None, "stepping stones need the env (its vocabulary): train with an env"
-            self._vocabulary = Vocabulary(self.env.get_attr("vocabulary", indices=[0])[0])
-        return self._vocabulary
-
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "_vocabulary"]  # read again from the env it is given
-
-    def propose_stones(self) -> None:
-        """Each goal's candidate stones from the replay memory as R now judges it (:func:`propose_stones`); the
-        callback calls it after every reward fit."""
-        assert self.stepping_stones is not None, "build the model with stepping_stones=True"
-        assert isinstance(self.replay_buffer, ImagineReplayBuffer)
-        goals, counts = replay_counts(self.replay_buffer, self._stone_vocabulary().decode)
-        if counts is not None:
-            self.stepping_stones.propose(propose_stones(counts, goals, self.replay_buffer.n_known))
-        self.act_through_stones()
-
-    def act_through_stones(self) -> None:
-        """Make each goal's best stone (the stones' :meth:`~SteppingStones.table`) what ``predict`` acts through."""
-        assert self.stepping_stones is not None
-        table = {goal: stone for goal, (stone, _, _) in self.stepping_stones.table().items()}
-        encode = self._stone_vocabulary().encode_batch
-        self.set_subgoals(SubgoalMap.from_sentences(table, encode) if table else None)
+        return [*super()._excluded_save_params(), "goal_chooser"]  # the training callback's, given again
 
     def set_subgoals(self, subgoals: SubgoalMap | None) -> None:
         """Act on each goal of ``subgoals`` through its subgoal from now on (``ImaginePolicy.predict``, hence
@@ -483,31 +405,46 @@ class ImagineDDPG(DDPG):
         force_reset: bool = True,
         **kwargs: Any,
     ) -> SelfImagineDDPG:
-        """SB3's ``load``, refusing a path that holds no model with an error naming the path as given (SB3's own error
-        names it with ``.zip`` added, the second name it tries), building a model saved without one of
-        :data:`SAVED_WITHOUT_KEY`'s policy keywords as it was built then, dropping the options that left the package
-        (:mod:`sb3_imagine.removed`; a warning where the model was trained with another value than today's behaviour,
-        a ``ValueError`` where its networks were built with one), and leaving the file's ``load_with``
+        """SB3's ``load``, refusing a path that holds no model with an error naming it as given, building the model's
+        networks with the keywords they were saved with (:func:`_as_built_now`: :data:`SAVED_WITHOUT_KEY`, and the
+        options that left the package, :mod:`sb3_imagine.removed`), and leaving the file's ``load_with``
         (:class:`LoadWithImagineDDPG`, which stops any other loader) unread."""
         if isinstance(path, (str, pathlib.Path)):
-            given = pathlib.Path(path)
-            if given.is_dir():
-                inside = " (it holds a model.zip: pass that)" if (given / "model.zip").is_file() else ""
-                raise IsADirectoryError(f"{str(path)!r} is a folder, not a saved model{inside}")
-            if not given.is_file() and not pathlib.Path(f"{path}.zip").is_file():
-                raise FileNotFoundError(
-                    f"no saved model at {str(path)!r}: give the zip file that model.save() or examples/train_imagine.py "
-                    "wrote (e.g. runs/imagine/model.zip)"
-                )
+            _check_saved_model(pathlib.Path(path))
         custom_objects = {"load_with": LoadWithImagineDDPG(), **(custom_objects or {})}
         custom_objects = {**_as_built_now(path, custom_objects), **custom_objects}
         model = super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)
-        for name in removed.MODEL_ATTRIBUTES:
+        for name in (*removed.MODEL_ATTRIBUTES, *CHOOSER_ATTRIBUTES):
             model.__dict__.pop(name, None)
         if isinstance(model.policy, ImaginePolicy):
             saved = getattr(model, "subgoals", None)  # absent from models saved before subgoals existed
             model.set_subgoals(None if saved is None else SubgoalMap.from_json(saved))
         return model
+
+
+def _buffer_without_env(model: ImagineDDPG, buffer_class: type[ImagineReplayBuffer]) -> ImagineReplayBuffer:
+    """The replay buffer of ``model``, built as SB3 builds it but without an env."""
+    return buffer_class(
+        model.buffer_size,
+        model.observation_space,  # type: ignore[arg-type]
+        model.action_space,
+        device=model.device,
+        n_envs=model.n_envs,
+        optimize_memory_usage=model.optimize_memory_usage,
+        **model.replay_buffer_kwargs,
+    )
+
+
+def _check_saved_model(path: pathlib.Path) -> None:
+    """Refuse a path that holds no saved model, naming it as given (SB3 names it with ``.zip`` added)."""
+    if path.is_dir():
+        inside = " (it holds a model.zip: pass that)" if (path / "model.zip").is_file() else ""
+        raise IsADirectoryError(f"{str(path)!r} is a folder, not a saved model{inside}")
+    if not path.is_file() and not pathlib.Path(f"{path}.zip").is_file():
+        raise FileNotFoundError(
+            f"no saved model at {str(path)!r}: give the zip file that model.save() or examples/train_imagine.py "
+            "wrote (e.g. runs/imagine/model.zip)"
+        )
 
 
 def _as_built_now(path: str | pathlib.Path | io.BufferedIOBase, custom_objects: dict[str, Any]) -> dict[str, Any]:

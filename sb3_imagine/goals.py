@@ -1,10 +1,10 @@
 """The goals of an agent and what it hears of them: the goal repertoire and the social partner's feedback.
 
 The paper, Section 3.2 and Algorithm 1. :class:`GoalRepertoire` holds the goals heard from the social partner
-(G_known), those imagined from them (G_imagined, :mod:`sb3_imagine.imagination`) and the episode count, and gives
-the goal generator its pool; :func:`read_feedback` is the one place where the partner's words at the end of an
-episode are read, by the repertoire's keeper (:class:`~sb3_imagine.callbacks.LearnedRewardCallback`) and by the
-replay buffer alike.
+(G_known), those imagined from them (G_imagined, :mod:`sb3_imagine.imagination`) and the episode count, which the
+goal generator (:mod:`sb3_imagine.goal_choice`) draws from; :func:`read_feedback` is the one place where the
+partner's words at the end of an episode are read, by the repertoire's keeper
+(:class:`~sb3_imagine.callbacks.LearnedRewardCallback`) and by the replay buffer alike.
 """
 
 from __future__ import annotations
@@ -51,23 +51,20 @@ class GoalRepertoire:
 
     The paper, Section 3.2: every sentence the social partner utters becomes a known goal, in the order
     first heard; imagination (:class:`~sb3_imagine.imagination.GoalImagination`) adds imagined goals; the goal
-    generator targets known and imagined goals half of the time each, and the empty goal while nothing is known.
+    generator (:class:`~sb3_imagine.goal_choice.GoalChooser`) draws each episode's goal from them.
     ``LearnedRewardCallback`` keeps one; evaluation reads the one kept on a model (:meth:`of`).
 
     :param allowed_goals: if given, only these sentences can become known goals (e.g. the 9 ``go`` goals
         for a sanity check)
-    :param target_goals: if given, only these sentences are in the goal pool (known goals all the same)
     """
 
     #: The model attribute that keeps the repertoire (as :meth:`to_dict`), so that ``model.save`` / ``load`` keep it.
     ATTRIBUTE = "imagine_state"
 
-    def __init__(self, allowed_goals: Iterable[str] | None = None, target_goals: Iterable[str] | None = None) -> None:
-        for name, goals in (("allowed_goals", allowed_goals), ("target_goals", target_goals)):
-            if isinstance(goals, str):
-                raise ValueError(f"{name} must be a list of sentences, got the string {goals!r}; wrap it in a list")
+    def __init__(self, allowed_goals: Iterable[str] | None = None) -> None:
+        if isinstance(allowed_goals, str):
+            raise ValueError(f"allowed_goals must be a list of sentences, got the string {allowed_goals!r}; wrap it in a list")
         self.allowed_goals = None if allowed_goals is None else frozenset(allowed_goals)
-        self.target_goals = None if target_goals is None else frozenset(target_goals)
         self.known_goals: list[str] = []
         self._known_set: set[str] = set()
         self.imagined_goals: list[str] = []
@@ -83,23 +80,6 @@ class GoalRepertoire:
         self.known_goals += new
         self._known_set.update(new)
         return new
-
-    def goal_pool(self) -> tuple[list[str], list[float] | None]:
-        """The goals to draw targets from and their weights (None: uniform).
-
-        Half of the draws go to known goals and half to imagined ones once some goal is imagined, uniformly within
-        each half; nothing (the empty goal) while no goal is known.
-        """
-        known, imagined = self.known_goals, self.imagined_goals
-        if self.target_goals is not None:
-            known = [goal for goal in known if goal in self.target_goals]
-            imagined = [goal for goal in imagined if goal in self.target_goals]
-        if not known:
-            return [], None
-        if not imagined:
-            return list(known), None
-        weights = [weight / 2 for goals in (known, imagined) for weight in [1.0 / len(goals)] * len(goals)]
-        return known + imagined, weights
 
     def to_dict(self) -> dict[str, Any]:
         """The repertoire as plain data (``known_goals``, ``imagined_goals``, ``n_episodes``), as a model keeps it."""

@@ -11,7 +11,8 @@ sentences as strings and learns its words from the goals it is given.
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
+from typing import Any
 
 import numpy as np
 
@@ -293,3 +294,67 @@ def precision(imagined: Iterable[str], achievable_goals: Iterable[str]) -> float
     if not imagined_set:
         return 0.0
     return len(imagined_set & set(achievable_goals)) / len(imagined_set)
+
+
+class ImaginationSchedule:
+    """When a training run imagines: after ``onset`` episodes, and then whenever the known goals grow (the paper,
+    Algorithm 1). :class:`~sb3_imagine.callbacks.LearnedRewardCallback` keeps one.
+
+    :param method: one of :data:`IMAGINATION_METHODS`, or None / ``"none"`` for no imagination
+    :param onset: episodes (all envs together) before imagination starts
+    :param test_goals: G_test for ``"oracle"`` and ``"low_precision"`` (default: what :meth:`start` is given)
+    :param train_goals: G_train for ``"oracle"`` (default: what :meth:`start` is given)
+    """
+
+    def __init__(
+        self,
+        method: str | None,
+        onset: int,
+        test_goals: list[str] | None = None,
+        train_goals: list[str] | None = None,
+    ) -> None:
+        method = None if method == "none" else method
+        if method is not None and method not in IMAGINATION_METHODS:
+            raise ValueError(f"unknown imagination {method!r}; choose one of {IMAGINATION_METHODS} or None")
+        if isinstance(onset, bool) or not isinstance(onset, int | np.integer) or onset < 0:
+            raise ValueError(f"imagination_onset must be an integer >= 0 (a number of episodes), got {onset!r}")
+        self.method, self.onset = method, onset
+        self.test_goals, self.train_goals = test_goals, train_goals
+        self.imaginer: GoalImagination | None = None
+        self._resumed_state: dict[str, Any] | None = None  # a checkpoint's state, applied by start
+
+    def start(self, seed: int, env_goals: Callable[[str], list[str]]) -> None:
+        """Build the imagination, seeded with ``seed`` (or, after :meth:`load_state_dict`, take back the checkpoint's);
+        ``env_goals("test_goals")`` and ``env_goals("train_goals")`` give the env's goal sets where the method needs
+        them and none was given."""
+        self.imaginer = None
+        if self._resumed_state is not None:
+            self.imaginer, self._resumed_state = self._resumed_state["imaginer"], None
+        elif self.method is not None:
+            split = self.method in _METHODS_NEEDING_TEST_GOALS
+            test_goals = self.test_goals or (env_goals("test_goals") if split else None)
+            train_goals = self.train_goals or (env_goals("train_goals") if split else None)
+            self.imaginer = GoalImagination(self.method, test_goals=test_goals, seed=seed, train_goals=train_goals)
+
+    def imagining(self, n_episodes: int) -> bool:
+        """Whether imagination has started after ``n_episodes`` episodes."""
+        return self.imaginer is not None and n_episodes >= self.onset
+
+    def imagine(self, known_goals: list[str]) -> list[str]:
+        """G_imagined for ``known_goals`` (:meth:`GoalImagination.update`)."""
+        assert self.imaginer is not None, "start the schedule of a method first"
+        return self.imaginer.update(known_goals)
+
+    def state_dict(self) -> dict[str, Any]:
+        """The imagination and its random state (a live object: pickle it at once)."""
+        return {"imaginer": self.imaginer}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Take back a :meth:`state_dict` (at :meth:`start`), refused if it was made with another method."""
+        saved_method = None if state["imaginer"] is None else state["imaginer"].method
+        if saved_method != self.method:
+            raise ValueError(
+                f"the checkpoint was made with imagination={saved_method!r} but this callback has {self.method!r}: "
+                "build it with the run's settings"
+            )
+        self._resumed_state = state

@@ -221,6 +221,11 @@ class ImaginePolicy(TD3Policy):
     read Le's goal embeddings without gradient. Register-free use: ``DDPG("ImaginePolicy", env)``
     once ``sb3_imagine`` is imported.
 
+    :meth:`predict` acts on the goal it is given, but for one documented component: :attr:`subgoals`, a
+    :class:`~sb3_imagine.subgoals.SubgoalMap` (None unless set, by ``ImagineDDPG.set_subgoals``; a
+    :class:`~sb3_imagine.goal_choice.SteppingStoneChooser` sets each goal's best stone there), through which a mapped
+    goal is acted on as its subgoal until one of them holds; ``use_subgoals = False`` turns it off.
+
     :param observation_space: a goal-env ``Dict`` with ``observation`` (the 240-value state) and
         ``desired_goal`` (``MultiDiscrete`` word ids)
     :param action_space: the ``Box`` action space

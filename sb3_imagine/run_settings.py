@@ -125,8 +125,9 @@ class Departures:
     """first gradient steps in which only the critic learns (for an --init-model whose critic is fresh)"""
     actor_learning_rate: float | None = _DDPG["actor_learning_rate"]
     """the actor's own learning rate (None: the critic's, the reference's 1e-3)"""
-    stepping_stones: bool = _DDPG["stepping_stones"]
-    """learn by trial, judged by R, which known goal to reach first on the way to each goal, and act through it"""
+    stepping_stones: bool = False
+    """learn by trial, judged by R, which known goal to reach first on the way to each goal, and act through it
+    (sb3_imagine.goal_choice.SteppingStoneChooser; not in the paper); False: the paper's goal generator"""
 
 
 @dataclass

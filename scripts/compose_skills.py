@@ -6,7 +6,8 @@
 Plays the final evaluation of ``examples/train_imagine.py`` (every train and test goal on its social-partner scenes,
 reset seeds from ``--seed`` on, success by the env's oracle) three ways, with no training in between:
 
-- **as trained**: the model as saved (through its stepping stones if it learned some, ``--stepping-stones``);
+- **as trained**: the model as saved (through the stepping stones it acts through, if it learned some with
+  ``train_imagine.py --stepping-stones``);
 - **goals only**: acting on every goal directly (the paper's agent);
 - **given subgoal**: every grow goal acted on through ``--subgoal`` until the agent's reward function says it holds
   (``sb3_imagine.subgoals``), the other goals directly;
@@ -32,10 +33,12 @@ from stable_baselines3.common.env_util import make_vec_env
 import playground_env
 from playground_env import PlaygroundEnv
 from playground_env.objects import EPISODE_LENGTH
-from sb3_imagine import ImagineDDPG, ImagineReplayBuffer
+from sb3_imagine import ImagineDDPG, ImagineReplayBuffer, LearnedRewardCallback
 from sb3_imagine.evaluation import evaluate_agent, goal_sets
+from sb3_imagine.goal_choice import SteppingStoneChooser
 from sb3_imagine.goals import GoalRepertoire
 from sb3_imagine.language import Vocabulary
+from sb3_imagine.stepping_stones import SteppingStones
 from sb3_imagine.subgoals import SubgoalMap, replay_counts
 
 PRETRAINED = Path(__file__).resolve().parent.parent / "pretrained" / "imagine.zip"
@@ -101,51 +104,44 @@ def preconditions(buffer: ImagineReplayBuffer, goals: tuple[str, ...], top: int 
     return result
 
 
-def stones_by_trial(model: ImagineDDPG, n_episodes: int, seed: int, n_envs: int = 6) -> ImagineDDPG:
-    """A copy of ``model``'s networks that learned stepping stones by trial, exploring as in training with no updates:
-    the first third of ``n_episodes`` on its goals alone, then through stones (its ``stepping_stones`` and
-    ``policy.subgoals``, the table it acts through)."""
+def stones_by_trial(model: ImagineDDPG, n_episodes: int, seed: int, n_envs: int = 6) -> tuple[ImagineDDPG, SteppingStones]:
+    """A copy of ``model``'s networks that learned stepping stones by trial, exploring as in training with no updates,
+    and the stones: the first third of ``n_episodes`` on its goals alone, then through stones (``policy.subgoals`` is
+    the table it acts through)."""
     repertoire = GoalRepertoire.of(model)
-    goals = repertoire.known_goals + repertoire.imagined_goals
-    if not goals:
+    if not repertoire.known_goals:
         raise SystemExit("the model keeps no known goals (imagine_state): stones are chosen among them")
     env = make_vec_env("playground_env:Playground-v1", n_envs=n_envs, seed=seed)
-    env.env_method("set_goal_pool", *repertoire.goal_pool())
     trial = ImagineDDPG(
         "ImaginePolicy",
         env,
         buffer_size=(n_episodes + n_envs) * EPISODE_LENGTH,
         gradient_steps=0,
-        stepping_stones=True,
         policy_kwargs={key: getattr(model.policy, key) for key in ("architecture", "critic_layer_norm")},
         seed=seed,
         device="cpu",
     )
     trial.policy.load_state_dict(model.policy.state_dict())  # loading bumps R's version: its verdicts count
-    assert isinstance(trial.replay_buffer, ImagineReplayBuffer)
-    trial.replay_buffer.attach_reward_network(trial.policy.reward_network)
-    vocabulary = Vocabulary(playground_env.VOCABULARY)
-    known = repertoire.known_goals
-    imagined = repertoire.imagined_goals
-    trial.replay_buffer.set_goals(
-        vocabulary.encode_batch(known),
-        vocabulary.encode_batch(imagined) if imagined else np.zeros((0, vocabulary.max_length), dtype=np.int64),
+    setattr(trial, GoalRepertoire.ATTRIBUTE, repertoire.to_dict())
+    chooser = SteppingStoneChooser(seed=seed)
+    # The model's goals, none added and no reward fit: the stones are learned on the agent as it is.
+    loop = LearnedRewardCallback(
+        imagination=None, first_reward_update=10**9, goal_chooser=chooser, allowed_goals=repertoire.known_goals
     )
     first = n_episodes // 3
-    trial.learn(first * EPISODE_LENGTH)
-    trial.propose_stones()
-    trial.learn((n_episodes - first) * EPISODE_LENGTH, reset_num_timesteps=False)
+    trial.learn(first * EPISODE_LENGTH, callback=loop)
+    chooser.reward_fitted()  # the candidates, from the episodes so far
+    trial.learn((n_episodes - first) * EPISODE_LENGTH, callback=loop, reset_num_timesteps=False)
     env.close()
-    return trial
+    return trial, chooser.stones
 
 
-def print_stones(model: ImagineDDPG, goals: tuple[str, ...]) -> None:
+def print_stones(stones: SteppingStones, goals: tuple[str, ...]) -> None:
     """The goal -> stone table a model acts through, and for ``goals`` every arm's estimated success and trials."""
-    assert model.stepping_stones is not None
-    table = model.stepping_stones.table()
+    table = stones.table()
     print(f"{len(table)} goals act through a stone: {sorted({stone for stone, _, _ in table.values()})}")
     for goal in goals:
-        arms = model.stepping_stones.arms(goal)
+        arms = stones.arms(goal)
         listed = ", ".join(f"{stone or 'no stone'} {mean:.2f} ({trials:.1f} trials)" for stone, (mean, trials) in arms.items())
         print(f"  {goal}: {'through ' + repr(table[goal][0]) if goal in table else 'no stone'}; {listed or 'never tried'}")
 
@@ -200,11 +196,9 @@ def main(args: Args) -> None:
             print(f"{goal}: {events} events; reached on the way before them: {listed}")
     by_trial = None
     if args.stone_episodes > 0:
-        trial = stones_by_trial(model, args.stone_episodes, args.seed)
-        print_stones(trial, args.explain)
+        trial, stones = stones_by_trial(model, args.stone_episodes, args.seed)
+        print_stones(stones, args.explain)
         by_trial = trial.policy.subgoals
-    elif model.stepping_stones is not None:
-        print_stones(model, args.explain)
     print(table(compose(model, args.subgoal, args.episodes, args.seed, by_trial)))
 
 

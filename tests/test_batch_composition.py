@@ -37,7 +37,9 @@ def checkpoint(tmp_path_factory):
 
 def test_shares_add_up_and_the_positives_are_the_batches_own(batch_composition, checkpoint):
     model = batch_composition.load(checkpoint)
-    model.replay_buffer.positive_fraction = 0.2  # a fifth of each batch positive where possible: told apart from 0.8
+    model.replay_buffer.relabelling.positive_fraction = (
+        0.2  # a fifth of each batch positive where possible: told apart from 0.8
+    )
     shares, positives = batch_composition.composition(model, n_batches=5, batch_size=128)
     assert sum(shares.values()) == pytest.approx(1.0)
     assert all(0.0 <= positives[group] <= shares[group] for group in shares)

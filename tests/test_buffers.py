@@ -10,6 +10,7 @@ from playground_env import PlaygroundEnv
 from playground_env.grammar import VOCABULARY, encode_goal, holds
 from sb3_imagine.buffers import ImagineReplayBuffer
 from sb3_imagine.language import Vocabulary
+from sb3_imagine.relabelling import HindsightRelabelling
 from sb3_imagine.reward.network import RewardNetwork
 
 T = 5  # short episodes keep hand-built data small
@@ -175,6 +176,27 @@ def test_positives_go_to_transitions_and_achieved_goals_drawn_uniformly():
     assert 0.2 < share < 0.45  # half of them are chosen to be positive, then 2 goals of the 3 that hold
 
 
+class OnlyNegatives(HindsightRelabelling):
+    """A rule that never gives a transition a goal that holds."""
+
+    def assign(self, positive, generator):
+        choice, _ = super().assign(th.zeros_like(positive), generator)
+        return choice, th.zeros(len(positive), dtype=th.bool)
+
+
+def test_the_buffer_relabels_with_the_rule_it_is_given():
+    vec_env = make_vec_env(PlaygroundEnv, n_envs=1)
+    buffer = make_buffer(env=vec_env, reward_source="oracle", relabelling_class=OnlyNegatives, n_candidate_goals=2)
+    assert isinstance(buffer.relabelling, OnlyNegatives) and buffer.relabelling.n_candidate_goals == 2
+    add_episode(buffer, cat_states(held=True), "grasp red cat", ["grasp red cat"])
+    buffer.set_goals(VOCAB.encode_batch(["grasp red cat", "go center", "grasp blue door"]), VOCAB.encode_batch([]))
+    batch = buffer.sample(64)
+    assert (batch.rewards == -1.0).all() and buffer.last_stats.positive_ratio == 0.0
+    assert buffer.last_stats.n_candidates == 2
+    with pytest.raises(ValueError, match="n_candidate_goals must be positive, got 0"):
+        make_buffer(n_candidate_goals=0)
+
+
 def test_relabelled_rewards_match_the_learned_reward_network():
     th.manual_seed(0)
     network = RewardNetwork(len(VOCABULARY))
@@ -229,7 +251,7 @@ def test_reached_goals_are_what_a_present_partner_said():
     states = np.zeros((T + 1, 240), dtype=np.float32)
     add_episode(buffer, states, "go left", ["go left"])
     add_episode(buffer, states, "go left", ["go top"], sp_present=False)  # read as the callback reads it: nothing said
-    assert buffer._reached == {"go left": [0]}
+    assert buffer.reached.episodes == {"go left": [0]}
 
 
 def test_overwritten_episodes_are_never_sampled():
@@ -307,7 +329,7 @@ def test_sb3_save_and_load_replay_buffer_round_trip(tmp_path):
     loaded_model.load_replay_buffer(tmp_path / "buffer")
     loaded = loaded_model.replay_buffer
     assert isinstance(loaded, ImagineReplayBuffer) and loaded.env is env and loaded.size() == buffer.size()
-    assert loaded.positive_fraction == 0.25
+    assert loaded.relabelling.positive_fraction == 0.25
     older = buffer.__getstate__()
     # A buffer pickled with options that left the package: they are dropped.
     older.update(future_fraction=0.0, n_steps=1, gamma=0.98, positive_choice="uniform")
@@ -334,7 +356,7 @@ def test_capacity_rounds_to_whole_episodes_at_least_one_per_env(buffer_size, n_e
     assert make_buffer(n_envs=n_envs, buffer_size=buffer_size).n_slots == n_slots
 
 
-def test_a_buffer_pickled_before_the_decision_cache_had_a_class_loads_and_samples_the_same():
+def test_a_buffer_pickled_before_the_decision_cache_and_the_rule_had_classes_loads_and_samples_the_same():
     vec_env = make_vec_env(PlaygroundEnv, n_envs=1)
     buffer = make_buffer(env=vec_env, reward_source="oracle")
     add_episode(buffer, cat_states(held=True), "grasp red cat", ["grasp red cat"])
@@ -352,11 +374,15 @@ def test_a_buffer_pickled_before_the_decision_cache_had_a_class_loads_and_sample
         _scored_columns=cache.scored_columns,
         _decisions=None,
     )
+    # ... and the relabelling rule's settings as attributes of the buffer.
+    rule = state.pop("relabelling")
+    state.update(n_candidate_goals=rule.n_candidate_goals, imagined_fraction=0.5, positive_fraction=0.5)
     old, new = ImagineReplayBuffer.__new__(ImagineReplayBuffer), pickle.loads(pickle.dumps(buffer))
     old.__setstate__(pickle.loads(pickle.dumps(state)))
     for loaded in (old, new):
         loaded.set_env(vec_env)
         assert not hasattr(loaded, "_column_of") and loaded.decisions.column_goals == buffer.decisions.column_goals
+        assert not hasattr(loaded, "positive_fraction") and vars(loaded.relabelling) == vars(buffer.relabelling)
     first, second = old.sample(64), new.sample(64)
     assert th.equal(first.rewards, second.rewards) and th.equal(
         first.observations["desired_goal"], second.observations["desired_goal"]

@@ -34,7 +34,9 @@ def end_episode(callback, descriptions, env_index=0, n_envs=2, **extra):
     }
     dones = np.zeros(n_envs, dtype=bool)
     dones[env_index] = True
-    callback.update_locals({"dones": dones, "infos": infos})
+    # As SB3's collect_rollouts gives them: the next episodes' first observations too.
+    new_obs = {"observation": np.stack([held_cat_state()] * n_envs), "desired_goal": np.zeros((n_envs, 4), dtype=np.int64)}
+    callback.update_locals({"dones": dones, "infos": infos, "new_obs": new_obs})
     assert callback.on_step()
 
 
@@ -112,7 +114,7 @@ def test_imagination_starts_at_its_onset_and_follows_known_goals():
         + sum(goal.startswith(family + " ") for goal in imagined) / len(imagined) / 2
         for family in ("go", "grasp", "grow")
     }
-    assert callback._target_shares == pytest.approx(expected)
+    assert callback.target_shares == pytest.approx(expected)
 
 
 def test_reward_updates_follow_the_schedule(monkeypatch):

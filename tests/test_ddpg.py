@@ -49,7 +49,7 @@ class NoisyOracle(gym.Wrapper):
         return -self.noise.integers(0, 2, size=np.shape(achieved_goal)[:-1]).astype(float)
 
 
-def small_run(n_episodes=16, seed=0, wrapper=None, vec_env_cls=DummyVecEnv, imagination="cgh", **kwargs):
+def small_run(n_episodes=16, seed=0, wrapper=None, vec_env_cls=DummyVecEnv, imagination="cgh", goal_chooser=None, **kwargs):
     env = make_vec_env("playground_env:Playground-v1", n_envs=2, seed=seed, wrapper_class=wrapper, vec_env_cls=vec_env_cls)
     model = ImagineDDPG("ImaginePolicy", env, seed=seed, **{**SMALL, **kwargs})
     callback = LearnedRewardCallback(
@@ -58,6 +58,7 @@ def small_run(n_episodes=16, seed=0, wrapper=None, vec_env_cls=DummyVecEnv, imag
         first_reward_update=6,
         reward_update_freq=6,
         reward_fit=FAST_REWARD,
+        goal_chooser=goal_chooser,
     )
     model.learn(n_episodes * 50, callback=callback)
     return model, callback

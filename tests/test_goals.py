@@ -15,16 +15,12 @@ def test_feedback_is_read_the_same_way_for_every_reader():
     assert read_feedback({"is_success": True, "oracle_descriptions": ["go left"]}) == Feedback(True, [], None)
 
 
-def test_the_repertoire_hears_new_allowed_goals_in_order_and_draws_half_imagined():
+def test_the_repertoire_hears_new_allowed_goals_in_order_and_keeps_them_on_a_model():
     repertoire = GoalRepertoire(allowed_goals=["go left", "go top", "go right"])
-    assert repertoire.goal_pool() == ([], None)  # the empty goal while nothing is known
     assert repertoire.hear(["go top", "grasp red cat", "go top", "go left"]) == ["go top", "go left"]
     assert repertoire.hear(["go left", "go right"]) == ["go right"]
     assert repertoire.known_goals == ["go top", "go left", "go right"]
-    assert repertoire.goal_pool() == (["go top", "go left", "go right"], None)
     repertoire.imagined_goals = ["go bottom"]
-    goals, weights = repertoire.goal_pool()
-    assert goals == ["go top", "go left", "go right", "go bottom"] and weights == [0.5 / 3] * 3 + [0.5]
     repertoire.n_episodes = 7
     again = GoalRepertoire.of(type("Model", (), {GoalRepertoire.ATTRIBUTE: repertoire.to_dict()})())
     assert (
@@ -40,19 +36,6 @@ def test_the_repertoire_hears_new_allowed_goals_in_order_and_draws_half_imagined
     assert GoalRepertoire().hear(["grasp red cat"]) == ["grasp red cat"]  # no allowed_goals: every goal
     with pytest.raises(ValueError, match="wrap it in a list"):
         GoalRepertoire(allowed_goals="go left")
-
-
-def test_target_goals_limit_the_pool_but_not_what_is_known():
-    repertoire = GoalRepertoire(target_goals=["grow any dog", "grow any cat"])
-    assert repertoire.hear(["go left", "grasp any food"]) == ["go left", "grasp any food"]
-    assert repertoire.goal_pool() == ([], None)  # known goals, none of them a target: the empty goal
-    repertoire.hear(["grow any dog"])
-    repertoire.imagined_goals = ["grow any cat", "grow any lamp"]
-    goals, weights = repertoire.goal_pool()
-    assert repertoire.known_goals == ["go left", "grasp any food", "grow any dog"]
-    assert goals == ["grow any dog", "grow any cat"] and weights == [0.5, 0.5]
-    with pytest.raises(ValueError, match="target_goals"):
-        GoalRepertoire(target_goals="grow any dog")
 
 
 def test_families_are_the_first_word_of_a_predicate():

@@ -10,6 +10,7 @@ from stable_baselines3.common.env_util import make_vec_env
 from playground_env import PlaygroundEnv
 from playground_env.grammar import VOCABULARY
 from sb3_imagine import ImagineDDPG
+from sb3_imagine.goal_choice import SteppingStoneChooser
 from sb3_imagine.language import Vocabulary
 from sb3_imagine.play import play
 from sb3_imagine.stepping_stones import NO_STONE, SteppingStones, propose_stones, word_overlap
@@ -134,13 +135,20 @@ def test_the_table_and_trials_survive_a_state_dict_and_the_generator_goes_on_whe
     assert pickle.loads(pickle.dumps(stones)).table() == stones.table()
 
 
+def chooser_of(model):
+    """A stepping-stone chooser of ``model`` whose 'grow any dog' goes through 'grasp any supply', its best stone."""
+    chooser = SteppingStoneChooser()
+    chooser.start(model.replay_buffer, model.policy, VOCAB, model.set_subgoals)
+    chooser.stones.propose({"grow any dog": ["grasp any supply"]})
+    play_trials(chooser.stones)
+    chooser.act_through_stones()
+    return chooser
+
+
 def test_the_model_acts_through_its_best_stone_saves_it_and_gives_the_flat_policy_on_request(tmp_path):
     env = make_vec_env(PlaygroundEnv, n_envs=2, seed=0)
-    model = ImagineDDPG("ImaginePolicy", env, buffer_size=10_000, batch_size=32, seed=0, device="cpu", stepping_stones=True)
-    assert model.stepping_stones is not None
-    model.stepping_stones.propose({"grow any dog": ["grasp any supply"]})
-    play_stones(model.stepping_stones, "grow any dog", {NO_STONE: 0.0, "grasp any supply": 0.9}, 40)
-    model.act_through_stones()
+    model = ImagineDDPG("ImaginePolicy", env, buffer_size=10_000, batch_size=32, seed=0, device="cpu")
+    chooser_of(model)
     obs = env.reset()
     obs["desired_goal"][:] = VOCAB.encode("grow any dog")
     with th.no_grad():  # R says nothing holds (every object's score 0), so that the stone is pending
@@ -160,19 +168,20 @@ def test_the_model_acts_through_its_best_stone_saves_it_and_gives_the_flat_polic
     assert not np.allclose(flat, on_stone)
     model.save(tmp_path / "model")
     loaded = ImagineDDPG.load(tmp_path / "model", env=env, device="cpu")
-    assert loaded.stepping_stones is not None and loaded.stepping_stones.table() == model.stepping_stones.table()
     assert loaded.policy.subgoals is not None and loaded.policy.subgoals.as_dict() == {"grow any dog": "grasp any supply"}
     np.testing.assert_array_equal(loaded.predict(obs, deterministic=True)[0], acted)
     env.close()
 
 
 def test_stone_trials_follow_r_s_verdicts_not_the_env_s_oracle():
-    model, _ = small_run(n_episodes=24, seed=3, imagination=None, stepping_stones=True)
-    noisy, _ = small_run(n_episodes=24, seed=3, imagination=None, stepping_stones=True, wrapper=NoisyOracle)
-    assert model.stepping_stones is not None and noisy.stepping_stones is not None
-    assert model.stepping_stones.trials.sum() > 0  # trials ran, judged by R after its first fit
-    np.testing.assert_array_equal(model.stepping_stones.trials, noisy.stepping_stones.trials)
-    np.testing.assert_array_equal(model.stepping_stones.successes, noisy.stepping_stones.successes)
+    model, loop = small_run(n_episodes=24, seed=3, imagination=None, goal_chooser=SteppingStoneChooser(seed=3))
+    noisy, noisy_loop = small_run(
+        n_episodes=24, seed=3, imagination=None, goal_chooser=SteppingStoneChooser(seed=3), wrapper=NoisyOracle
+    )
+    stones, noisy_stones = loop.goal_chooser.stones, noisy_loop.goal_chooser.stones
+    assert stones.trials.sum() > 0  # trials ran, judged by R after its first fit
+    np.testing.assert_array_equal(stones.trials, noisy_stones.trials)
+    np.testing.assert_array_equal(stones.successes, noisy_stones.successes)
     reference = parameters(model)
     for name, value in parameters(noisy).items():
         assert th.equal(value, reference[name]), name
@@ -180,11 +189,8 @@ def test_stone_trials_follow_r_s_verdicts_not_the_env_s_oracle():
 
 def test_play_says_which_goal_the_agent_acted_on_at_each_step():
     env = make_vec_env(PlaygroundEnv, n_envs=1, seed=0)
-    model = ImagineDDPG("ImaginePolicy", env, buffer_size=1_000, batch_size=32, seed=0, device="cpu", stepping_stones=True)
-    assert model.stepping_stones is not None
-    model.stepping_stones.propose({"grow any dog": ["grasp any supply"]})
-    play_trials(model.stepping_stones)
-    model.act_through_stones()
+    model = ImagineDDPG("ImaginePolicy", env, buffer_size=1_000, batch_size=32, seed=0, device="cpu")
+    chooser_of(model)
     single = PlaygroundEnv()
     with th.no_grad():  # R says nothing holds: the stone stays pending all episode
         model.policy.reward_network.object_mlp[-2].bias.fill_(-30.0)

@@ -30,10 +30,8 @@ class NeuralOR(nn.Module):
     (:func:`train_neural_or`) and then frozen: use :func:`pretrained_neural_or`.
 
     Unlike the reference, the network reads its inputs sorted in decreasing order, so that it is
-    exactly symmetric and the reward exactly invariant to the order of objects. The reference's
-    plain MLP is not: trained with the same recipe, permuting its inputs moves its output by up
-    to 0.045 and flips its decision on 0.18% of U[0, 1]^3. Sorting also lifts its accuracy on
-    U[0, 1]^3 from 97.5-97.9% (the paper's 97.8%) to 98.7-98.9%.
+    exactly symmetric and the reward exactly invariant to the order of objects; the reference's
+    plain MLP is not (docs/departures.md, "The neural OR", has how far, and the accuracies).
 
     :param n_inputs: number of values combined (objects)
     :param hidden_dim: units of the two hidden layers
@@ -96,8 +94,7 @@ def train_neural_or(
     Balanced data: positives uniform on [0, 1]^n with some coordinate above 0.5 (rejection sampling),
     negatives uniform on [0, 0.5]^n; binary cross-entropy on the rescaled output; Adam with L2 weight
     decay; the learning rate divided by 10 every ``lr_decay_every`` epochs. The reference does not
-    state its minibatch size; we use 1,000 (98.7-98.8% accuracy on U[0, 1]^3 for seeds 0-3; 256 and
-    5,000 give 98.7-98.9% too, whereas the unsorted network of seed 0 stays below 97% at 5,000).
+    state its minibatch size: this one is 1,000 (docs/departures.md, "The neural OR").
 
     :param seed: seed of the data, the shuffling and the initial weights
     :param n_inputs: number of values combined
@@ -125,8 +122,8 @@ def train_neural_or(
         or_net = NeuralOR(n_inputs)
     for layer in or_net.net:
         if isinstance(layer, nn.Linear):
-            # U(+-1 / sqrt(fan_in)), torch's default weight distribution (with Glorot-uniform, TensorFlow's
-            # default, the unsorted network of seed 0 stayed at 96.9%).
+            # U(+-1 / sqrt(fan_in)), torch's default weight distribution, not TensorFlow's Glorot-uniform
+            # (docs/departures.md, "The neural OR").
             bound = layer.in_features**-0.5
             nn.init.uniform_(layer.weight, -bound, bound, generator=generator)
             nn.init.zeros_(layer.bias)
