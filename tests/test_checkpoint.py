@@ -31,6 +31,7 @@ from sb3_imagine.checkpoint import (
     save_checkpoint,
 )
 from sb3_imagine.evaluation import GoalEvalCallback
+from sb3_imagine.goal_choice import SteppingStoneChooser
 from sb3_imagine.reward.memory import RewardMemory
 from sb3_imagine.reward.neural_or import NeuralOR
 from sb3_imagine.reward.trainer import RewardFitConfig, RewardMetrics
@@ -46,7 +47,7 @@ def make_env(n_envs=2, vec_env_cls=DummyVecEnv):
     )
 
 
-def make_callbacks(folder, save_freq=8):
+def make_callbacks(folder, save_freq=8, goal_chooser=None):
     """Every callback that holds training state; imagination "random" draws from a generator of its own."""
     reward = LearnedRewardCallback(
         imagination="random",
@@ -54,6 +55,7 @@ def make_callbacks(folder, save_freq=8):
         first_reward_update=6,
         reward_update_freq=8,
         reward_fit=FAST_REWARD,
+        goal_chooser=goal_chooser,
     )
     interactions = InteractionCountCallback(TRAIN_GOALS, TEST_GOALS, EXTRA_DESCRIPTIONS, window=10)
     evaluation = GoalEvalCallback(
@@ -160,6 +162,24 @@ def test_a_run_resumed_from_any_checkpoint_ends_bit_identical(tmp_path):
     unknown = EpisodeCheckpointCallback(8, tmp_path / "old")
     unknown.load_state_dict(old_state)
     assert unknown.train_seconds is None and unknown.train_cpu_seconds is None
+
+
+def test_a_run_through_stepping_stones_resumed_mid_run_ends_bit_identical(tmp_path):
+    # The stones' trials and Thompson draws, and each env's stone, live in the goal chooser: the checkpoint keeps them.
+    callbacks = make_callbacks(tmp_path / "straight", goal_chooser=SteppingStoneChooser(seed=7))
+    straight = new_model()
+    straight.learn(24 * 50, callback=callbacks)
+    stones = callbacks[0].goal_chooser.stones
+    assert stones.trials.sum() > 0
+    from_mid = make_callbacks(tmp_path / "straight", goal_chooser=SteppingStoneChooser(seed=7))
+    resumed = load_checkpoint(tmp_path / "straight" / "checkpoints" / "model_16_episodes", make_env(), from_mid)
+    resumed.learn(24 * 50 - resumed.num_timesteps, callback=from_mid, reset_num_timesteps=False)
+    assert_same_run(straight, callbacks, resumed, from_mid)
+    again = from_mid[0].goal_chooser
+    np.testing.assert_array_equal(again.stones.trials, stones.trials)
+    assert again.stones.state_dict() == stones.state_dict() and again.stones.table() == stones.table()
+    np.testing.assert_array_equal(again.episode_stones, callbacks[0].goal_chooser.episode_stones)
+    assert resumed.subgoals == straight.subgoals
 
 
 def test_load_puts_back_the_global_generators_and_the_decision_cache(tmp_path):
