@@ -73,6 +73,10 @@ def main(args: Args, given: Collection[str] | None = None) -> dict:
         raise SystemExit("--resume continues the run in --output-dir and --overwrite deletes it: pass one of them")
     if args.run_folder.resume and not folder.is_dir():
         raise SystemExit(f"{folder} holds no run to resume (no args.json)")
+    try:
+        args.reward_fit.config()
+    except ValueError as error:
+        raise SystemExit(f"--reward-fit: {error}") from None
     # The folder is this process's until it ends: a second run, a resume or an overwrite meanwhile is refused.
     with running_in(folder):
         if args.run_folder.resume:

@@ -81,6 +81,13 @@ def test_train_imagine_go_family_with_oracle_and_reward_schedule(tmp_path):
     assert len(final["sr_per_goal"]) == 9
 
 
+def test_a_reward_fit_recipe_that_does_not_read_is_refused_before_the_run_starts(tmp_path):
+    refused = train(tmp_path / "run", "--reward-fit", "paper:patiance=5")
+    assert refused.returncode != 0 and "Traceback" not in refused.stderr
+    assert "--reward-fit: 'patiance=5' in 'paper:patiance=5' is not FIELD=VALUE" in refused.stderr
+    assert not (tmp_path / "run").exists()
+
+
 def test_a_second_run_into_the_same_folder_is_refused_unless_overwrite(tmp_path):
     out = tmp_path / "run"
     command = [sys.executable, str(SCRIPT), "--total-episodes", "4", "--n-envs", "2", "--eval-freq", "2"]
