@@ -96,9 +96,9 @@ class RewardFitConfig:
                 f"unknown reward-fit recipe {name!r} in {recipe!r}; choose one of {', '.join(recipes)}, optionally "
                 "followed by :FIELD=VALUE,... (e.g. paper:max_epochs=30)"
             )
-        types: dict[str, type[int] | type[float]] = {
-            field.name: {"int": int, "float": float}[str(field.type)] for field in dataclasses.fields(cls)
-        }
+        base = recipes[name]()
+        # Each value is read as its field's type, the type of the field's value in the recipe (int, float, str).
+        types = {field.name: type(getattr(base, field.name)) for field in dataclasses.fields(cls)}
         values: dict[str, Any] = {}
         for item in filter(None, replaced.split(",")):
             field, equals, value = item.partition("=")
@@ -109,7 +109,7 @@ class RewardFitConfig:
             except ValueError:
                 kind = "an integer" if types[field] is int else "a number"
                 raise ValueError(f"{field} takes {kind}, got {value!r} in {recipe!r}") from None
-        return dataclasses.replace(recipes[name](), **values)
+        return dataclasses.replace(base, **values)
 
 
 class RewardMetrics(NamedTuple):
