@@ -6,6 +6,7 @@ from stable_baselines3.common.env_util import make_vec_env
 from sb3_imagine import ImagineDDPG, LearnedRewardCallback
 from sb3_imagine.checkpoint import EpisodeCheckpointCallback
 from sb3_imagine.goals import GoalRepertoire
+from sb3_imagine.reward.trainer import RewardFitConfig
 
 
 @pytest.fixture(scope="module")
@@ -28,7 +29,7 @@ def checkpoint(tmp_path_factory):
         imagination_onset=2,
         first_reward_update=8,
         reward_update_freq=8,
-        reward_trainer_kwargs={"n_batches_per_epoch": 5, "max_epochs": 2, "batch_size": 64},
+        reward_fit=RewardFitConfig(n_batches_per_epoch=5, max_epochs=2, batch_size=64),
     )
     model.learn(16 * 50, callback=[reward, EpisodeCheckpointCallback(16, folder, callbacks=[reward])])
     return folder / "model_16_episodes"
@@ -36,7 +37,9 @@ def checkpoint(tmp_path_factory):
 
 def test_shares_add_up_and_the_positives_are_the_batches_own(batch_composition, checkpoint):
     model = batch_composition.load(checkpoint)
-    model.replay_buffer.positive_fraction = 0.2  # a fifth of each batch positive where possible: told apart from 0.8
+    model.replay_buffer.relabelling.positive_fraction = (
+        0.2  # a fifth of each batch positive where possible: told apart from 0.8
+    )
     shares, positives = batch_composition.composition(model, n_batches=5, batch_size=128)
     assert sum(shares.values()) == pytest.approx(1.0)
     assert all(0.0 <= positives[group] <= shares[group] for group in shares)

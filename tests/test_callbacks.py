@@ -8,6 +8,7 @@ from playground_env import PlaygroundEnv
 from playground_env.grammar import TRAIN_GOALS
 from sb3_imagine import ImagineDDPG, LearnedRewardCallback, construction_grammar_heuristic
 from sb3_imagine.callbacks import FeedbackScheduleCallback
+from sb3_imagine.reward.trainer import RewardFitConfig
 
 
 def start(callback, n_envs=2, **env_kwargs):
@@ -33,7 +34,9 @@ def end_episode(callback, descriptions, env_index=0, n_envs=2, **extra):
     }
     dones = np.zeros(n_envs, dtype=bool)
     dones[env_index] = True
-    callback.update_locals({"dones": dones, "infos": infos})
+    # As SB3's collect_rollouts gives them: the next episodes' first observations too.
+    new_obs = {"observation": np.stack([held_cat_state()] * n_envs), "desired_goal": np.zeros((n_envs, 4), dtype=np.int64)}
+    callback.update_locals({"dones": dones, "infos": infos, "new_obs": new_obs})
     assert callback.on_step()
 
 
@@ -111,7 +114,7 @@ def test_imagination_starts_at_its_onset_and_follows_known_goals():
         + sum(goal.startswith(family + " ") for goal in imagined) / len(imagined) / 2
         for family in ("go", "grasp", "grow")
     }
-    assert callback._target_shares == pytest.approx(expected)
+    assert callback.target_shares == pytest.approx(expected)
 
 
 def test_reward_updates_follow_the_schedule(monkeypatch):
@@ -119,7 +122,7 @@ def test_reward_updates_follow_the_schedule(monkeypatch):
         imagination=None,
         first_reward_update=2,
         reward_update_freq=3,
-        reward_trainer_kwargs={"n_batches_per_epoch": 2, "max_epochs": 1},
+        reward_fit=RewardFitConfig(n_batches_per_epoch=2, max_epochs=1),
     )
     start(callback)
     updates = []

@@ -31,11 +31,13 @@ from sb3_imagine.checkpoint import (
     save_checkpoint,
 )
 from sb3_imagine.evaluation import GoalEvalCallback
+from sb3_imagine.goal_choice import SteppingStoneChooser
 from sb3_imagine.reward.memory import RewardMemory
-from sb3_imagine.reward.trainer import RewardMetrics
+from sb3_imagine.reward.neural_or import NeuralOR
+from sb3_imagine.reward.trainer import RewardFitConfig, RewardMetrics
 
 SMALL = {"buffer_size": 20_000, "batch_size": 32, "gradient_steps": 3}
-FAST_REWARD = {"n_batches_per_epoch": 5, "max_epochs": 2, "batch_size": 64}
+FAST_REWARD = RewardFitConfig(n_batches_per_epoch=5, max_epochs=2, batch_size=64)
 
 
 def make_env(n_envs=2, vec_env_cls=DummyVecEnv):
@@ -45,14 +47,15 @@ def make_env(n_envs=2, vec_env_cls=DummyVecEnv):
     )
 
 
-def make_callbacks(folder, save_freq=8):
+def make_callbacks(folder, save_freq=8, goal_chooser=None):
     """Every callback that holds training state; imagination "random" draws from a generator of its own."""
     reward = LearnedRewardCallback(
         imagination="random",
         imagination_onset=4,
         first_reward_update=6,
         reward_update_freq=8,
-        reward_trainer_kwargs=FAST_REWARD,
+        reward_fit=FAST_REWARD,
+        goal_chooser=goal_chooser,
     )
     interactions = InteractionCountCallback(TRAIN_GOALS, TEST_GOALS, EXTRA_DESCRIPTIONS, window=10)
     evaluation = GoalEvalCallback(
@@ -159,6 +162,24 @@ def test_a_run_resumed_from_any_checkpoint_ends_bit_identical(tmp_path):
     unknown = EpisodeCheckpointCallback(8, tmp_path / "old")
     unknown.load_state_dict(old_state)
     assert unknown.train_seconds is None and unknown.train_cpu_seconds is None
+
+
+def test_a_run_through_stepping_stones_resumed_mid_run_ends_bit_identical(tmp_path):
+    # The stones' trials and Thompson draws, and each env's stone, live in the goal chooser: the checkpoint keeps them.
+    callbacks = make_callbacks(tmp_path / "straight", goal_chooser=SteppingStoneChooser(seed=7))
+    straight = new_model()
+    straight.learn(24 * 50, callback=callbacks)
+    stones = callbacks[0].goal_chooser.stones
+    assert stones.trials.sum() > 0
+    from_mid = make_callbacks(tmp_path / "straight", goal_chooser=SteppingStoneChooser(seed=7))
+    resumed = load_checkpoint(tmp_path / "straight" / "checkpoints" / "model_16_episodes", make_env(), from_mid)
+    resumed.learn(24 * 50 - resumed.num_timesteps, callback=from_mid, reset_num_timesteps=False)
+    assert_same_run(straight, callbacks, resumed, from_mid)
+    again = from_mid[0].goal_chooser
+    np.testing.assert_array_equal(again.stones.trials, stones.trials)
+    assert again.stones.state_dict() == stones.state_dict() and again.stones.table() == stones.table()
+    np.testing.assert_array_equal(again.episode_stones, callbacks[0].goal_chooser.episode_stones)
+    assert resumed.subgoals == straight.subgoals
 
 
 def test_load_puts_back_the_global_generators_and_the_decision_cache(tmp_path):
@@ -288,15 +309,29 @@ def test_misuse_is_refused_clearly(tmp_path, monkeypatch):
         latest_checkpoint(tmp_path / "checkpoints")
 
 
-@pytest.mark.parametrize("old_module", ["sb3_imagine.reward", "sb3_imagine.reward_trainer"])
-def test_a_state_file_naming_a_class_by_its_old_module_still_loads(old_module):
-    metrics = RewardMetrics(0.9, 0.8, 0.7, 3, 4, 5, 1.5)
-    old = pickle.dumps(metrics, protocol=0).replace(b"sb3_imagine.reward.trainer\n", old_module.encode() + b"\n")
-    assert old_module.encode() + b"\n" in old and b"reward.trainer" not in old
-    assert _StateUnpickler(io.BytesIO(old)).load() == metrics
-    memory = RewardMemory(10)
-    old = pickle.dumps(memory, protocol=0).replace(b"sb3_imagine.reward.memory\n", b"sb3_imagine.reward_memory\n")
-    assert b"sb3_imagine.reward_memory\n" in old and type(_StateUnpickler(io.BytesIO(old)).load()) is RewardMemory
+@pytest.mark.parametrize(
+    ("value", "module", "old_module"),
+    [
+        (RewardMetrics(0.9, 0.8, 0.7, 3, 4, 5, 1.5), "sb3_imagine.reward.trainer", "sb3_imagine.reward"),
+        (RewardMetrics(0.9, 0.8, 0.7, 3, 4, 5, 1.5), "sb3_imagine.reward.trainer", "sb3_imagine.reward_trainer"),
+        (RewardFitConfig(patience=5), "sb3_imagine.reward.trainer", "sb3_imagine.reward_trainer"),
+        (RewardMemory(10), "sb3_imagine.reward.memory", "sb3_imagine.reward_memory"),
+        (NeuralOR(), "sb3_imagine.reward.neural_or", "sb3_imagine.neural_or"),
+    ],
+    ids=["metrics-in-reward", "metrics-in-reward_trainer", "fit-in-reward_trainer", "memory-in-reward_memory", "or"],
+)
+def test_a_state_file_naming_a_class_by_its_old_module_still_loads(value, module, old_module):
+    # Those modules are gone: the unpickler finds their classes where they are now.
+    old = pickle.dumps(value, protocol=0).replace(module.encode() + b"\n", old_module.encode() + b"\n")
+    assert old_module.encode() + b"\n" in old and module.encode() + b"\n" not in old
+    loaded = _StateUnpickler(io.BytesIO(old)).load()
+    assert type(loaded) is type(value)
+    if isinstance(value, RewardMemory):
+        assert loaded.capacity == value.capacity
+    elif isinstance(value, NeuralOR):
+        assert loaded.state_dict().keys() == value.state_dict().keys()
+    else:
+        assert loaded == value
 
 
 WHOLE_STATE = {"format": 1, "algorithm": ImagineDDPG, "callbacks": [], "random": {}, "envs": [], "decision_cache": None}
