@@ -27,7 +27,8 @@ Schedules (each with the rest of the agent's recipe, ``RewardFitConfig``'s defau
 - ``recent_1000``: the release's schedule with the 1,000 most recent states held out (at most a fifth of the memory);
 - ``spread_1000``, ``spread_1000_paper``, ``spread_1000_p5``, ``spread_1000_30``: 1,000 states held out, drawn over
   the whole memory (``held_out="spread"``), with the release's schedule, the paper's, the paper's epochs with a
-  patience of 5, and the paper's capped at 30 epochs.
+  patience of 5, and the paper's capped at 30 epochs; ``spread_300_p5``: 300 such states, the paper's epochs with a
+  patience of 5.
 
 With ``--replay-states N`` R is also scored on N states drawn from every step of the episodes the run stored between
 the two checkpoints (the later one's replay buffer), the states whose rewards R decides in hindsight relabelling.
@@ -41,6 +42,7 @@ from __future__ import annotations
 
 import argparse
 import copy
+import dataclasses
 import pickle
 import platform
 import time
@@ -78,6 +80,7 @@ SCHEDULES: dict[str, dict[str, Any]] = {
     "spread_1000_paper": {"n_batches_per_epoch": 100, "patience": 10, "max_epochs": 100, **SPREAD},
     "spread_1000_p5": {"n_batches_per_epoch": 100, "patience": 5, "max_epochs": 100, **SPREAD},
     "spread_1000_30": {"n_batches_per_epoch": 100, "patience": 10, "max_epochs": 30, **SPREAD},
+    "spread_300_p5": {"n_batches_per_epoch": 100, "patience": 5, "max_epochs": 100, "n_held_out": 300, "held_out": "spread"},
 }
 
 
@@ -156,7 +159,8 @@ def main() -> None:
     print(f"| before the fit | 0 | 0 | | {scored(saved)} |")
     for name in args.schedules:
         network = copy.deepcopy(saved)
-        trainer = RewardTrainer(network, copy.deepcopy(before["memory"]), encode, RewardFitConfig(), **SCHEDULES[name])
+        fit = dataclasses.replace(RewardFitConfig(), **SCHEDULES[name])
+        trainer = RewardTrainer(network, copy.deepcopy(before["memory"]), encode, fit)
         trainer.load_state_dict(copy.deepcopy(before["trainer"]))
         start = time.process_time()
         metrics = trainer.fit()

@@ -7,6 +7,7 @@ do not depend on the data. Run: ``python benchmarks/reward_speed.py`` (``--help`
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import time
 from collections.abc import Callable
 
@@ -18,7 +19,7 @@ from sb3_imagine.buffers import ImagineReplayBuffer
 from sb3_imagine.defaults import defaults_of
 from sb3_imagine.reward.memory import MEMORY_CAPACITY, RewardMemory
 from sb3_imagine.reward.network import RewardNetwork
-from sb3_imagine.reward.trainer import RewardTrainer
+from sb3_imagine.reward.trainer import RewardFitConfig, RewardTrainer
 
 STATE_DIM = 240
 VOCAB_SIZE = 51
@@ -97,7 +98,8 @@ def main() -> None:
         return np.stack([goal_words[sentence] for sentence in sentences])
 
     epoch_batches = 200
-    trainer = RewardTrainer(network, memory, encode, n_batches_per_epoch=epoch_batches, max_epochs=1)
+    fit = dataclasses.replace(RewardFitConfig.release(), n_batches_per_epoch=epoch_batches, max_epochs=1)
+    trainer = RewardTrainer(network, memory, encode, fit)
     start = time.perf_counter()
     metrics = trainer.fit()
     epoch = time.perf_counter() - start

@@ -58,6 +58,7 @@ def main() -> None:
     import playground_env  # noqa: F401 (registers the env)
     import sb3_imagine
     from sb3_imagine import ImagineDDPG, LearnedRewardCallback
+    from sb3_imagine.reward.trainer import RewardFitConfig
 
     print(f"package: {Path(sb3_imagine.__file__).parent}, {th.get_num_threads()} torch threads")
     env = make_vec_env("playground_env:Playground-v1", n_envs=6, seed=0)
@@ -67,7 +68,7 @@ def main() -> None:
         imagination_onset=0,
         first_reward_update=240,
         reward_update_freq=10**9,
-        reward_trainer_kwargs={"max_epochs": 5},
+        reward_fit=RewardFitConfig(max_epochs=5),
     )
     model.learn(240 * 50, callback=callback)
     model.train(gradient_steps=30, batch_size=model.batch_size)  # warm-up

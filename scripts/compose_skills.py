@@ -34,6 +34,7 @@ import playground_env
 from playground_env import PlaygroundEnv
 from playground_env.objects import EPISODE_LENGTH
 from sb3_imagine import ImagineDDPG, ImagineReplayBuffer, LearnedRewardCallback
+from sb3_imagine.checkpoint import read_checkpoint_state
 from sb3_imagine.evaluation import evaluate_agent, goal_sets
 from sb3_imagine.goal_choice import SteppingStoneChooser
 from sb3_imagine.goals import GoalRepertoire
@@ -58,6 +59,9 @@ class Args:
     """a checkpoint's replay_buffer.pkl of the same run: print what its episodes reached before the --explain goals"""
     explain: tuple[str, ...] = ("grow any animal",)
     """with --replay, the goals whose events and most frequent preconditions to print; with stones, whose arms"""
+    checkpoint: Path | None = None
+    """a checkpoint folder of a run trained with --stepping-stones: print its learned stones (the goal -> stone table
+    and, for the --explain goals, every arm's estimated success and trials), which the run's goal chooser keeps"""
     stone_episodes: int = 0
     """if positive, also learn stepping stones by trial on the agent as it is (no updates): this many exploring
     episodes on its known and imagined goals, the first third on the goals alone (the stones' candidates are read
@@ -136,6 +140,16 @@ def stones_by_trial(model: ImagineDDPG, n_episodes: int, seed: int, n_envs: int 
     return trial, chooser.stones
 
 
+def checkpoint_stones(checkpoint: Path) -> SteppingStones:
+    """The stepping stones a run's goal chooser had learned at ``checkpoint`` (its ``state.pkl``)."""
+    state = read_checkpoint_state(checkpoint)
+    callbacks = dict(state["callbacks"])
+    chooser = callbacks.get("LearnedRewardCallback", {}).get("goal_chooser", {})
+    if "stones" not in chooser:
+        raise SystemExit(f"{checkpoint} holds no stepping stones: its run was not trained with --stepping-stones")
+    return SteppingStones.from_state_dict(chooser["stones"])
+
+
 def print_stones(stones: SteppingStones, goals: tuple[str, ...]) -> None:
     """The goal -> stone table a model acts through, and for ``goals`` every arm's estimated success and trials."""
     table = stones.table()
@@ -194,6 +208,8 @@ def main(args: Args) -> None:
         for goal, (events, shares) in preconditions(load_replay(model, args.replay), args.explain).items():
             listed = ", ".join(f"{first} {share:.2f}" for first, share in shares.items())
             print(f"{goal}: {events} events; reached on the way before them: {listed}")
+    if args.checkpoint is not None:
+        print_stones(checkpoint_stones(args.checkpoint), args.explain)
     by_trial = None
     if args.stone_episodes > 0:
         trial, stones = stones_by_trial(model, args.stone_episodes, args.seed)

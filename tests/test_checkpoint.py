@@ -164,7 +164,7 @@ def test_a_run_resumed_from_any_checkpoint_ends_bit_identical(tmp_path):
     assert unknown.train_seconds is None and unknown.train_cpu_seconds is None
 
 
-def test_a_run_through_stepping_stones_resumed_mid_run_ends_bit_identical(tmp_path):
+def test_a_run_through_stepping_stones_resumed_mid_run_ends_bit_identical(tmp_path, import_script):
     # The stones' trials and Thompson draws, and each env's stone, live in the goal chooser: the checkpoint keeps them.
     callbacks = make_callbacks(tmp_path / "straight", goal_chooser=SteppingStoneChooser(seed=7))
     straight = new_model()
@@ -180,6 +180,9 @@ def test_a_run_through_stepping_stones_resumed_mid_run_ends_bit_identical(tmp_pa
     assert again.stones.state_dict() == stones.state_dict() and again.stones.table() == stones.table()
     np.testing.assert_array_equal(again.episode_stones, callbacks[0].goal_chooser.episode_stones)
     assert resumed.subgoals == straight.subgoals
+    # What compose_skills.py --checkpoint prints is the chooser's table as the checkpoint keeps it.
+    read = import_script("compose_skills").checkpoint_stones(tmp_path / "straight" / "checkpoints" / "model_24_episodes")
+    assert read.state_dict() == stones.state_dict()
 
 
 def test_load_puts_back_the_global_generators_and_the_decision_cache(tmp_path):
