@@ -43,7 +43,7 @@ def main() -> None:
     parser.add_argument("--n-states", type=int, default=256, help="states per relabelling call")
     n_candidate_goals = defaults_of(ImagineReplayBuffer)["n_candidate_goals"]
     parser.add_argument("--n-goals", type=int, default=n_candidate_goals, help="candidate goals per relabelling call")
-    parser.add_argument("--n-episodes", type=int, default=40, help="whole episodes per rescoring call (the buffer's chunk)")
+    parser.add_argument("--rescore-episodes", type=int, default=40, help="whole episodes per rescoring call (the buffer's chunk)")
     parser.add_argument("--n-known-goals", type=int, default=191, help="goals in the reward memory")
     parser.add_argument("--memory-size", type=int, default=MEMORY_CAPACITY, help="labelled final states in the reward memory")
     parser.add_argument("--n-repeats", type=int, default=20, help="timed repeats (the fastest is reported)")
@@ -71,7 +71,7 @@ def main() -> None:
     # The replay memory's rescoring: whole episodes whose episode-constant features (Playground-v1's object types and
     # colours, and their changes) keep one value, as the buffer stores them, scored by pairwise and by episode.
     n_rows = EPISODE_LENGTH + 1
-    episodes = th.as_tensor(rng.normal(size=(args.n_episodes, n_rows, STATE_DIM)), dtype=th.float32)
+    episodes = th.as_tensor(rng.normal(size=(args.rescore_episodes, n_rows, STATE_DIM)), dtype=th.float32)
     constant = list(EPISODE_CONSTANT_FEATURES)
     episodes[:, :, constant] = episodes[:, :1, constant]
     episodes[:, :, [index for index in constant if index >= STATE_DIM // 2]] = 0.0
@@ -81,7 +81,7 @@ def main() -> None:
         by_episode = best_time(lambda: network.pairwise_episodes(episodes, embeddings), args.n_repeats // 4 + 1)
     n_pairs = len(flat_states) * args.n_goals
     print(
-        f"rescoring {args.n_episodes} episodes of {n_rows} states x {args.n_goals} goals ({n_pairs} pairs): pairwise "
+        f"rescoring {args.rescore_episodes} episodes of {n_rows} states x {args.n_goals} goals ({n_pairs} pairs): pairwise "
         f"{flat * 1e3:.1f} ms ({n_pairs / flat / 1e6:.2f} M pairs/s), by episode {by_episode * 1e3:.1f} ms "
         f"({n_pairs / by_episode / 1e6:.2f} M pairs/s, {flat / by_episode:.2f}x)"
     )

@@ -37,6 +37,9 @@ class Args:
     """seed of the first episode's scene (train_imagine.py's final evaluation uses 1)"""
     torch_threads: int = 1
     """torch threads (0: torch's default, one per core)"""
+    flat: bool = False
+    """act on every goal directly, without the stepping stones a model trained with --stepping-stones acts through
+    (the flat policy: the paper's measure)"""
 
 
 def main(args: Args) -> dict[str, float]:
@@ -49,6 +52,7 @@ def main(args: Args) -> dict[str, float]:
         model = ImagineDDPG.load(args.model, device="cpu", buffer_size=1)
     except (FileNotFoundError, IsADirectoryError) as error:
         raise SystemExit(str(error)) from None
+    model.policy.use_subgoals = not args.flat
     sets = goal_sets(playground_env.TRAIN_GOALS, playground_env.TEST_GOALS, playground_env.TEST_FAMILIES)
     for predicate in ("go", "grasp", "grow"):  # the train goals of each predicate
         sets[f"train_{predicate}"] = [goal for goal in sets["train"] if goal.split()[0] == predicate]
@@ -61,7 +65,8 @@ def main(args: Args) -> dict[str, float]:
         reward_sets=REWARD_SETS,
         vocabulary=playground_env.VOCABULARY,
     )
-    print(f"{args.model}: {args.episodes} episode(s) per goal, seeds from {args.seed}")
+    acting = ", the flat policy (no stepping stones)" if args.flat else ""
+    print(f"{args.model}: {args.episodes} episode(s) per goal, seeds from {args.seed}{acting}")
     print(f"\n{'goal set':16s} {'goals':>5s}  SR")
     for name, rate in evaluation.sr.items():
         print(f"{name:16s} {len(sets[name]):5d}  {rate:.2f}")
