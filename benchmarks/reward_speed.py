@@ -43,7 +43,9 @@ def main() -> None:
     parser.add_argument("--n-states", type=int, default=256, help="states per relabelling call")
     n_candidate_goals = defaults_of(ImagineReplayBuffer)["n_candidate_goals"]
     parser.add_argument("--n-goals", type=int, default=n_candidate_goals, help="candidate goals per relabelling call")
-    parser.add_argument("--rescore-episodes", type=int, default=40, help="whole episodes per rescoring call (the buffer's chunk)")
+    parser.add_argument(
+        "--rescore-episodes", type=int, default=40, help="whole episodes per rescoring call (the buffer's chunk)"
+    )
     parser.add_argument("--n-known-goals", type=int, default=191, help="goals in the reward memory")
     parser.add_argument("--memory-size", type=int, default=MEMORY_CAPACITY, help="labelled final states in the reward memory")
     parser.add_argument("--n-repeats", type=int, default=20, help="timed repeats (the fastest is reported)")
