@@ -388,21 +388,15 @@ class ImagineReplayBuffer(HerReplayBuffer):
         slot_tensor = th.as_tensor(slots, device=self.device).repeat_interleave(n_rows)
         step_tensor = th.arange(n_rows, device=self.device).repeat(len(slots))
         states = self._states(slot_tensor, step_tensor)
+        n_states, n_goals = len(states), len(goal_ids)
         if self.reward_source == "oracle":
-            return self._holds(states, goal_ids)
-        # R by episode: the inputs that keep their value over an episode enter its first layer once per episode
-        episodes = states.view(len(slots), n_rows, self.state_dim)
-        probabilities = self._attached_network().predict_episodes(episodes, th.as_tensor(goal_ids, device=self.device))
-        return probabilities.view(len(states), len(goal_ids)) > 0.5
-
-    def _holds(self, states: th.Tensor, goal_ids: np.ndarray) -> th.Tensor:
-        """Whether each goal holds in each state: (n_states, state_dim), (n_goals, L) -> (n_states, n_goals) bool."""
-        if self.reward_source == "oracle":
-            n_states, n_goals = len(states), len(goal_ids)
             # every state with every goal: (n_states * n_goals, ...) pairs, goals varying fastest
             holds = self._oracle_holds(np.repeat(states.cpu().numpy(), n_goals, axis=0), np.tile(goal_ids, (n_states, 1)))
             return th.as_tensor(holds, device=self.device).reshape(n_states, n_goals)
-        return self._attached_network().predict(states, th.as_tensor(goal_ids, device=self.device)) > 0.5
+        # R by episode: the inputs that keep their value over an episode enter its first layer once per episode
+        episodes = states.view(len(slots), n_rows, self.state_dim)
+        probabilities = self._attached_network().predict_episodes(episodes, th.as_tensor(goal_ids, device=self.device))
+        return probabilities.view(n_states, n_goals) > 0.5
 
     # ------------------------------------------------------------------------------------------------
     # Sampling
